@@ -1,0 +1,26 @@
+"""Registration of every ``col/...`` environment id with gymnasium."""
+
+import gymnasium as gym
+
+_QUAD = "col_core.envs.quadrotor.landing:QuadrotorLandingEnv"
+
+ENV_IDS = (
+    "col/QuadrotorLanding-v0",
+    "col/QuadrotorLanding3Action-v0",
+    "col/QuadrotorLanding2Action-v0",
+    "col/LunarLanderContinuousSparse-v0",
+)
+
+
+def _register() -> None:
+    if ENV_IDS[0] in gym.registry:
+        return
+    # The 500-step limit is part of the task (the reward is paid at the last step), so the env
+    # enforces it itself; no TimeLimit wrapper is added.
+    gym.register(ENV_IDS[0], entry_point=_QUAD, kwargs={"n_actions": 4})
+    gym.register(ENV_IDS[1], entry_point=_QUAD, kwargs={"n_actions": 3})
+    gym.register(ENV_IDS[2], entry_point=_QUAD, kwargs={"n_actions": 2})
+    gym.register(ENV_IDS[3], entry_point="col_core.envs.lunar:make_sparse_lunar")
+
+
+_register()
