@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from col_core.pilots.base import Pilot, TakeoverRule
 from col_core.pilots.human import HumanConfig, SimulatedHuman
+from col_core.pilots.lunar import LunarHeuristicPilot, LunarTakeoverConfig, LunarTakeoverRule
 from col_core.pilots.quadrotor import (
     QuadrotorPilot,
     QuadrotorPilotConfig,
@@ -27,7 +28,28 @@ def quadrotor_human(n_actions: int = 4, seed: int | None = None, config: HumanCo
     )
 
 
+#: The lander runs at 50 Hz. The heuristic is a high-gain controller with no anticipation, so a
+#: person's full 0.2-0.3 s visuomotor delay wrecks it (measured over 50 seeds: mean return -3 at
+#: 0.2 s, -45 at 0.3 s); people anticipate, and 0.1 s of effective delay, with the quadrotor
+#: participant's hands, gives a fallible demonstrator: mean 218 +- 12 over seeds 0..99 (the
+#: clean heuristic: 280), 79% of episodes above 200.
+LUNAR_HUMAN = HumanConfig(control_hz=50.0, reaction_delay=0.1)
+
+
+def lunar_human(seed: int | None = None, config: HumanConfig | None = None) -> SimulatedHuman:
+    """The simulated participant for LunarLanderContinuous (gymnasium's heuristic as the plan)."""
+    return SimulatedHuman(
+        LunarHeuristicPilot(), action_dim=2, config=config or LUNAR_HUMAN,
+        takeover=LunarTakeoverRule(), seed=seed,
+    )
+
+
 __all__ = [
+    "LUNAR_HUMAN",
+    "LunarHeuristicPilot",
+    "LunarTakeoverConfig",
+    "LunarTakeoverRule",
+    "lunar_human",
     "HUMAN_QUADROTOR_PILOT",
     "HumanConfig",
     "Pilot",

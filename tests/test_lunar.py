@@ -1,0 +1,192 @@
+"""The sparse lunar lander, gymnasium's heuristic as a pilot, and the lander's take-over rule."""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import col_core.envs  # noqa: F401  (registers col/LunarLanderContinuousSparse-v0)
+from col_core.envs.lunar import DENSE_ID, SparseRewardWrapper, make_sparse_lunar
+from col_core.pilots.base import Pilot, TakeoverRule
+from col_core.pilots.lunar import LunarHeuristicPilot, LunarTakeoverConfig, LunarTakeoverRule
+
+SPARSE_ID = "col/LunarLanderContinuousSparse-v0"
+# check_env's notice that it was given a wrapped env. The sparse env *is* a wrapper (SPEC §5:
+# the same env, rewards moved), so checking it through gym.make is the point, not a mistake.
+WRAPPER_NOTICE = "is different from the unwrapped version"
+
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+def _rollout(env: gym.Env, seed: int, policy: Policy) -> dict[str, list]:
+    """One episode; every step's action, reward, flags and info."""
+    obs, _ = env.reset(seed=seed)
+    out: dict[str, list] = {"obs": [obs], "action": [], "reward": [], "info": [], "done": []}
+    terminated = truncated = False
+    while not (terminated or truncated):
+        action = policy(obs)
+        obs, reward, terminated, truncated, info = env.step(action)
+        for key, value in zip(out, (obs, action, reward, info, (terminated, truncated))):
+            out[key].append(value)
+    return out
+
+
+def _replay(actions: list[np.ndarray]) -> Policy:
+    it = iter(actions)
+    return lambda obs: next(it)
+
+
+def test_sparse_env_passes_the_env_checker(monkeypatch):
+    # check_env also builds the env in every declared render mode, "human" included, through
+    # make_sparse_lunar; SDL's dummy driver lets that run on a headless machine.
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    env = gym.make(SPARSE_ID)
+    assert isinstance(env.env.env, SparseRewardWrapper)  # OrderEnforcing(PassiveEnvChecker(.))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env)
+    env.close()
+    other = [str(w.message) for w in caught if WRAPPER_NOTICE not in str(w.message)]
+    assert other == []
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_sparse_reward_is_the_dense_return_paid_at_the_end(seed):
+    pilot = LunarHeuristicPilot()
+    dense = _rollout(gym.make(DENSE_ID), seed, pilot.act)
+    sparse = _rollout(gym.make(SPARSE_ID), seed, _replay(dense["action"]))
+    # Same seed, same actions: the same trajectory, so the rewards can be compared step by step.
+    np.testing.assert_array_equal(np.array(sparse["obs"]), np.array(dense["obs"]))
+    assert sparse["done"] == dense["done"]
+    assert all(r == 0.0 for r in sparse["reward"][:-1])
+    dense_return = sum(float(r) for r in dense["reward"])
+    assert np.isclose(sparse["reward"][-1], dense_return, rtol=1e-9, atol=0.0)
+    assert np.isclose(sparse["info"][-1]["dense_return"], dense_return, rtol=1e-9, atol=0.0)
+    assert [i["dense_reward"] for i in sparse["info"]] == [float(r) for r in dense["reward"]]
+
+
+def test_truncation_pays_and_reset_clears_the_sum():
+    env = make_sparse_lunar(max_episode_steps=20)
+    zero = lambda obs: np.zeros(2, dtype=np.float32)  # noqa: E731  (free fall: 20 steps in the air)
+    for seed in (0, 1):  # the second episode on the same env checks that reset clears the sum
+        ep = _rollout(env, seed, zero)
+        assert len(ep["reward"]) == 20
+        assert ep["done"][-1] == (False, True)  # truncated, not terminated
+        assert all(r == 0.0 for r in ep["reward"][:-1])
+        dense_return = sum(i["dense_reward"] for i in ep["info"])
+        assert ep["reward"][-1] != 0.0
+        assert np.isclose(ep["reward"][-1], dense_return, rtol=1e-9, atol=0.0)
+        assert ep["info"][-1]["dense_return"] == ep["reward"][-1]
+
+
+def test_heuristic_pilot_scores_above_200_on_the_dense_lander():
+    # Measured: mean 280.34 over seeds 0..99 (one episode, seed 69, drifts off the world at
+    # -168.8); the 100 episodes take about 1 s.
+    env, pilot = gym.make(DENSE_ID), LunarHeuristicPilot()
+    returns = []
+    for seed in range(100):
+        pilot.reset(seed)
+        returns.append(sum(_rollout(env, seed, pilot.act)["reward"]))
+    assert np.mean(returns) > 200.0
+
+
+def test_heuristic_pilot_obeys_the_pilot_protocol():
+    pilot = LunarHeuristicPilot()
+    assert isinstance(pilot, Pilot)
+    env = gym.make(DENSE_ID)
+    obs, _ = env.reset(seed=0)
+    for _ in range(50):
+        action = pilot.act(obs, prev_action=None)
+        assert action.dtype == np.float32 and action.shape == (2,)
+        assert np.all(np.abs(action) <= 1.0)
+        obs, *_ = env.step(action)
+    # Far off the pad, falling and tilted: the raw controller saturates, the pilot must clip.
+    extreme = np.array([0.9, 0.1, 1.0, -2.0, 0.6, 1.0, 0.0, 0.0], dtype=np.float32)
+    assert np.all(np.abs(pilot.act(extreme)) <= 1.0)
+
+
+def _obs(x=0.0, y=1.0, vx=0.0, vy=0.0, angle=0.0, rate=0.0, legs=(0.0, 0.0)) -> np.ndarray:
+    return np.array([x, y, vx, vy, angle, rate, *legs], dtype=np.float32)
+
+
+DANGER = {
+    "tilted": _obs(angle=0.6),
+    "spinning": _obs(angle=0.3, rate=1.0),  # 0.3 + 10 steps * 1.0 / 20 = 0.8 rad predicted
+    "far off the pad": _obs(x=-0.7),
+    "drifting away": _obs(x=0.4, vx=0.5),  # 0.4 + 50 steps * 0.01 * 0.5 = 0.65 predicted
+    "falling, low": _obs(y=0.3, vy=-0.9),
+    "free fall, high": _obs(y=0.9, vy=-1.3),
+}
+SAFE_NOT_RECOVERED = {  # neither: a person who took over keeps flying
+    "hovering high, tilted 0.35": _obs(angle=0.35),
+    "descending at the heuristic's pace": _obs(y=0.5, vy=-0.8),
+    "beside the pad": _obs(x=0.45),
+    "sliding": _obs(vx=0.4),
+}
+RECOVERED = {
+    "hovering over the pad": _obs(y=0.8),
+    "slow, slightly tilted, near the pad": _obs(x=0.2, y=0.5, vx=-0.2, vy=-0.25, angle=0.15),
+    "landed, legs compressed": _obs(y=-0.01, legs=(1.0, 1.0)),
+}
+
+
+@pytest.mark.parametrize("name", DANGER)
+def test_takeover_rule_in_danger(name):
+    rule = LunarTakeoverRule()
+    assert rule.in_danger(DANGER[name], step=0) and not rule.recovered(DANGER[name], step=0)
+
+
+@pytest.mark.parametrize("name", SAFE_NOT_RECOVERED)
+def test_takeover_rule_safe_but_not_recovered(name):
+    rule = LunarTakeoverRule()
+    obs = SAFE_NOT_RECOVERED[name]
+    assert not rule.in_danger(obs, step=0) and not rule.recovered(obs, step=0)
+
+
+@pytest.mark.parametrize("name", RECOVERED)
+def test_takeover_rule_recovered(name):
+    rule = LunarTakeoverRule()
+    assert rule.recovered(RECOVERED[name], step=0) and not rule.in_danger(RECOVERED[name], step=0)
+
+
+def test_takeover_rule_never_recovered_and_in_danger():
+    # The hysteresis gap: handing back must never land in a state that grabs the stick again.
+    rule = LunarTakeoverRule()
+    assert isinstance(rule, TakeoverRule)
+    rule.reset()
+    rng = np.random.default_rng(0)
+    scale = np.array([0.5, 0.8, 0.4, 0.6, 0.4, 0.6, 0.0, 0.0])
+    obs = rng.normal(size=(5000, 8)) * scale + np.array([0, 0.6, 0, 0, 0, 0, 0, 0])
+    recovered = [o for o in obs.astype(np.float32) if rule.recovered(o, step=0)]
+    assert len(recovered) > 50  # the sample reaches the recovered set at all
+    assert not any(rule.in_danger(o, step=0) for o in recovered)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"recover_tilt": 0.5},
+        {"recover_offset": 0.7},
+        {"recover_speed": 0.5},
+        {"brake_decel": 0.0},
+        {"tilt_lookahead_steps": -1},
+    ],
+)
+def test_takeover_config_rejects_overlapping_or_invalid_thresholds(bad):
+    with pytest.raises(ValueError):
+        LunarTakeoverConfig(**bad)
+
+
+def test_simulated_lunar_human_is_a_fallible_but_useful_demonstrator():
+    from col_core.evaluate import evaluate
+    from col_core.pilots import LunarHeuristicPilot, lunar_human
+
+    env = gym.make(DENSE_ID)
+    human = evaluate(env, lunar_human(seed=0), 30, seed=0)
+    clean = evaluate(env, LunarHeuristicPilot(), 30, seed=0)
+    assert 100.0 < human["mean_return"] < clean["mean_return"] - 20.0
