@@ -7,6 +7,7 @@ Subcommands:
     col fly         fly the quadrotor task with the scripted pilot (or the simulated human) and
                     print each episode's outcome; the main job until the web app exists
     col bench env   simulation speed: control steps/s, real-time factor, overhead over mj_step
+    col bench pilots  success rates / returns of the scripted pilots and simulated humans
 """
 
 from __future__ import annotations
@@ -55,6 +56,13 @@ def _bench_env(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench_pilots(args: argparse.Namespace) -> int:
+    from col_core.bench import pilots
+
+    print(pilots.report(pilots.run(args.episodes, args.seed), "col " + shlex.join(sys.argv[1:])))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="col", description="Cycle-of-Learning trainer")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -74,6 +82,10 @@ def build_parser() -> argparse.ArgumentParser:
     env.add_argument("--steps", type=int, default=3000, help="control steps per round")
     env.add_argument("--rounds", type=int, default=5)
     env.set_defaults(func=_bench_env)
+    pil = bench_sub.add_parser("pilots", help="success rates and returns of the pilots and simulated humans")
+    pil.add_argument("--episodes", type=int, default=100)
+    pil.add_argument("--seed", type=int, default=0)
+    pil.set_defaults(func=_bench_pilots)
     return parser
 
 

@@ -210,3 +210,20 @@ def test_config_rejects_nonsense():
         QuadrotorLandingConfig(inner_updates=5)
     with pytest.raises(ValueError):
         GustConfig(start_prob=1.5)
+
+
+def test_mixer_produces_the_requested_thrust_and_torques():
+    """The autopilot's unmixing is the exact inverse of the model's rotor geometry."""
+    env = QuadrotorLandingEnv()
+    ap = env.autopilot
+    unmix = np.array(ap._unmix)
+    wrench = np.array([14.0, 0.05, -0.03, 0.01])  # collective N, roll, pitch, yaw torque N m
+    forces = unmix @ wrench
+    com = env.model.body_ipos[env.model.body("x2").id]
+    total = np.zeros(4)
+    for j in range(env.model.nu):
+        act = env.model.actuator(j)
+        x, y, _ = env.model.site_pos[act.trnid[0]] - com
+        total += forces[j] * np.array([1.0, y, -x, act.gear[5]])
+    np.testing.assert_allclose(total, wrench, atol=1e-9)
+    assert ap.hover_thrust == pytest.approx(1.325 * 9.81 / 4)

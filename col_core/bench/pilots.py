@@ -1,0 +1,40 @@
+"""``col bench pilots``: how well the stand-ins for people fly (100 seeded episodes each)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from col_core.envs.lunar import DENSE_ID, make_sparse_lunar
+from col_core.envs.quadrotor import QuadrotorLandingEnv
+from col_core.evaluate import evaluate
+from col_core.pilots import LunarHeuristicPilot, QuadrotorPilot, lunar_human, quadrotor_human
+
+
+def _random(n_actions: int, seed: int):
+    rng = np.random.default_rng(seed)
+    return lambda obs: rng.uniform(-1, 1, n_actions).astype(np.float32)
+
+
+def run(episodes: int = 100, seed: int = 0) -> list[tuple[str, str]]:
+    rows = []
+    for n in (4, 3, 2):
+        for gusts in (True, False):
+            env = QuadrotorLandingEnv(gusts=gusts, n_actions=n)
+            for name, flyer in (("scripted pilot", QuadrotorPilot(n_actions=n)),
+                                ("simulated human", quadrotor_human(n_actions=n, seed=seed)),
+                                ("random policy", _random(n, seed))):
+                r = evaluate(env, flyer, episodes, seed)
+                rows.append((f"quadrotor {n} actions, gusts {'on ' if gusts else 'off'}, {name}",
+                             f"success {100 * r['success_rate']:5.1f}%  mean length {r['mean_length']:5.1f}"))
+    dense, sparse = gym.make(DENSE_ID), make_sparse_lunar()
+    for name, flyer in (("heuristic", LunarHeuristicPilot()), ("simulated human", lunar_human(seed=seed))):
+        for label, env in (("dense ", dense), ("sparse", sparse)):
+            r = evaluate(env, flyer, episodes, seed)
+            rows.append((f"lunar {label} {name}", f"return {r['mean_return']:7.1f} +- {r['se_return']:.1f} (s.e.)"))
+    return rows
+
+
+def report(rows, command: str) -> str:
+    width = max(len(k) for k, _ in rows)
+    return "\n".join([f"col bench pilots  (command: {command})"] + [f"  {k:<{width}}  {v}" for k, v in rows])
