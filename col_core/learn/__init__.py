@@ -1,0 +1,1 @@
+"""Learning algorithms: networks, pure losses, buffers, and one algorithm a file."""

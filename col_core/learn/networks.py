@@ -1,0 +1,82 @@
+"""MLP actor (tanh-bounded actions) and critic Q(s, a), with built-in observation scaling.
+
+Observation scaling is a fixed affine map stored in the network (buffers, saved with the
+weights): ``(obs - mean) / std``. The quadrotor's observation mixes metres with pixel values
+near 160, which saturates an unscaled MLP; the statistics are taken once from the expert data
+at the start of training (``set_obs_scaling``) and never change, so a checkpoint is
+self-contained. With the defaults (mean 0, std 1) it is the identity.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh}
+
+
+def mlp(sizes: Sequence[int], activation: str = "elu", out_activation: nn.Module | None = None) -> nn.Sequential:
+    """Fully connected layers ``sizes[0] -> ... -> sizes[-1]`` with ``activation`` between."""
+    if activation not in ACTIVATIONS:
+        raise ValueError(f"unknown activation {activation!r}; choose from {sorted(ACTIVATIONS)}")
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2:
+            layers.append(ACTIVATIONS[activation]())
+    if out_activation is not None:
+        layers.append(out_activation)
+    return nn.Sequential(*layers)
+
+
+class _Scaled(nn.Module):
+    def __init__(self, obs_dim: int):
+        super().__init__()
+        self.register_buffer("obs_mean", torch.zeros(obs_dim))
+        self.register_buffer("obs_std", torch.ones(obs_dim))
+
+    def set_obs_scaling(self, mean, std, min_std: float = 1e-3) -> None:
+        """Fix the observation scaling (e.g. from the expert data)."""
+        mean = torch.as_tensor(mean, dtype=torch.float32).reshape(self.obs_mean.shape)
+        std = torch.as_tensor(std, dtype=torch.float32).reshape(self.obs_std.shape)
+        self.obs_mean.copy_(mean)
+        self.obs_std.copy_(torch.clamp(std, min=min_std))
+
+    def scale(self, obs: torch.Tensor) -> torch.Tensor:
+        return (obs - self.obs_mean) / self.obs_std
+
+
+class Actor(_Scaled):
+    """Deterministic policy ``pi(s)`` with outputs in [-1, 1] (tanh)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (128, 128, 128),
+                 activation: str = "elu", init_std: float | None = None):
+        super().__init__(obs_dim)
+        self.net = mlp([obs_dim, *hidden, act_dim], activation, nn.Tanh())
+        if init_std is not None:
+            _normal_init(self.net, init_std)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(self.scale(obs))
+
+
+class Critic(_Scaled):
+    """Action value ``Q(s, a)``: the observation (scaled) and the action are concatenated."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (128, 128, 128),
+                 activation: str = "elu"):
+        super().__init__(obs_dim)
+        self.net = mlp([obs_dim + act_dim, *hidden, 1], activation)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([self.scale(obs), action], dim=-1)).squeeze(-1)
+
+
+def _normal_init(net: nn.Module, std: float) -> None:
+    """The seed's "weights sampled from a normal distribution" (demonstrations chapter)."""
+    for m in net.modules():
+        if isinstance(m, nn.Linear):
+            nn.init.normal_(m.weight, 0.0, std)
+            nn.init.zeros_(m.bias)

@@ -1,0 +1,68 @@
+"""Names of algorithms (the seed's method table) and of each env's demonstrators.
+
+| name      | pre-training loss        | training loss            | buffer        |
+|-----------|--------------------------|--------------------------|---------------|
+| col       | L_Q1 + L_A + L_BC        | L_Q1 + L_A + L_BC        | fixed 25/75   |
+| col-pt    | none                     | L_Q1 + L_A + L_BC        | fixed 25/75   |
+| col+per   | L_Q1 + L_A + L_BC        | L_Q1 + L_A + L_BC        | prioritized   |
+| col-bc    | L_Q1 + L_A               | L_Q1 + L_A               | fixed 25/75   |
+| bc+ddpg   | L_BC                     | L_Q1 + L_A               | uniform       |
+| ddpg      | none                     | L_Q1 + L_A (DDPG nets)   | uniform       |
+| bc        | L_BC (3x128 ELU)         | none                     | none          |
+
+BC+DDPG keeps CoL's networks and learning rates so that only the losses and the buffer differ
+from CoL (the seed does not say which it used); its uniform buffer starts with the expert data.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+from col_core.learn.col import CoL, CoLConfig
+from col_core.learn.ddpg import DDPG, DDPGConfig
+from col_core.learn.losses import LossWeights
+
+
+@dataclass(frozen=True)
+class AlgoSpec:
+    cls: type
+    config: Callable[[], object]
+    needs_demos: bool
+    off_policy: bool = True
+
+
+ALGORITHMS: dict[str, AlgoSpec] = {
+    "col": AlgoSpec(CoL, CoLConfig, True),
+    "col-pt": AlgoSpec(CoL, lambda: CoLConfig(pretrain_steps=0), True),
+    "col+per": AlgoSpec(CoL, lambda: CoLConfig(prioritized=True), True),
+    "col-bc": AlgoSpec(CoL, lambda: CoLConfig(weights=LossWeights(bc=0.0)), True),
+    "bc+ddpg": AlgoSpec(CoL, lambda: CoLConfig(pretrain_loss="bc", weights=LossWeights(bc=0.0),
+                                               expert_fraction=0.0), True),
+    "ddpg": AlgoSpec(DDPG, DDPGConfig, False),
+    "bc": AlgoSpec(None, None, True, off_policy=False),
+}
+
+
+def algo_config(name: str, **overrides):
+    """The named algorithm's config with ``overrides`` applied (``ValueError`` if unknown)."""
+    if name not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {name!r}; choose from {', '.join(ALGORITHMS)}")
+    spec = ALGORITHMS[name]
+    if spec.config is None:
+        raise ValueError(f"{name} has no actor-critic config")
+    return replace(spec.config(), **overrides) if overrides else spec.config()
+
+
+def demonstrator(env_id: str, kind: str, n_actions: int | None = None, seed: int = 0):
+    """The pilot ("clean") or simulated human ("human") that demonstrates ``env_id``."""
+    from col_core.pilots import LunarHeuristicPilot, QuadrotorPilot, lunar_human, quadrotor_human
+
+    if kind not in ("clean", "human"):
+        raise ValueError('demonstrator kind must be "clean" or "human"')
+    if env_id.startswith("col/QuadrotorLanding"):
+        n = n_actions or {"col/QuadrotorLanding2Action-v0": 2, "col/QuadrotorLanding3Action-v0": 3}.get(env_id, 4)
+        return QuadrotorPilot(n_actions=n) if kind == "clean" else quadrotor_human(n_actions=n, seed=seed)
+    if "LunarLander" in env_id:
+        return LunarHeuristicPilot() if kind == "clean" else lunar_human(seed=seed)
+    raise ValueError(f"no demonstrator known for {env_id!r}")

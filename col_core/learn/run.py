@@ -1,0 +1,162 @@
+"""One complete offline training run: demonstrations -> algorithm -> evaluations -> files.
+
+Used by ``col train`` and ``col bench learn``. A run directory (under ``data/`` by default)
+holds ``config.json``, ``metrics.csv`` (one row per log event), ``checkpoints/*.pt`` (written
+atomically: temporary file, then rename) and, if the ``tensorboard`` package is installed,
+TensorBoard event files.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import gymnasium as gym
+import torch
+
+import col_core  # noqa: F401  (registers the envs)
+from col_core.evaluate import evaluate
+from col_core.learn.bc import BC, BCConfig
+from col_core.learn.demos import collect
+from col_core.learn.registry import ALGORITHMS, algo_config, demonstrator
+from col_core.learn.trainer import OffPolicyTrainer, TrainConfig
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """What to train, on what, from which demonstrations."""
+
+    env_id: str = "LunarLanderContinuous-v3"
+    algo: str = "col"
+    demos: int = 20
+    """Demonstration episodes (ignored by algorithms that use none)."""
+    demonstrator: str = "clean"
+    """"clean" (scripted pilot / heuristic) or "human" (the simulated human)."""
+    train: TrainConfig = field(default_factory=TrainConfig)
+    algo_overrides: dict = field(default_factory=dict)
+    """Fields of the algorithm's config to change, e.g. {"pretrain_steps": 5000}."""
+    checkpoint_every: int = 10_000
+    """Environment steps between checkpoints (and one at the end)."""
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGORITHMS:
+            raise ValueError(f"unknown algorithm {self.algo!r}; choose from {', '.join(ALGORITHMS)}")
+        if self.demos < 0 or self.checkpoint_every < 1:
+            raise ValueError("demos >= 0 and checkpoint_every >= 1 required")
+
+
+class RunLog:
+    """Appends metric rows to ``metrics.csv`` (and TensorBoard when available)."""
+
+    def __init__(self, out: Path | None):
+        self.out, self.rows, self._writer, self._fields = out, [], None, None
+        if out is not None:
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+
+                self._tb = SummaryWriter(str(out / "tb"))
+            except Exception:  # tensorboard is optional
+                self._tb = None
+
+    def __call__(self, row: dict) -> None:
+        self.rows.append(row)
+        if self.out is None:
+            return
+        path = self.out / "metrics.csv"
+        fields = sorted({k for r in self.rows for k in r})
+        if fields != self._fields:  # new columns: rewrite the file with the wider header
+            with open(path, "w", newline="") as f:
+                w = csv.DictWriter(f, fields)
+                w.writeheader()
+                w.writerows(self.rows)
+            self._fields = fields
+        else:
+            with open(path, "a", newline="") as f:
+                csv.DictWriter(f, fields).writerow(row)
+        if self._tb is not None:
+            step = int(row.get("env_steps", row.get("updates", 0)))
+            for k, v in row.items():
+                if isinstance(v, (int, float)):
+                    self._tb.add_scalar(f"{row.get('phase', 'train')}/{k}", v, step)
+
+
+def save_checkpoint(path: Path, state: dict) -> None:
+    """Write atomically: a reader never sees a half-written checkpoint."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def run(config: RunConfig, out: Path | None = None, progress=None) -> dict:
+    """Train one run; returns the final evaluation row (and writes files under ``out``)."""
+    torch.set_num_threads(1)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.json").write_text(json.dumps(asdict(config), indent=2, default=str))
+    env, eval_env = gym.make(config.env_id), gym.make(config.env_id)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    spec = ALGORITHMS[config.algo]
+    expert = None
+    if spec.needs_demos:
+        pilot = demonstrator(config.env_id, config.demonstrator, act_dim, seed=config.train.seed)
+        expert, summary = collect(gym.make(config.env_id), pilot, config.demos, seed=50_000 + config.train.seed)
+    log = RunLog(out)
+    if spec.off_policy:
+        algo = spec.cls(obs_dim, act_dim, algo_config(config.algo, **config.algo_overrides), seed=config.train.seed)
+        trainer = OffPolicyTrainer(env, eval_env, algo, config.train, expert=expert,
+                                   log=_with_checkpoints(log, algo, out, config, progress))
+        final = trainer.run()
+    else:
+        algo = BC(obs_dim, act_dim, BCConfig.baseline(), seed=config.train.seed)
+        algo.set_obs_scaling(expert.obs.mean(0), expert.obs.std(0))
+        fit = algo.fit(expert.obs, expert.action)
+        res = evaluate(eval_env, algo, config.train.final_eval_episodes, seed=config.train.eval_seed)
+        final = {"phase": "final", "env_steps": 0, "updates": algo.updates, "eval_return": res["mean_return"],
+                 "eval_se": res["se_return"], "eval_success": res["success_rate"], **fit}
+        log(final)
+    if expert is not None:
+        final = dict(final, demo_samples=len(expert), demo_return=sum(s["return"] for s in summary) / len(summary))
+    if out is not None:
+        save_checkpoint(out / "checkpoints" / "final.pt", {**algo.state_dict(), "env_id": config.env_id})
+    return final
+
+
+def _with_checkpoints(log: RunLog, algo, out: Path | None, config: RunConfig, progress):
+    last = {"saved": 0}
+
+    def hook(row: dict) -> None:
+        log(row)
+        steps = int(row.get("env_steps", 0))
+        if progress is not None:
+            progress(row)
+        if out is not None and steps - last["saved"] >= config.checkpoint_every:
+            save_checkpoint(out / "checkpoints" / f"step_{steps:08d}.pt", {**algo.state_dict(), "env_id": config.env_id})
+            last["saved"] = steps
+
+    return hook
+
+
+def load_policy(path: Path):
+    """Rebuild the policy a checkpoint holds (any registered algorithm)."""
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    obs_dim, act_dim = state["obs_dim"], state["act_dim"]
+    if state["algo"] == "BC":
+        cfg = state["config"]
+        algo = BC(obs_dim, act_dim, BCConfig(**{**cfg, "hidden": tuple(cfg["hidden"])}))
+    else:
+        from col_core.learn.col import CoL
+        from col_core.learn.ddpg import DDPG, DDPGConfig
+        from col_core.learn.col import CoLConfig
+        from col_core.learn.losses import LossWeights
+
+        cls, cfg_cls = (DDPG, DDPGConfig) if state["algo"] == "DDPG" else (CoL, CoLConfig)
+        cfg = dict(state["config"])
+        cfg["weights"] = LossWeights(**cfg["weights"])
+        cfg["hidden"] = tuple(cfg["hidden"])
+        algo = cls(obs_dim, act_dim, cfg_cls(**cfg))
+    algo.load_state_dict(state)
+    return algo, state.get("env_id")
