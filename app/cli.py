@@ -8,6 +8,9 @@ Subcommands:
                     print each episode's outcome; the main job until the web app exists
     col bench env   simulation speed: control steps/s, real-time factor, overhead over mj_step
     col bench pilots  success rates / returns of the scripted pilots and simulated humans
+    col train       train one algorithm on one env from demonstrations (checkpoints, CSV under data/)
+    col eval        evaluate a checkpoint over seeded episodes
+    col bench learn the seed's learning comparisons (lunar, quadrotor, throughput tables)
 """
 
 from __future__ import annotations
@@ -63,6 +66,115 @@ def _bench_pilots(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train(args: argparse.Namespace) -> int:
+    import time
+    from pathlib import Path
+
+    from col_core.learn.run import RunConfig, run
+    from col_core.learn.trainer import TrainConfig
+
+    overrides = {}
+    if args.pretrain_steps is not None:
+        overrides["pretrain_steps"] = args.pretrain_steps
+    if args.q_scale is not None:
+        overrides["q_scale"] = args.q_scale
+    if args.noise is not None:
+        overrides["noise"] = args.noise
+    if args.pretrain_loss is not None:
+        overrides["pretrain_loss"] = args.pretrain_loss
+    train = TrainConfig(env_steps=args.env_steps, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
+                        final_eval_episodes=args.final_eval_episodes, seed=args.seed)
+    config = RunConfig(env_id=args.env, algo=args.algo, demos=args.demos, demonstrator=args.demonstrator,
+                       train=train, algo_overrides=overrides)
+    name = args.name or f"{args.algo}-{args.env.replace('/', '_')}-s{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out = Path(args.out) / name
+    bar = _progress(args.env_steps)
+    final = run(config, out=out, progress=bar)
+    bar.close()
+    print(f"final ({train.final_eval_episodes} episodes): return {final['eval_return']:.2f} "
+          f"+- {final['eval_se']:.2f}, success {100 * final['eval_success']:.1f}%")
+    print(f"run directory: {out}  (metrics.csv, checkpoints/)")
+    return 0
+
+
+class _Bar:
+    """tqdm over environment steps, fed by the trainer's log rows."""
+
+    def __init__(self, total: int):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, unit="step", dynamic_ncols=True)
+
+    def __call__(self, row: dict) -> None:
+        steps = int(row.get("env_steps", 0))
+        self.bar.update(max(0, steps - self.bar.n))
+        if "eval_return" in row:
+            self.bar.set_postfix(phase=row["phase"], eval=f"{row['eval_return']:.1f}")
+        elif "loss" in row:
+            self.bar.set_postfix(phase=row["phase"], updates=row["updates"], loss=f"{row['loss']:.3f}")
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _progress(total: int) -> _Bar:
+    return _Bar(total)
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    import gymnasium as gym
+
+    import col_core  # noqa: F401
+    from col_core.evaluate import evaluate
+    from col_core.learn.run import load_policy
+
+    path = Path(args.checkpoint)
+    if not path.is_file():
+        raise ValueError(f"no checkpoint at {path}")
+    policy, env_id = load_policy(path)
+    env_id = args.env or env_id
+    if env_id is None:
+        raise ValueError("the checkpoint does not name its env: pass --env")
+    r = evaluate(gym.make(env_id), policy, args.episodes, seed=args.seed)
+    print(f"{path}: {env_id}, {args.episodes} episodes from seed {args.seed}: return {r['mean_return']:.2f} "
+          f"+- {r['se_return']:.2f} (s.e.), success {100 * r['success_rate']:.1f}%, "
+          f"mean length {r['mean_length']:.1f}")
+    return 0
+
+
+def _bench_learn(args: argparse.Namespace) -> int:
+    from col_core.bench import learn, throughput
+
+    cmd = "col " + shlex.join(sys.argv[1:])
+    cfg = learn.LearnBenchConfig(env_steps=args.env_steps, pretrain_steps=args.pretrain_steps, seeds=args.seeds,
+                                 eval_every=args.eval_every, eval_episodes=args.eval_episodes,
+                                 final_eval_episodes=args.final_eval_episodes, workers=args.workers)
+    if args.table in ("throughput", "all"):
+        print(throughput.report(throughput.run()), flush=True)
+    if args.table in ("lunar", "all"):
+        for reward in args.reward:
+            res = learn.run_lunar(cfg, reward, args.methods, args.demonstrators, td3=not args.no_td3)
+            title = (f"LunarLanderContinuous {reward}, {cfg.demos} demonstrations, {cfg.env_steps} env steps, "
+                     f"{cfg.pretrain_steps} pre-training updates, {cfg.seeds} seeds (mean +- s.e. across seeds)")
+            print(learn.table(res, cmd, title), flush=True)
+            print(f"  results: {learn.save(res, f'lunar-{reward}')}", flush=True)
+    if args.table in ("quadrotor", "all"):
+        res = learn.run_quadrotor(cfg)
+        title = (f"Quadrotor landing (sparse), 5 pilot demonstrations, {cfg.env_steps} env steps, "
+                 f"{cfg.pretrain_steps} pre-training updates, {cfg.seeds} seeds")
+        print(learn.table(res, cmd, title), flush=True)
+        print(f"  results: {learn.save(res, 'quadrotor')}", flush=True)
+    if args.table in ("protocol", "all"):
+        from col_core.bench import protocol
+
+        rows = protocol.run(participants=args.participants, workers=args.workers,
+                            eval_episodes=args.final_eval_episodes)
+        print(protocol.report(rows, cmd), flush=True)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="col", description="Cycle-of-Learning trainer")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -86,6 +198,49 @@ def build_parser() -> argparse.ArgumentParser:
     pil.add_argument("--episodes", type=int, default=100)
     pil.add_argument("--seed", type=int, default=0)
     pil.set_defaults(func=_bench_pilots)
+
+    from col_core.learn.registry import ALGORITHMS
+
+    lrn = bench_sub.add_parser("learn", help="the seed's learning comparisons at a budget that runs here")
+    lrn.add_argument("table", choices=("lunar", "quadrotor", "protocol", "throughput", "all"))
+    lrn.add_argument("--env-steps", type=int, default=20_000, help="env steps per run after pre-training")
+    lrn.add_argument("--pretrain-steps", type=int, default=5_000)
+    lrn.add_argument("--seeds", type=int, default=3)
+    lrn.add_argument("--eval-every", type=int, default=5_000)
+    lrn.add_argument("--eval-episodes", type=int, default=20)
+    lrn.add_argument("--final-eval-episodes", type=int, default=100)
+    lrn.add_argument("--workers", type=int, default=2, help="parallel runs (processes, one torch thread each)")
+    lrn.add_argument("--reward", nargs="+", choices=("dense", "sparse"), default=["dense"])
+    lrn.add_argument("--methods", nargs="+", choices=tuple(ALGORITHMS), default=list(ALGORITHMS))
+    lrn.add_argument("--demonstrators", nargs="+", choices=("clean", "human"), default=["clean", "human"])
+    lrn.add_argument("--no-td3", action="store_true", help="skip the Stable-Baselines3 TD3 reference")
+    lrn.add_argument("--participants", type=int, default=4, help="simulated participants (protocol table)")
+    lrn.set_defaults(func=_bench_learn)
+
+    tr = sub.add_parser("train", help="train one algorithm on one env")
+    tr.add_argument("--env", default="LunarLanderContinuous-v3")
+    tr.add_argument("--algo", choices=tuple(ALGORITHMS), default="col")
+    tr.add_argument("--demos", type=int, default=20)
+    tr.add_argument("--demonstrator", choices=("clean", "human"), default="clean")
+    tr.add_argument("--env-steps", type=int, default=50_000)
+    tr.add_argument("--pretrain-steps", type=int, default=None, help="default: the algorithm's (2e4 for CoL)")
+    tr.add_argument("--q-scale", choices=("none", "mean_abs"), default=None)
+    tr.add_argument("--noise", choices=("ou", "gaussian", "none"), default=None)
+    tr.add_argument("--pretrain-loss", choices=("col", "bc", "bc+q1"), default=None)
+    tr.add_argument("--eval-every", type=int, default=5_000)
+    tr.add_argument("--eval-episodes", type=int, default=20)
+    tr.add_argument("--final-eval-episodes", type=int, default=100)
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--out", default="data/runs", help="parent directory of the run directory")
+    tr.add_argument("--name", default=None, help="run directory name (default: algo-env-seed-time)")
+    tr.set_defaults(func=_train)
+
+    ev = sub.add_parser("eval", help="evaluate a checkpoint")
+    ev.add_argument("checkpoint")
+    ev.add_argument("--env", default=None, help="default: the env the checkpoint was trained on")
+    ev.add_argument("--episodes", type=int, default=100)
+    ev.add_argument("--seed", type=int, default=10_000)
+    ev.set_defaults(func=_eval)
     return parser
 
 

@@ -33,3 +33,31 @@ def test_bad_arguments_exit_with_a_usage_error(argv):
     with pytest.raises(SystemExit) as exc:
         main(argv)
     assert exc.value.code == 2
+
+
+@pytest.mark.parametrize("algo", ["col", "bc", "ddpg"])
+def test_train_writes_a_run_directory_and_eval_reads_its_checkpoint(tmp_path, capsys, algo):
+    argv = ["train", "--env", "LunarLanderContinuous-v3", "--algo", algo, "--demos", "1", "--env-steps", "40",
+            "--eval-every", "40", "--eval-episodes", "1", "--final-eval-episodes", "1",
+            "--out", str(tmp_path), "--name", "run"] + (["--pretrain-steps", "10"] if algo == "col" else [])
+    assert main(argv) == 0
+    run = tmp_path / "run"
+    assert (run / "config.json").is_file() and (run / "checkpoints" / "final.pt").is_file()
+    header = (run / "metrics.csv").read_text().splitlines()[0].split(",")
+    assert {"eval_return", "phase"} <= set(header)
+    capsys.readouterr()
+    assert main(["eval", str(run / "checkpoints" / "final.pt"), "--episodes", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "LunarLanderContinuous-v3, 2 episodes" in out and "return" in out
+
+
+def test_pretraining_ddpg_is_refused_with_a_clear_error(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--algo", "ddpg", "--pretrain-steps", "5", "--env-steps", "10", "--out", str(tmp_path)])
+    assert exc.value.code == 2 and "pre-training needs expert data" in capsys.readouterr().err
+
+
+def test_eval_of_a_missing_checkpoint_is_a_usage_error(tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        main(["eval", str(tmp_path / "nope.pt")])
+    assert exc.value.code == 2

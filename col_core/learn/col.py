@@ -52,7 +52,9 @@ class CoLConfig:
     obs_scaling: bool = True
     """Scale network inputs by the expert data's mean and standard deviation."""
     pretrain_loss: str = "col"
-    """"col": the combined loss in pre-training (CoL); "bc": BC regression only (BC+DDPG)."""
+    """"col": the combined loss in pre-training (the seed's CoL); "bc": BC regression only
+    (BC+DDPG); "bc+q1": the actor learns by BC only while the critic learns L_Q1 (a remedy: the
+    actor does not chase a critic that has only seen expert actions)."""
     noise: str = "ou"
     """Exploration noise on roll-outs: "ou" (theta 0.15, sigma 0.2), "gaussian" or "none"."""
     noise_sigma: float = 0.2
@@ -68,8 +70,8 @@ class CoLConfig:
             raise ValueError("tau in (0, 1] and gamma in [0, 1] required")
         if self.actor_lr <= 0 or self.critic_lr <= 0:
             raise ValueError("learning rates must be > 0")
-        if self.q_scale not in ("none", "mean_abs") or self.pretrain_loss not in ("col", "bc"):
-            raise ValueError('q_scale must be "none" or "mean_abs"; pretrain_loss "col" or "bc"')
+        if self.q_scale not in ("none", "mean_abs") or self.pretrain_loss not in ("col", "bc", "bc+q1"):
+            raise ValueError('q_scale must be "none" or "mean_abs"; pretrain_loss "col", "bc" or "bc+q1"')
         if self.noise not in ("ou", "gaussian", "none"):
             raise ValueError('noise must be "ou", "gaussian" or "none"')
 
@@ -91,8 +93,12 @@ class CoL:
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr)
         self.updates = 0
-        self._bc_only = LossWeights(bc=c.weights.bc or 1.0, actor=0.0, q1=0.0, l2_critic=0.0,
-                                    l2_actor=c.weights.l2_actor)
+        w = c.weights
+        self._pretrain_weights = {
+            "col": w,
+            "bc": LossWeights(bc=w.bc or 1.0, actor=0.0, q1=0.0, l2_critic=0.0, l2_actor=w.l2_actor),
+            "bc+q1": LossWeights(bc=w.bc or 1.0, actor=0.0, q1=w.q1, l2_critic=w.l2_critic, l2_actor=w.l2_actor),
+        }[c.pretrain_loss]
 
     # ------------------------------------------------------------------ acting
     @torch.no_grad()
@@ -111,7 +117,7 @@ class CoL:
     def update(self, batch: Batch, pretraining: bool = False) -> dict[str, float]:
         """One gradient step on ``batch`` and a soft target update; returns float metrics."""
         c = self.config
-        weights = self._bc_only if (pretraining and c.pretrain_loss == "bc") else c.weights
+        weights = self._pretrain_weights if pretraining else c.weights
         loss, metrics, td = col_loss(self.actor, self.critic, self.actor_target, self.critic_target,
                                      batch, weights, c.gamma, c.q_scale)
         self.actor_opt.zero_grad(set_to_none=True)

@@ -1,0 +1,161 @@
+"""``col bench learn``: the seed's learning comparisons, reproduced at budgets that run here.
+
+Tables (each printed with the command that produced it, and written as JSON under ``data/bench``):
+- ``lunar``: LunarLanderContinuous dense or sparse, 20 demonstrations, BC / DDPG / CoL and the
+  ablations over several seeds, for the clean heuristic and the simulated human as
+  demonstrator; mean +- s.e. across seeds of the return right after pre-training ("start"),
+  averaged over the training evaluations ("during", the seed's table metric) and at the end
+  (100 episodes, "final"). Stable-Baselines3's TD3 at the same budget as an outside reference.
+- ``quadrotor``: CoL from 5 pilot demonstrations against BC and DDPG on the sparse landing task
+  (success rate and reward).
+- ``throughput``: CoL updates per second against a bare torch loop (``throughput.py``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from col_core.learn.run import RunConfig, run
+from col_core.learn.trainer import TrainConfig
+
+LUNAR_METHODS = ("bc", "ddpg", "col", "col-pt", "col-bc", "bc+ddpg", "col+per")
+SEED_TABLE = {  # SPEC §4, Lunar dense, mean +- s.e. over training, 3 seeds
+    "col": "261.80 +- 22.53", "col-pt": "253.24 +- 46.50", "col+per": "245.24 +- 37.66",
+    "ddpg": "152.98 +- 69.45", "bc": "-48.83 +- 27.68", "bc+ddpg": "-57.38 +- 50.11",
+    "col-bc": "-105.65 +- 196.85",
+}
+
+
+@dataclass(frozen=True)
+class LearnBenchConfig:
+    """Budget of one table."""
+
+    env_steps: int = 20_000
+    pretrain_steps: int = 5_000
+    seeds: int = 3
+    eval_every: int = 5_000
+    eval_episodes: int = 20
+    final_eval_episodes: int = 100
+    workers: int = 2
+    demos: int = 20
+
+    def __post_init__(self) -> None:
+        if min(self.env_steps, self.seeds, self.eval_every, self.workers, self.demos) < 1:
+            raise ValueError("env_steps, seeds, eval_every, workers and demos must be >= 1")
+
+
+def _job(args) -> dict:
+    """One run in a worker process (one torch thread)."""
+    env_id, algo, demonstrator, seed, cfg, overrides = args
+    t0 = time.perf_counter()
+    train = TrainConfig(env_steps=cfg.env_steps, eval_every=cfg.eval_every, eval_episodes=cfg.eval_episodes,
+                        final_eval_episodes=cfg.final_eval_episodes, seed=seed)
+    rc = RunConfig(env_id=env_id, algo=algo, demos=cfg.demos, demonstrator=demonstrator, train=train,
+                   algo_overrides=overrides)
+    history: list[dict] = []
+    final = run(rc, progress=lambda row: history.append(row) if "eval_return" in row else None)
+    start = next((h for h in history if h["phase"] == "after_pretraining"), final)
+    during = [h["eval_return"] for h in history if h["phase"] == "training"]
+    return {"env": env_id, "algo": algo, "demonstrator": demonstrator, "seed": seed,
+            "start": start["eval_return"], "during": float(np.mean(during)) if during else final["eval_return"],
+            "final": final["eval_return"], "final_success": final["eval_success"],
+            "curve": [(h["env_steps"], h["eval_return"]) for h in history],
+            "demo_return": final.get("demo_return"), "wall_s": round(time.perf_counter() - t0, 1)}
+
+
+def _td3_job(args) -> dict:
+    """Stable-Baselines3's TD3 with its defaults, evaluated like ours."""
+    env_id, seed, cfg = args
+    import gymnasium as gym
+    import torch
+
+    from col_core.evaluate import evaluate
+
+    try:
+        from stable_baselines3 import TD3
+    except ImportError as exc:  # a dev extra: pip install -e ".[bench]"
+        raise RuntimeError("TD3 reference needs stable-baselines3 (pip install -e '.[bench]')") from exc
+    torch.set_num_threads(1)
+    t0 = time.perf_counter()
+    model = TD3("MlpPolicy", gym.make(env_id), seed=seed, verbose=0, device="cpu")
+    model.learn(total_timesteps=cfg.env_steps)
+    policy = lambda obs: model.predict(obs, deterministic=True)[0]  # noqa: E731
+    res = evaluate(gym.make(env_id), policy, cfg.final_eval_episodes, seed=TrainConfig().eval_seed)
+    return {"env": env_id, "algo": "td3 (sb3)", "demonstrator": "-", "seed": seed, "start": math.nan,
+            "during": math.nan, "final": res["mean_return"], "final_success": res["success_rate"],
+            "curve": [], "demo_return": None, "wall_s": round(time.perf_counter() - t0, 1)}
+
+
+def _map(fn, jobs, workers: int) -> list[dict]:
+    if workers == 1:
+        return [fn(j) for j in jobs]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(fn, jobs))
+
+
+def lunar_jobs(cfg: LearnBenchConfig, reward: str, methods, demonstrators):
+    env_id = "LunarLanderContinuous-v3" if reward == "dense" else "col/LunarLanderContinuousSparse-v0"
+    jobs = []
+    for algo in methods:
+        for dem in (demonstrators if algo != "ddpg" else ("-",)):
+            for seed in range(cfg.seeds):
+                overrides = {"pretrain_steps": cfg.pretrain_steps} if algo in ("col", "col+per", "col-bc", "bc+ddpg") else {}
+                jobs.append((env_id, algo, dem if dem != "-" else "clean", seed, cfg, overrides))
+    return env_id, jobs
+
+
+def run_lunar(cfg: LearnBenchConfig, reward: str = "dense", methods=LUNAR_METHODS,
+              demonstrators=("clean", "human"), td3: bool = True) -> list[dict]:
+    env_id, jobs = lunar_jobs(cfg, reward, methods, demonstrators)
+    results = _map(_job, jobs, cfg.workers)
+    for r in results:
+        if r["algo"] == "ddpg":
+            r["demonstrator"] = "-"
+    if td3:
+        results += _map(_td3_job, [(env_id, s, cfg) for s in range(cfg.seeds)], cfg.workers)
+    return results
+
+
+def run_quadrotor(cfg: LearnBenchConfig, methods=("bc", "ddpg", "col")) -> list[dict]:
+    qcfg = replace(cfg, demos=5)
+    jobs = [("col/QuadrotorLanding-v0", algo, "clean", seed, qcfg,
+             {"pretrain_steps": cfg.pretrain_steps} if algo == "col" else {})
+            for algo in methods for seed in range(cfg.seeds)]
+    return _map(_job, jobs, cfg.workers)
+
+
+def _ms(values) -> str:
+    v = np.asarray([x for x in values if x is not None and not math.isnan(x)], dtype=float)
+    if not len(v):
+        return "      -        "
+    se = v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else 0.0
+    return f"{v.mean():8.1f} +- {se:5.1f}"
+
+
+def table(results: list[dict], command: str, title: str, metric: str = "final") -> str:
+    groups: dict[tuple, list[dict]] = {}
+    for r in results:
+        groups.setdefault((r["algo"], r["demonstrator"]), []).append(r)
+    lines = [f"{title}", f"  command: {command}",
+             f"  {'method':<10} {'demos':<6} {'n':>2} {'start (after PT)':>17} {'during training':>17} "
+             f"{'final (100 ep)':>17} {'success':>8}  seed's table"]
+    for (algo, dem), rs in groups.items():
+        succ = np.mean([r["final_success"] for r in rs])
+        lines.append(f"  {algo:<10} {dem:<6} {len(rs):>2} {_ms(r['start'] for r in rs):>17} "
+                     f"{_ms(r['during'] for r in rs):>17} {_ms(r['final'] for r in rs):>17} {100 * succ:7.1f}%  "
+                     f"{SEED_TABLE.get(algo, '')}")
+    return "\n".join(lines)
+
+
+def save(results: list[dict], name: str, root: Path = Path("data/bench")) -> Path:
+    root.mkdir(parents=True, exist_ok=True)
+    path = root / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}.json"
+    path.write_text(json.dumps(results, indent=1, default=str))
+    return path
