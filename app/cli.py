@@ -158,13 +158,13 @@ def _bench_learn(args: argparse.Namespace) -> int:
             res = learn.run_lunar(cfg, reward, args.methods, args.demonstrators, td3=not args.no_td3)
             title = (f"LunarLanderContinuous {reward}, {cfg.demos} demonstrations, {cfg.env_steps} env steps, "
                      f"{cfg.pretrain_steps} pre-training updates, {cfg.seeds} seeds (mean +- s.e. across seeds)")
-            print(learn.table(res, cmd, title), flush=True)
+            print(learn.table(res, cmd, title, cfg.final_eval_episodes), flush=True)
             print(f"  results: {learn.save(res, f'lunar-{reward}')}", flush=True)
     if args.table in ("quadrotor", "all"):
         res = learn.run_quadrotor(cfg)
         title = (f"Quadrotor landing (sparse), 5 pilot demonstrations, {cfg.env_steps} env steps, "
                  f"{cfg.pretrain_steps} pre-training updates, {cfg.seeds} seeds")
-        print(learn.table(res, cmd, title), flush=True)
+        print(learn.table(res, cmd, title, cfg.final_eval_episodes, success=True), flush=True)
         print(f"  results: {learn.save(res, 'quadrotor')}", flush=True)
     if args.table in ("protocol", "all"):
         from col_core.bench import protocol

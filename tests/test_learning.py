@@ -128,7 +128,8 @@ def test_ablation_registry_matches_the_seed_method_table():
     assert algo_config("col+per").prioritized
     bd = algo_config("bc+ddpg")
     assert bd.pretrain_loss == "bc" and bd.weights.bc == 0.0 and bd.expert_fraction == 0.0
-    assert set(ALGORITHMS) == {"col", "col-pt", "col+per", "col-bc", "bc+ddpg", "ddpg", "bc"}
+    assert algo_config("col+qnorm").q_scale == "mean_abs"
+    assert set(ALGORITHMS) == {"col", "col-pt", "col+per", "col-bc", "bc+ddpg", "ddpg", "bc", "col+qnorm"}
     with pytest.raises(ValueError):
         algo_config("nonsense")
 

@@ -25,7 +25,7 @@ import numpy as np
 from col_core.learn.run import RunConfig, run
 from col_core.learn.trainer import TrainConfig
 
-LUNAR_METHODS = ("bc", "ddpg", "col", "col-pt", "col-bc", "bc+ddpg", "col+per")
+LUNAR_METHODS = ("bc", "ddpg", "col", "col+qnorm", "col-pt", "col-bc", "bc+ddpg", "col+per")
 SEED_TABLE = {  # SPEC §4, Lunar dense, mean +- s.e. over training, 3 seeds
     "col": "261.80 +- 22.53", "col-pt": "253.24 +- 46.50", "col+per": "245.24 +- 37.66",
     "ddpg": "152.98 +- 69.45", "bc": "-48.83 +- 27.68", "bc+ddpg": "-57.38 +- 50.11",
@@ -100,13 +100,16 @@ def _map(fn, jobs, workers: int) -> list[dict]:
         return list(pool.map(fn, jobs))
 
 
+PRETRAINED = ("col", "col+qnorm", "col+per", "col-bc", "bc+ddpg")
+
+
 def lunar_jobs(cfg: LearnBenchConfig, reward: str, methods, demonstrators):
     env_id = "LunarLanderContinuous-v3" if reward == "dense" else "col/LunarLanderContinuousSparse-v0"
     jobs = []
     for algo in methods:
         for dem in (demonstrators if algo != "ddpg" else ("-",)):
             for seed in range(cfg.seeds):
-                overrides = {"pretrain_steps": cfg.pretrain_steps} if algo in ("col", "col+per", "col-bc", "bc+ddpg") else {}
+                overrides = {"pretrain_steps": cfg.pretrain_steps} if algo in PRETRAINED else {}
                 jobs.append((env_id, algo, dem if dem != "-" else "clean", seed, cfg, overrides))
     return env_id, jobs
 
@@ -123,10 +126,10 @@ def run_lunar(cfg: LearnBenchConfig, reward: str = "dense", methods=LUNAR_METHOD
     return results
 
 
-def run_quadrotor(cfg: LearnBenchConfig, methods=("bc", "ddpg", "col")) -> list[dict]:
+def run_quadrotor(cfg: LearnBenchConfig, methods=("bc", "ddpg", "col", "col+qnorm")) -> list[dict]:
     qcfg = replace(cfg, demos=5)
     jobs = [("col/QuadrotorLanding-v0", algo, "clean", seed, qcfg,
-             {"pretrain_steps": cfg.pretrain_steps} if algo == "col" else {})
+             {"pretrain_steps": cfg.pretrain_steps} if algo in PRETRAINED else {})
             for algo in methods for seed in range(cfg.seeds)]
     return _map(_job, jobs, cfg.workers)
 
@@ -139,17 +142,17 @@ def _ms(values) -> str:
     return f"{v.mean():8.1f} +- {se:5.1f}"
 
 
-def table(results: list[dict], command: str, title: str, metric: str = "final") -> str:
+def table(results: list[dict], command: str, title: str, final_episodes: int = 100, success: bool = False) -> str:
     groups: dict[tuple, list[dict]] = {}
     for r in results:
         groups.setdefault((r["algo"], r["demonstrator"]), []).append(r)
     lines = [f"{title}", f"  command: {command}",
              f"  {'method':<10} {'demos':<6} {'n':>2} {'start (after PT)':>17} {'during training':>17} "
-             f"{'final (100 ep)':>17} {'success':>8}  seed's table"]
+             f"{f'final ({final_episodes} ep)':>17} {'success' if success else '':>8}  seed's table"]
     for (algo, dem), rs in groups.items():
-        succ = np.mean([r["final_success"] for r in rs])
+        succ = f"{100 * np.mean([r['final_success'] for r in rs]):7.1f}%" if success else " " * 8
         lines.append(f"  {algo:<10} {dem:<6} {len(rs):>2} {_ms(r['start'] for r in rs):>17} "
-                     f"{_ms(r['during'] for r in rs):>17} {_ms(r['final'] for r in rs):>17} {100 * succ:7.1f}%  "
+                     f"{_ms(r['during'] for r in rs):>17} {_ms(r['final'] for r in rs):>17} {succ}  "
                      f"{SEED_TABLE.get(algo, '')}")
     return "\n".join(lines)
 

@@ -79,10 +79,9 @@ class BC:
         self.opt = opt(self.actor.parameters(), lr=c.lr)
         self.updates = 0
 
-    @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
-        o = torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(1, -1)
-        return self.actor(o)[0].numpy()
+        """Deterministic action for one observation (float32, in [-1, 1])."""
+        return self.actor.act(obs)
 
     def set_obs_scaling(self, mean, std) -> None:
         if self.config.obs_scaling:

@@ -101,11 +101,9 @@ class CoL:
         }[c.pretrain_loss]
 
     # ------------------------------------------------------------------ acting
-    @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Deterministic action for one observation (float32, in [-1, 1])."""
-        o = torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(1, -1)
-        return self.actor(o)[0].numpy()
+        return self.actor.act(obs)
 
     def set_obs_scaling(self, mean, std) -> None:
         """Fix the input scaling of all four networks (from the expert data)."""

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -60,6 +61,12 @@ class Actor(_Scaled):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.net(self.scale(obs))
+
+    @torch.no_grad()
+    def act(self, obs) -> np.ndarray:
+        """Deterministic action for one observation (float32 numpy, in [-1, 1])."""
+        o = torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(1, -1)
+        return self(o)[0].numpy()
 
 
 class Critic(_Scaled):

@@ -9,6 +9,9 @@
 | bc+ddpg   | L_BC                     | L_Q1 + L_A               | uniform       |
 | ddpg      | none                     | L_Q1 + L_A (DDPG nets)   | uniform       |
 | bc        | L_BC (3x128 ELU)         | none                     | none          |
+| col+qnorm | as col, L_A / mean|Q|    | as col, L_A / mean|Q|    | fixed 25/75   |
+
+``col+qnorm`` is not in the seed: it is CoL with the documented remedy ``q_scale="mean_abs"``.
 
 BC+DDPG keeps CoL's networks and learning rates so that only the losses and the buffer differ
 from CoL (the seed does not say which it used); its uniform buffer starts with the expert data.
@@ -36,6 +39,7 @@ ALGORITHMS: dict[str, AlgoSpec] = {
     "col": AlgoSpec(CoL, CoLConfig, True),
     "col-pt": AlgoSpec(CoL, lambda: CoLConfig(pretrain_steps=0), True),
     "col+per": AlgoSpec(CoL, lambda: CoLConfig(prioritized=True), True),
+    "col+qnorm": AlgoSpec(CoL, lambda: CoLConfig(q_scale="mean_abs"), True),
     "col-bc": AlgoSpec(CoL, lambda: CoLConfig(weights=LossWeights(bc=0.0)), True),
     "bc+ddpg": AlgoSpec(CoL, lambda: CoLConfig(pretrain_loss="bc", weights=LossWeights(bc=0.0),
                                                expert_fraction=0.0), True),
