@@ -169,9 +169,12 @@ def _bench_learn(args: argparse.Namespace) -> int:
     if args.table in ("protocol", "all"):
         from col_core.bench import protocol
 
-        rows = protocol.run(participants=args.participants, workers=args.workers,
-                            eval_episodes=args.final_eval_episodes)
-        print(protocol.report(rows, cmd), flush=True)
+        import time
+
+        t0 = time.perf_counter()
+        rows = protocol.run(participants=args.participants, episode_counts=tuple(args.episode_counts),
+                            workers=args.workers, eval_episodes=args.final_eval_episodes, gusts=not args.calm)
+        print(protocol.report(rows, cmd, time.perf_counter() - t0), flush=True)
     return 0
 
 
@@ -215,6 +218,9 @@ def build_parser() -> argparse.ArgumentParser:
     lrn.add_argument("--demonstrators", nargs="+", choices=("clean", "human"), default=["clean", "human"])
     lrn.add_argument("--no-td3", action="store_true", help="skip the Stable-Baselines3 TD3 reference")
     lrn.add_argument("--participants", type=int, default=4, help="simulated participants (protocol table)")
+    lrn.add_argument("--episode-counts", type=int, nargs="+", default=[4, 8, 12, 20], help="protocol table")
+    lrn.add_argument("--calm", action="store_true",
+                     help="protocol table in calm air, like the seed's demonstrations + interventions study")
     lrn.set_defaults(func=_bench_learn)
 
     tr = sub.add_parser("train", help="train one algorithm on one env")

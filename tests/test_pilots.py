@@ -140,9 +140,18 @@ def test_takeover_rule_on_hand_made_observations():
     obs = np.zeros(15, np.float32)
     obs[2] = 1.52 + 5.0  # 5 m above the pad, right over it, still
     assert not rule.in_danger(obs, 10)
+    start_corner = obs.copy()
+    start_corner[:2] = 3.0  # the farthest start: watch, do not grab yet
+    assert not rule.in_danger(start_corner, 10)
     far = obs.copy()
-    far[0] = 3.0
+    far[0] = 5.5
     assert rule.in_danger(far, 10)
+    leaving = start_corner.copy()
+    leaving[6:8] = 0.6  # moving away from the pad at 0.85 m/s
+    assert rule.in_danger(leaving, 10)
+    approaching = start_corner.copy()
+    approaching[6:8] = -0.6
+    assert not rule.in_danger(approaching, 10)
     late = obs.copy()
     assert rule.in_danger(late, 450)
     miss = obs.copy()

@@ -184,8 +184,13 @@ def _wrap(angle: float) -> float:
 class QuadrotorTakeoverConfig:
     """Thresholds of the person watching the agent fly (metres, m/s, control steps)."""
 
-    max_offset: float = 2.5
-    """Takes over when the drone strays further than this from above the pad."""
+    max_offset: float = 5.0
+    """Takes over when the drone strays further than this from above the pad (starts lie
+    within 4.25 m, so a start alone never triggers it)."""
+    away_offset: float = 1.5
+    """Beyond this offset, takes over when the drone moves away from the pad..."""
+    away_speed: float = 0.6
+    """...faster than this, m/s."""
     predicted_miss: float = 0.45
     """Takes over when the extrapolated touchdown point misses the pad centre by more."""
     predict_below: float = 4.0
@@ -225,6 +230,8 @@ class QuadrotorTakeoverRule:
         height = o[OBS_Z] - PAD_TOP
         dist = math.hypot(o[OBS_X], o[OBS_Y])
         if dist > c.max_offset or height > c.ceiling or step >= c.late_step:
+            return True
+        if dist > c.away_offset and (o[OBS_X] * o[OBS_VX] + o[OBS_Y] * o[OBS_VY]) / dist > c.away_speed:
             return True
         if max(abs(o[3]), abs(o[4])) > c.max_tilt or -o[OBS_VZ] > c.max_descent:
             return True
