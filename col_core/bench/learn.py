@@ -119,6 +119,11 @@ def lunar_jobs(cfg: LearnBenchConfig, reward: str, methods, demonstrators):
 def run_lunar(cfg: LearnBenchConfig, reward: str = "dense", methods=LUNAR_METHODS,
               demonstrators=("clean", "human"), td3: bool = True) -> list[dict]:
     env_id, jobs = lunar_jobs(cfg, reward, methods, demonstrators)
+    if td3:
+        import importlib.util
+
+        if importlib.util.find_spec("stable_baselines3") is None:  # fail before hours of runs, not after
+            raise ValueError("the TD3 reference needs stable-baselines3: pip install -e '.[bench]', or pass --no-td3")
     results = _map(_job, jobs, cfg.workers)
     for r in results:
         if r["algo"] == "ddpg":
