@@ -17,7 +17,7 @@ import json
 import math
 import multiprocessing
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -94,12 +94,25 @@ def _td3_job(args) -> dict:
             "curve": [], "demo_return": None, "wall_s": round(time.perf_counter() - t0, 1)}
 
 
+def _done(k: int, n: int, r: dict) -> None:
+    print(f"  [{k}/{n}] {r['algo']} {r['demonstrator']} seed {r['seed']}: start {r['start']:.1f}, "
+          f"final {r['final']:.1f} ({r['wall_s']:.0f} s)", flush=True)
+
+
 def _map(fn, jobs, workers: int) -> list[dict]:
+    """Run ``fn`` over ``jobs`` (in order of ``jobs``), printing a line as each finishes."""
     if workers == 1:
-        return [fn(j) for j in jobs]
+        out = []
+        for j in jobs:
+            out.append(fn(j))
+            _done(len(out), len(jobs), out[-1])
+        return out
     # spawn, not fork: a forked child of a process that has used torch's threads can hang.
     with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        return list(pool.map(fn, jobs))
+        futures = [pool.submit(fn, j) for j in jobs]
+        for k, f in enumerate(as_completed(futures), 1):
+            _done(k, len(jobs), f.result())
+        return [f.result() for f in futures]
 
 
 PRETRAINED = ("col", "col+qnorm", "col+per", "col-bc", "bc+ddpg")
