@@ -1,0 +1,40 @@
+"""The benchmark tables: grouping, mean +- s.e. across seeds, and the seed's reference column."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from col_core.bench import learn
+
+
+def _row(algo, dem, seed, start, final):
+    return {"algo": algo, "demonstrator": dem, "seed": seed, "start": start, "during": final,
+            "final": final, "final_success": 0.5, "curve": [], "wall_s": 1.0}
+
+
+def test_table_groups_by_method_and_demonstrator_with_mean_and_se():
+    rows = [_row("col", "clean", s, 100.0 + s, 200.0 + 2 * s) for s in range(3)]
+    rows += [_row("td3 (sb3)", "-", 0, math.nan, -50.0)]
+    text = learn.table(rows, "col bench learn lunar", "title", final_episodes=100)
+    col = next(line for line in text.splitlines() if line.strip().startswith("col "))
+    assert "101.0 +-   0.6" in col and "202.0 +-   1.2" in col and "261.80 +- 22.53" in col
+    td3 = next(line for line in text.splitlines() if "td3" in line)
+    assert "-50.0 +-   0.0" in td3 and td3.count("-        ") >= 1
+    assert "command: col bench learn lunar" in text
+
+
+def test_lunar_jobs_cover_every_method_seed_and_demonstrator_once():
+    cfg = learn.LearnBenchConfig(seeds=2)
+    env_id, jobs = learn.lunar_jobs(cfg, "sparse", ("bc", "ddpg", "col"), ("clean", "human"))
+    assert env_id == "col/LunarLanderContinuousSparse-v0"
+    keys = [(j[1], j[2], j[3]) for j in jobs]
+    assert len(keys) == len(set(keys)) == 2 * 2 + 2 + 2 * 2  # ddpg has no demonstrator
+    assert all(j[5] == {"pretrain_steps": cfg.pretrain_steps} for j in jobs if j[1] == "col")
+    assert all(j[5] == {} for j in jobs if j[1] != "col")
+
+
+def test_bench_config_rejects_empty_budgets():
+    with pytest.raises(ValueError):
+        learn.LearnBenchConfig(seeds=0)
