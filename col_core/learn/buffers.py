@@ -122,6 +122,10 @@ class _TransitionStore:
         for k, values in zip(_FIELDS, data):
             self._arrays[k][slots] = values
 
+    def add(self, obs, action, reward, next_obs, done) -> None:
+        """Store one transition (obs [obs_dim], action [act_dim], scalar reward and done)."""
+        self.add_batch(*_one_transition(self.obs_dim, self.act_dim, obs, action, reward, next_obs, done))
+
     def _check_n(self, n: Any) -> int:
         n = _positive_int("n", n)
         if self._size == 0:
@@ -201,10 +205,6 @@ class ReplayBuffer(_TransitionStore):
         self.expert = bool(expert)
         self._ptr = 0  # next slot to write
 
-    def add(self, obs, action, reward, next_obs, done) -> None:
-        """Store one transition (obs [obs_dim], action [act_dim], scalar reward and done)."""
-        self.add_batch(*_one_transition(self.obs_dim, self.act_dim, obs, action, reward, next_obs, done))
-
     def add_batch(self, obs, action, reward, next_obs, done) -> None:
         """Store n transitions at once; with more than ``capacity`` only the newest are kept.
 
@@ -254,10 +254,6 @@ class ExpertBuffer(_TransitionStore):
 
     def __init__(self, obs_dim: int, act_dim: int, seed: int | None = None, initial_capacity: int = 8192) -> None:
         super().__init__(initial_capacity, obs_dim, act_dim, seed)
-
-    def add(self, obs, action, reward, next_obs, done) -> None:
-        """Append one transition (obs [obs_dim], action [act_dim], scalar reward and done)."""
-        self.add_batch(*_one_transition(self.obs_dim, self.act_dim, obs, action, reward, next_obs, done))
 
     def add_batch(self, obs, action, reward, next_obs, done) -> None:
         """Append n transitions, growing the arrays as needed.
