@@ -88,7 +88,7 @@ def _train(args: argparse.Namespace) -> int:
                        train=train, algo_overrides=overrides)
     name = args.name or f"{args.algo}-{args.env.replace('/', '_')}-s{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
     out = Path(args.out) / name
-    bar = _progress(args.env_steps)
+    bar = _Bar(args.env_steps)
     final = run(config, out=out, progress=bar)
     bar.close()
     print(f"final ({train.final_eval_episodes} episodes): return {final['eval_return']:.2f} "
@@ -115,10 +115,6 @@ class _Bar:
 
     def close(self) -> None:
         self.bar.close()
-
-
-def _progress(total: int) -> _Bar:
-    return _Bar(total)
 
 
 def _eval(args: argparse.Namespace) -> int:

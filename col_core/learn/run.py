@@ -20,7 +20,10 @@ import torch
 import col_core  # noqa: F401  (registers the envs)
 from col_core.evaluate import evaluate
 from col_core.learn.bc import BC, BCConfig
+from col_core.learn.col import CoL, CoLConfig
+from col_core.learn.ddpg import DDPG, DDPGConfig
 from col_core.learn.demos import collect
+from col_core.learn.losses import LossWeights
 from col_core.learn.registry import ALGORITHMS, algo_config, demonstrator
 from col_core.learn.trainer import OffPolicyTrainer, TrainConfig
 
@@ -148,11 +151,6 @@ def load_policy(path: Path):
         cfg = state["config"]
         algo = BC(obs_dim, act_dim, BCConfig(**{**cfg, "hidden": tuple(cfg["hidden"])}))
     else:
-        from col_core.learn.col import CoL
-        from col_core.learn.ddpg import DDPG, DDPGConfig
-        from col_core.learn.col import CoLConfig
-        from col_core.learn.losses import LossWeights
-
         cls, cfg_cls = (DDPG, DDPGConfig) if state["algo"] == "DDPG" else (CoL, CoLConfig)
         cfg = dict(state["config"])
         cfg["weights"] = LossWeights(**cfg["weights"])

@@ -11,7 +11,6 @@ The loop is split into named steps (``_pretrain``, ``_collect``, ``_update``, ``
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -198,8 +197,3 @@ class OffPolicyTrainer:
         self.history.append(row)
         self.log(row)
         return row
-
-
-def standard_error(values) -> float:
-    v = np.asarray(values, dtype=np.float64)
-    return float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else 0.0
