@@ -4,6 +4,7 @@ It sits at the top of the dependency graph: its subcommands call into ``col_core
 the web-app issue on, into ``app``), while ``col_core`` imports nothing of ``app``.
 
 Subcommands:
+    col serve       the trainer web app (FastAPI on 127.0.0.1:8000, viser view, store, worker)
     col fly         fly the quadrotor task with the scripted pilot (or the simulated human) and
                     print each episode's outcome; the main job until the web app exists
     col bench env   simulation speed: control steps/s, real-time factor, overhead over mj_step
@@ -174,9 +175,54 @@ def _bench_learn(args: argparse.Namespace) -> int:
     return 0
 
 
+def _serve(args: argparse.Namespace) -> int:
+    import logging
+    from pathlib import Path
+
+    import torch
+    import uvicorn
+
+    from app.main import Settings, create_app
+
+    if not 0 < args.port < 65536 or not 0 < args.viser_port < 65536:
+        raise ValueError("ports must be in 1..65535")
+    if not 0 < args.pace <= 100:
+        raise ValueError("--pace must be in (0, 100]")
+    if args.host not in ("127.0.0.1", "localhost", "::1"):
+        print(f"warning: serving on {args.host}: anyone who can reach it can fly the drone and read "
+              "the store (remote labeling with accounts arrives with the auth issue)", file=sys.stderr)
+    torch.set_num_threads(1)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    settings = Settings(db=args.db or "", data_dir=Path(args.data_dir), host=args.host,
+                        viser_port=args.viser_port, viewer=not args.no_viewer, worker=not args.no_worker,
+                        new_run=args.new_run, run_name=args.run_name, gusts=not args.no_gusts,
+                        seed=args.seed, mode=args.mode, switching=args.switching, pace=args.pace)
+    print(f"col trainer on http://{args.host}:{args.port}/  (store: {settings.db_url()})", flush=True)
+    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="warning",
+                ws_max_size=1 << 16, ws_ping_interval=20)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="col", description="Cycle-of-Learning trainer")
     sub = parser.add_subparsers(dest="command", required=True)
+
+    srv = sub.add_parser("serve", help="the trainer web app")
+    srv.add_argument("--host", default="127.0.0.1", help="bind address (default: loopback only)")
+    srv.add_argument("--port", type=int, default=8000)
+    srv.add_argument("--viser-port", type=int, default=8080, help="the 3D view's port (moves up if taken)")
+    srv.add_argument("--db", default=None, help="SQLAlchemy URL (default: SQLite file data/col.db)")
+    srv.add_argument("--data-dir", default="data", help="where the store, checkpoints and logs go")
+    srv.add_argument("--new-run", action="store_true", help="start a new run instead of resuming the latest")
+    srv.add_argument("--run-name", default=None)
+    srv.add_argument("--mode", choices=("demonstration", "intervention", "autonomous"), default="demonstration")
+    srv.add_argument("--switching", choices=("manual", "budget", "performance"), default="manual")
+    srv.add_argument("--no-gusts", action="store_true", help="calm air")
+    srv.add_argument("--seed", type=int, default=0)
+    srv.add_argument("--no-worker", action="store_true", help="do not start the training worker")
+    srv.add_argument("--no-viewer", action="store_true", help="do not start the 3D view")
+    srv.add_argument("--pace", type=float, default=1.0, help=argparse.SUPPRESS)  # benchmarks: x real time
+    srv.set_defaults(func=_serve)
 
     fly = sub.add_parser("fly", help="fly the quadrotor task with a scripted pilot and print outcomes")
     fly.add_argument("--episodes", type=int, default=10)
@@ -199,6 +245,12 @@ def build_parser() -> argparse.ArgumentParser:
     pil.set_defaults(func=_bench_pilots)
 
     from col_core.learn.registry import ALGORITHMS
+
+    bs = bench_sub.add_parser("serve", help="the web app's latency, jitter, real-time factor and memory")
+    bs.add_argument("--seconds", type=float, default=60.0, help="real-time phase")
+    bs.add_argument("--hour-seconds", type=float, default=180.0, help="accelerated phase (0: skip)")
+    bs.add_argument("--pace", type=float, default=20.0, help="speed-up of the accelerated phase")
+    bs.set_defaults(func=lambda a: __import__("app.bench_serve", fromlist=["main_cmd"]).main_cmd(a))
 
     lrn = bench_sub.add_parser("learn", help="the seed's learning comparisons at a budget that runs here")
     lrn.add_argument("table", choices=("lunar", "quadrotor", "protocol", "throughput", "all"))

@@ -64,6 +64,8 @@ class Modality(Enum):
 
     DEMONSTRATION = "demonstration"
     INTERVENTION = "intervention"
+    AUTONOMOUS = "autonomous"
+    """The agent flies alone; a take-over is still possible and recorded as an intervention."""
     EVALUATION = "evaluation"
     RL = "rl"
 
@@ -389,3 +391,100 @@ def _run_jobs(configs: dict, eval_episodes: int, workers: int) -> dict:
     with cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init) as pool:
         futures = {k: pool.submit(_protocol_job, cfg, eval_episodes) for k, cfg in configs.items()}
         return {k: f.result() for k, f in futures.items()}
+
+
+# ---------------------------------------------------------------------------- switching functions
+#: The order in which the interactive modalities hand over to one another (SPEC §1). Evaluation
+#: and RL follow once the later CoL stages exist.
+PROGRESSION = (Modality.DEMONSTRATION, Modality.INTERVENTION, Modality.AUTONOMOUS)
+
+
+@dataclass(frozen=True)
+class EpisodeOutcome:
+    """What a switching function sees of a finished episode."""
+
+    modality: Modality
+    success: bool
+    human_steps: int = 0
+
+
+def _next(modality: Modality) -> Modality:
+    if modality not in PROGRESSION:
+        return modality
+    i = PROGRESSION.index(modality)
+    return PROGRESSION[min(i + 1, len(PROGRESSION) - 1)]
+
+
+def _streak(history, modality: Modality) -> list[EpisodeOutcome]:
+    """The trailing episodes of ``history`` flown in ``modality`` (since it was entered)."""
+    out = []
+    for ep in reversed(history):
+        if ep.modality != modality:
+            break
+        out.append(ep)
+    return out[::-1]
+
+
+@dataclass(frozen=True)
+class ManualSwitching:
+    """The person switches by hand (SPEC §1 (a), second half): the modality never changes."""
+
+    kind: str = "manual"
+
+    def next_modality(self, current: Modality, history) -> Modality:
+        return current
+
+
+@dataclass(frozen=True)
+class BudgetSwitching:
+    """SPEC §1 (b): each modality has an episode budget; when it is spent, move on.
+
+    The defaults follow the seed's CoL condition at 8 episodes: 4 demonstrations, then 4
+    interventions, then the agent flies alone.
+    """
+
+    demonstration_episodes: int = 4
+    intervention_episodes: int = 4
+    kind: str = "budget"
+
+    def __post_init__(self) -> None:
+        if self.demonstration_episodes < 0 or self.intervention_episodes < 0:
+            raise ValueError("episode budgets must be >= 0")
+
+    def next_modality(self, current: Modality, history) -> Modality:
+        budget = {Modality.DEMONSTRATION: self.demonstration_episodes,
+                  Modality.INTERVENTION: self.intervention_episodes}.get(current)
+        if budget is None:
+            return current
+        return _next(current) if len(_streak(history, current)) >= budget else current
+
+
+@dataclass(frozen=True)
+class PerformanceSwitching:
+    """SPEC §1 (a): move on once the success rate over the last ``window`` episodes of the
+    current modality reaches ``threshold``."""
+
+    window: int = 5
+    threshold: float = 0.8
+    kind: str = "performance"
+
+    def __post_init__(self) -> None:
+        if self.window < 1 or not 0.0 <= self.threshold <= 1.0:
+            raise ValueError("window >= 1 and threshold in [0, 1] required")
+
+    def next_modality(self, current: Modality, history) -> Modality:
+        streak = _streak(history, current)[-self.window:]
+        if len(streak) < self.window:
+            return current
+        rate = sum(ep.success for ep in streak) / len(streak)
+        return _next(current) if rate >= self.threshold else current
+
+
+SWITCHING = {"manual": ManualSwitching, "budget": BudgetSwitching, "performance": PerformanceSwitching}
+
+
+def make_switching(kind: str, **params):
+    """A switching function by name ("manual", "budget" or "performance")."""
+    if kind not in SWITCHING:
+        raise ValueError(f"unknown switching function {kind!r}; choose from {', '.join(SWITCHING)}")
+    return SWITCHING[kind](**params)

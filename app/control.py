@@ -1,0 +1,178 @@
+"""The human's input: websocket message rules, the latest sample, the dead-man rule.
+
+Nothing from a browser is trusted. ``parse_message`` refuses anything that is not a small JSON
+object of a known type with fields of the right type and range (finite numbers only), and the
+websocket route answers a refused message with an ``error`` message instead of crashing.
+``FloodGuard`` closes a connection that sends more than ``FLOOD_LIMIT`` messages in a second.
+
+Dead-man rule: a sample counts from ``received - age_ms`` (the browser says how old the state it
+sends is, so the rule holds whatever the two clocks read). A sample older than ``DEADMAN_S`` is
+*released*: no sticks, no take-over, and the agent flies. Input from several pages at once is
+merged by taking the newest sample (one trainer per server; remote people label, they do not fly).
+
+``ControlState`` is shared by the websocket handlers (asyncio thread) and the sim loop thread,
+guarded by one lock. It keeps what the benchmarks need: the receive time of the sample each step
+used (input-to-applied latency) and the receive rate.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+
+MAX_MESSAGE_BYTES = 1024
+FLOOD_LIMIT = 200
+"""Messages per second above which a connection is closed."""
+DEADMAN_S = 0.25
+INPUT_SOURCES = ("gamepad", "keyboard")
+N_AXES = 4  # roll, pitch, yaw, throttle (the env's action order)
+MAX_AGE_MS = 60_000.0
+
+
+class InputError(ValueError):
+    """A refused browser message (the text is safe to send back)."""
+
+
+@dataclass(frozen=True)
+class InputSample:
+    axes: tuple[float, float, float, float]
+    takeover: bool
+    source: str
+    seq: int
+    received: float
+    """``time.monotonic()`` when the server got it."""
+    sampled: float
+    """``received - age``: when the state it carries was read, on the server's clock."""
+
+
+def _finite_number(value, name: str, lo: float, hi: float) -> float:
+    # bool is an int subclass: refuse it explicitly
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(f"{name} must be a number")
+    v = float(value)
+    if not math.isfinite(v):
+        raise InputError(f"{name} must be finite")
+    if not lo <= v <= hi:
+        raise InputError(f"{name} must be in [{lo:g}, {hi:g}]")
+    return v
+
+
+def parse_message(raw: str | bytes) -> dict:
+    """Validate one websocket frame; return a normalised message dict or raise ``InputError``."""
+    if isinstance(raw, bytes):
+        if len(raw) > MAX_MESSAGE_BYTES:
+            raise InputError(f"message larger than {MAX_MESSAGE_BYTES} bytes")
+        try:
+            raw = raw.decode("utf-8")
+        except UnicodeDecodeError:
+            raise InputError("message is not UTF-8 text") from None
+    if not isinstance(raw, str):
+        raise InputError("message must be text")
+    if len(raw) > MAX_MESSAGE_BYTES or len(raw.encode("utf-8")) > MAX_MESSAGE_BYTES:
+        raise InputError(f"message larger than {MAX_MESSAGE_BYTES} bytes")
+    try:
+        msg = json.loads(raw, parse_constant=_refuse_constant)
+    except InputError:
+        raise
+    except (ValueError, RecursionError):
+        raise InputError("message is not valid JSON") from None
+    if not isinstance(msg, dict):
+        raise InputError("message must be a JSON object")
+    kind = msg.get("type")
+    if kind == "input":
+        return _parse_input(msg)
+    if kind == "ping":
+        t = msg.get("t", 0.0)
+        return {"type": "ping", "t": _finite_number(t, "t", -1e15, 1e15)}
+    raise InputError('unknown message type; expected "input" or "ping"')
+
+
+def _refuse_constant(name: str):
+    raise InputError(f"{name} is not allowed")
+
+
+def _parse_input(msg: dict) -> dict:
+    axes = msg.get("axes")
+    if not isinstance(axes, list) or len(axes) != N_AXES:
+        raise InputError(f"axes must be a list of {N_AXES} numbers")
+    axes = tuple(_finite_number(a, f"axes[{i}]", -1.0, 1.0) for i, a in enumerate(axes))
+    takeover = msg.get("takeover", False)
+    if not isinstance(takeover, bool):
+        raise InputError("takeover must be true or false")
+    seq = msg.get("seq", 0)
+    if isinstance(seq, bool) or not isinstance(seq, int) or not 0 <= seq < 2**53:
+        raise InputError("seq must be a non-negative integer")
+    source = msg.get("source", "gamepad")
+    if source not in INPUT_SOURCES:
+        raise InputError(f"source must be one of {INPUT_SOURCES}")
+    age = _finite_number(msg.get("age_ms", 0.0), "age_ms", 0.0, MAX_AGE_MS)
+    return {"type": "input", "axes": axes, "takeover": takeover, "seq": seq, "source": source,
+            "age_ms": age}
+
+
+class FloodGuard:
+    """Counts one connection's messages in a sliding second."""
+
+    def __init__(self, limit: int = FLOOD_LIMIT, window: float = 1.0):
+        self.limit, self.window = limit, window
+        self._times: deque[float] = deque()
+
+    def hit(self, now: float | None = None) -> bool:
+        """Record a message; True if the connection is over its limit."""
+        now = time.monotonic() if now is None else now
+        self._times.append(now)
+        while self._times and now - self._times[0] > self.window:
+            self._times.popleft()
+        return len(self._times) > self.limit
+
+
+class ControlState:
+    """The newest human input, shared between the websocket handlers and the sim loop."""
+
+    def __init__(self, deadman_s: float = DEADMAN_S, clock=time.monotonic):
+        self.deadman_s = deadman_s
+        self.clock = clock
+        self._lock = threading.Lock()
+        self._sample: InputSample | None = None
+        self._received: deque[float] = deque(maxlen=256)
+        self.messages = 0
+        self.refused = 0
+
+    def submit(self, msg: dict, received: float | None = None) -> InputSample:
+        """Take a parsed ``input`` message as the newest sample."""
+        now = self.clock() if received is None else received
+        sample = InputSample(axes=msg["axes"], takeover=msg["takeover"], source=msg["source"],
+                             seq=msg["seq"], received=now, sampled=now - msg["age_ms"] / 1000.0)
+        with self._lock:
+            if self._sample is None or sample.sampled >= self._sample.sampled:
+                self._sample = sample
+            self._received.append(now)
+            self.messages += 1
+        return sample
+
+    def note_refused(self) -> None:
+        with self._lock:
+            self.refused += 1
+
+    def current(self, now: float | None = None) -> tuple[InputSample | None, bool]:
+        """``(sample, fresh)``: the newest sample and whether it is younger than the dead-man."""
+        now = self.clock() if now is None else now
+        with self._lock:
+            s = self._sample
+        return s, s is not None and now - s.sampled <= self.deadman_s
+
+    def rate_hz(self, now: float | None = None, window: float = 2.0) -> float:
+        """Messages received per second over the last ``window`` seconds."""
+        now = self.clock() if now is None else now
+        with self._lock:
+            n = sum(1 for t in self._received if now - t <= window)
+        return n / window
+
+    def release(self) -> None:
+        """Forget the sample (a page closed): control goes back to the agent at once."""
+        with self._lock:
+            self._sample = None

@@ -1,0 +1,307 @@
+"""The FastAPI app: factory, lifespan and the thin HTTP and websocket routes.
+
+``create_app(settings)`` wires the parts together in its lifespan: the store (migrated, open
+episodes of a crashed server marked interrupted), the viser viewer on its own port, the sim
+loop thread, and the supervised training worker. Routes only translate HTTP to calls on those
+objects; all rules live in ``control.py``, ``sim.py``, ``store/`` and ``worker.py``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import tempfile
+import time
+from contextlib import asynccontextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from fastapi import FastAPI, HTTPException, WebSocket, WebSocketDisconnect
+from fastapi.responses import FileResponse, StreamingResponse
+from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel
+
+from app.control import FLOOD_LIMIT, ControlState, FloodGuard, InputError, parse_message
+from app.sim import MODES, SimConfig, SimLoop
+from app.store import Store
+
+log = logging.getLogger("col.server")
+
+ROOT = Path(__file__).resolve().parent.parent
+ASSETS = ROOT / "frontend_assets"
+STATE_HZ = 10.0
+
+
+@dataclass
+class Settings:
+    db: str = ""
+    """SQLAlchemy URL; empty = SQLite file ``<data_dir>/col.db``."""
+    data_dir: Path = ROOT / "data"
+    host: str = "127.0.0.1"
+    viser_port: int = 8080
+    viewer: bool = True
+    worker: bool = True
+    new_run: bool = False
+    run_name: str | None = None
+    gusts: bool = True
+    seed: int = 0
+    mode: str = "demonstration"
+    switching: str = "manual"
+    pace: float = 1.0
+    """Wall-clock speed-up of the sim (benchmarks only; 1 = real time)."""
+
+    def db_url(self) -> str:
+        return self.db or f"sqlite:///{(Path(self.data_dir) / 'col.db').as_posix()}"
+
+
+class ModeBody(BaseModel):
+    mode: Literal["demonstration", "intervention", "autonomous"]
+
+
+class SwitchingBody(BaseModel):
+    kind: Literal["manual", "budget", "performance"]
+
+
+class NewRunBody(BaseModel):
+    name: str | None = None
+
+
+class Services:
+    """What the lifespan starts; the routes reach it through ``app.state.col``."""
+
+    def __init__(self, settings: Settings):
+        self.settings = settings
+        self.store = Store(settings.db_url())
+        self.interrupted = self.store.mark_interrupted()
+        if self.interrupted:
+            log.warning("marked %d episode(s) of an earlier server interrupted", self.interrupted)
+        self.control = ControlState()
+        self.viewer = None
+        if settings.viewer:
+            import mujoco  # noqa: F401  (the viewer builds from the env's model)
+
+            from app.viewer import Viewer
+
+            from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
+
+            self.viewer = Viewer(QuadrotorLandingEnv(gusts=False).model, host=settings.host,
+                                 port=settings.viser_port)
+            self.viewer.start()
+        self.supervisor = None
+        self.sim = SimLoop(self.store, self.control,
+                           SimConfig(gusts=settings.gusts, seed=settings.seed, mode=settings.mode,
+                                     switching=settings.switching, pace=settings.pace),
+                           viewer=self.viewer, on_new_run=self._on_new_run)
+        run_id = None
+        if not settings.new_run:
+            runs = [r for r in self.store.list_runs() if r["env_id"] == "col/QuadrotorLanding-v0"]
+            run_id = max((r["id"] for r in runs), default=None)
+        self.sim.start(run_id=run_id, run_name=settings.run_name)
+        if settings.worker:
+            from app.worker import WorkerSupervisor
+
+            self.supervisor = WorkerSupervisor(settings.db_url(), self.sim.run_id, self.ckpt_dir(self.sim.run_id))
+            self.supervisor.start()
+
+    def ckpt_dir(self, run_id: int) -> Path:
+        return Path(self.settings.data_dir) / "checkpoints" / f"run-{run_id}"
+
+    def _on_new_run(self, run_id: int) -> None:
+        if self.supervisor is not None:
+            self.supervisor.switch_run(run_id, self.ckpt_dir(run_id))
+
+    def state(self) -> dict:
+        s = self.sim.state()
+        sup = self.supervisor
+        s["worker"] = {"alive": bool(sup and sup.alive), "restarts": sup.restarts if sup else 0,
+                       "enabled": sup is not None, "pid": sup.pid if sup else None}
+        return s
+
+    def close(self) -> None:
+        if self.supervisor is not None:
+            self.supervisor.stop()
+        self.sim.stop()
+        if self.viewer is not None:
+            self.viewer.stop()
+        self.store.close()
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or Settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        services = await asyncio.to_thread(Services, settings)
+        app.state.col = services
+        try:
+            yield
+        finally:
+            await asyncio.to_thread(services.close)
+
+    app = FastAPI(title="col — the Cycle-of-Learning trainer", version="0.1.0", lifespan=lifespan)
+    if ASSETS.is_dir():
+        app.mount("/static", StaticFiles(directory=ASSETS), name="static")
+
+    def svc() -> Services:
+        return app.state.col
+
+    # ------------------------------------------------------------------ pages
+    @app.get("/", include_in_schema=True, response_class=FileResponse, summary="The trainer page")
+    def index():
+        return FileResponse(ASSETS / "index.html")
+
+    @app.get("/dashboard", response_class=FileResponse, summary="The training dashboard")
+    def dashboard():
+        return FileResponse(ASSETS / "dashboard.html")
+
+    # ------------------------------------------------------------------ sim
+    @app.get("/api/config", summary="What the page needs to connect")
+    def config() -> dict:
+        s = svc()
+        return {"viser_port": s.viewer.port if s.viewer else None, "control_hz": s.sim.config.control_hz,
+                "input_hz": 30, "deadman_ms": int(s.control.deadman_s * 1000),
+                "modes": [m.value for m in MODES], "switching": ["manual", "budget", "performance"]}
+
+    @app.get("/api/state", summary="The HUD state (as the websocket's state message)")
+    def state() -> dict:
+        return svc().state()
+
+    @app.get("/api/stats", summary="Loop timing, latencies and process memory")
+    def stats() -> dict:
+        s = svc()
+        out = s.sim.stats()
+        out["interrupted_at_start"] = s.interrupted
+        out["input_messages"] = s.control.messages
+        out["input_refused"] = s.control.refused
+        if s.viewer is not None:
+            out["viewer"] = s.viewer.stats()
+        return out
+
+    def _cmd(name: str, value=None) -> dict:
+        s = svc()
+        try:
+            s.sim.command(name, value)
+        except ValueError as exc:
+            raise HTTPException(422, str(exc)) from None
+        return s.state()
+
+    @app.post("/api/sim/pause", summary="Pause the simulation (the episode stays open)")
+    def pause() -> dict:
+        return _cmd("pause")
+
+    @app.post("/api/sim/resume", summary="Resume the simulation")
+    def resume() -> dict:
+        return _cmd("resume")
+
+    @app.post("/api/sim/reset", summary="End the episode (aborted) and start a new one")
+    def reset() -> dict:
+        return _cmd("reset")
+
+    @app.post("/api/sim/new-run", summary="Start a new run (new policy from scratch)")
+    def new_run(body: NewRunBody | None = None) -> dict:
+        return _cmd("new_run", body.name if body else None)
+
+    @app.post("/api/sim/mode", summary="Switch the modality by hand (restarts the episode)")
+    def mode(body: ModeBody) -> dict:
+        return _cmd("mode", body.mode)
+
+    @app.post("/api/sim/switching", summary="Choose the switching function")
+    def switching(body: SwitchingBody) -> dict:
+        return _cmd("switching", body.kind)
+
+    # ------------------------------------------------------------------ runs (store)
+    def _run_or_404(run_id: int) -> dict:
+        run = svc().store.get_run(run_id)
+        if run is None:
+            raise HTTPException(404, f"no run {run_id}")
+        return run
+
+    @app.get("/api/runs", summary="All runs, with counts")
+    def runs() -> list[dict]:
+        return svc().store.list_runs()
+
+    @app.get("/api/runs/{run_id}", summary="One run")
+    def run(run_id: int) -> dict:
+        return _run_or_404(run_id)
+
+    @app.get("/api/runs/{run_id}/episodes", summary="A run's episodes")
+    def episodes(run_id: int) -> list[dict]:
+        _run_or_404(run_id)
+        return svc().store.episodes(run_id)
+
+    @app.get("/api/runs/{run_id}/metrics", summary="A run's training metrics after an id")
+    def metrics(run_id: int, after: int = 0) -> list[dict]:
+        _run_or_404(run_id)
+        return svc().store.metrics(run_id, after_id=after)
+
+    @app.get("/api/runs/{run_id}/checkpoints", summary="A run's policy versions")
+    def checkpoints(run_id: int) -> list[dict]:
+        _run_or_404(run_id)
+        return svc().store.checkpoints(run_id)
+
+    @app.get("/api/runs/{run_id}/export.csv", summary="Every step of a run as CSV",
+             response_class=StreamingResponse)
+    def export(run_id: int):
+        _run_or_404(run_id)
+        tmp = tempfile.SpooledTemporaryFile(max_size=8 << 20, mode="w+", newline="")
+        svc().store.export_steps_csv(run_id, tmp)
+        tmp.seek(0)
+
+        def chunks():
+            try:
+                while block := tmp.read(1 << 16):
+                    yield block
+            finally:
+                tmp.close()
+
+        return StreamingResponse(chunks(), media_type="text/csv", headers={
+            "Content-Disposition": f'attachment; filename="run-{run_id}.csv"'})
+
+    # ------------------------------------------------------------------ the input websocket
+    @app.websocket("/ws/control")
+    async def control_ws(ws: WebSocket):
+        await ws.accept()
+        s = svc()
+        guard = FloodGuard()
+        sender = asyncio.create_task(_send_state(ws, s))
+        try:
+            while True:
+                frame = await ws.receive()
+                if frame["type"] == "websocket.disconnect":
+                    break
+                received = time.monotonic()
+                if guard.hit(received):
+                    await ws.send_text(json.dumps({"type": "error", "error":
+                                                   f"more than {FLOOD_LIMIT} messages per second; closing"}))
+                    await ws.close(code=1008)
+                    break
+                raw = frame.get("text") if frame.get("text") is not None else frame.get("bytes")
+                try:
+                    msg = parse_message(raw if raw is not None else "")
+                except InputError as exc:
+                    s.control.note_refused()
+                    await ws.send_text(json.dumps({"type": "error", "error": str(exc)}))
+                    continue
+                if msg["type"] == "input":
+                    s.control.submit(msg, received)
+                else:
+                    await ws.send_text(json.dumps({"type": "pong", "t": msg["t"], "server_time": time.time()}))
+        except (WebSocketDisconnect, RuntimeError):
+            pass
+        finally:
+            sender.cancel()
+
+    return app
+
+
+async def _send_state(ws: WebSocket, s: Services) -> None:
+    try:
+        while True:
+            await ws.send_text(json.dumps(s.state()))
+            await asyncio.sleep(1.0 / STATE_HZ)
+    except (asyncio.CancelledError, WebSocketDisconnect, RuntimeError):
+        pass
+    except Exception:
+        log.debug("state sender stopped", exc_info=True)

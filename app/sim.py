@@ -1,0 +1,589 @@
+"""The real-time simulation loop: the quadrotor task paced at its 10.5 Hz control rate.
+
+One thread (``SimLoop``) owns the env. Each tick it
+1. runs the commands queued by HTTP routes (pause, reset, mode, new run, ...),
+2. swaps in a newly published policy if the checkpoint watcher has loaded one,
+3. asks the agent for its proposal and the control state for the human's input, and picks who
+   flies (the modality's rule below),
+4. steps the env, hands the drone's poses to the viewer, and queues the step for the store.
+
+Who flies, by modality (SPEC §1):
+- Demonstration: the human, whenever their input is fresh (dead-man, ``control.py``); with no
+  fresh input the agent holds the drone (recorded as agent steps, never as human samples).
+- Intervention and Autonomous: the agent, unless the human holds the take-over trigger
+  (fresh input with ``takeover``); releasing hands back. A take-over in Autonomous mode is
+  recorded as an intervention, as in Intervention mode.
+
+Writes never block the loop: a ``StoreWriter`` thread commits them in order. Steps are committed
+at every hand-over, at the end of every episode and at the latest every ``flush_every_s``, so a
+crash loses at most the segment in flight; on restart the server marks open episodes
+interrupted (``Store.mark_interrupted``).
+
+Pacing: deadlines on ``time.perf_counter`` (no drift: the next deadline is the last one plus the
+period); a tick that overruns by more than one period resynchronises instead of bursting to catch
+up. ``stats()`` gives jitter (start minus deadline), compute time, real-time factor and the
+input-to-applied latency of each new human sample.
+
+Changing the modality by hand restarts the episode (an episode has one modality); the cut
+episode keeps its committed steps and ends as "aborted", as does one cut by reset or new run.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import queue
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import resources
+
+import mujoco
+import numpy as np
+import torch
+
+from app.control import ControlState
+from app.store import StepRecord, Store
+from col_core.cycle import EpisodeOutcome, Modality, make_switching
+from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
+from col_core.learn.bc import BC, BCConfig
+
+log = logging.getLogger("col.sim")
+
+ENV_ID = "col/QuadrotorLanding-v0"
+MODES = (Modality.DEMONSTRATION, Modality.INTERVENTION, Modality.AUTONOMOUS)
+OBS_DIM, ACT_DIM = 15, 4
+
+
+def model_hash() -> str:
+    """Hash of the MJCF the env loads and of the MuJoCo version (steps replay only on both)."""
+    xml = resources.files("col_core.envs.quadrotor").joinpath("assets/quadrotor.xml").read_bytes()
+    return hashlib.sha256(xml + mujoco.__version__.encode()).hexdigest()[:16]
+
+
+def mj_state(env: QuadrotorLandingEnv) -> np.ndarray:
+    """MuJoCo's full integration state (time, qpos, qvel, act, ctrl, ...), float64."""
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    out = np.empty(mujoco.mj_stateSize(env.model, spec), dtype=np.float64)
+    mujoco.mj_getState(env.model, env.data, out, spec)
+    return out
+
+
+def outcome_of(info: dict, terminated: bool) -> str:
+    if info["success"]:
+        return "landed"
+    return "missed" if terminated else "timeout"
+
+
+@dataclass
+class SimConfig:
+    gusts: bool = True
+    control_hz: float = 10.5
+    flush_every_s: float = 2.0
+    checkpoint_poll_s: float = 0.1
+    seed: int = 0
+    mode: str = "demonstration"
+    switching: str = "manual"
+    pace: float = 1.0
+    """Wall-clock speed-up (1 = real time; tests fly faster than real time)."""
+
+
+class _EpisodeRef:
+    """An episode's store id, filled in by the writer thread when it creates the row."""
+
+    __slots__ = ("id",)
+
+    def __init__(self):
+        self.id: int | None = None
+
+
+class StoreWriter:
+    """Commits episode starts, step segments and episode ends in order, off the loop thread."""
+
+    def __init__(self, store: Store):
+        self.store = store
+        self._q: queue.Queue = queue.Queue()
+        self.commits: deque[tuple[float, float]] = deque(maxlen=512)
+        """(newest step wall_time in the segment, wall time the commit finished)."""
+        self.errors = 0
+        self.last_error: str | None = None
+        self._thread = threading.Thread(target=self._run, name="col-store-writer", daemon=True)
+        self._thread.start()
+
+    def start_episode(self, ref: _EpisodeRef, **kw) -> None:
+        self._q.put(("start", ref, kw))
+
+    def add_steps(self, ref: _EpisodeRef, records: list[StepRecord]) -> None:
+        if records:
+            self._q.put(("steps", ref, records))
+
+    def end_episode(self, ref: _EpisodeRef, **kw) -> None:
+        self._q.put(("end", ref, kw))
+
+    def call(self, fn: Callable[[], object]) -> None:
+        self._q.put(("call", None, fn))
+
+    def flush(self, timeout: float = 10.0) -> bool:
+        """Wait until everything queued so far is committed."""
+        done = threading.Event()
+        self._q.put(("mark", None, done))
+        return done.wait(timeout)
+
+    def close(self) -> None:
+        self._q.put(None)
+        self._thread.join(timeout=10)
+
+    def _run(self) -> None:
+        while True:
+            item = self._q.get()
+            if item is None:
+                return
+            op, ref, arg = item
+            if op == "mark":
+                arg.set()
+                continue
+            for attempt in range(5):
+                try:
+                    self._apply(op, ref, arg)
+                    break
+                except Exception as exc:  # keep the data in memory and retry; never kill the loop
+                    self.errors += 1
+                    self.last_error = f"{type(exc).__name__}: {exc}"
+                    log.exception("store write failed (attempt %d)", attempt + 1)
+                    time.sleep(0.2 * (attempt + 1))
+
+    def _apply(self, op: str, ref: _EpisodeRef | None, arg) -> None:
+        if op == "start":
+            ref.id = self.store.start_episode(**arg)
+        elif op == "steps":
+            self.store.add_steps(ref.id, arg)
+            self.commits.append((arg[-1].wall_time, time.time()))
+        elif op == "end":
+            self.store.end_episode(ref.id, **arg)
+        elif op == "call":
+            arg()
+
+    def commit_time_of(self, wall_time: float) -> float | None:
+        """When the segment holding the step recorded at ``wall_time`` was committed."""
+        for newest, committed in list(self.commits):
+            if newest >= wall_time - 1e-9:
+                return committed
+        return None
+
+
+class CheckpointWatcher:
+    """Polls the store for a newer checkpoint of the run and loads it off the loop thread."""
+
+    def __init__(self, store: Store, poll_s: float, loader: Callable):
+        self.store, self.poll_s, self.loader = store, poll_s, loader
+        self._lock = threading.Lock()
+        self._run_id: int | None = None
+        self._version = -1
+        self._pending = None
+        self._stop = threading.Event()
+        self.errors = 0
+        self._thread = threading.Thread(target=self._loop, name="col-ckpt-watch", daemon=True)
+        self._thread.start()
+
+    def watch(self, run_id: int, version: int = -1) -> None:
+        with self._lock:
+            self._run_id, self._version, self._pending = run_id, version, None
+
+    def take(self):
+        """The newest loaded ``(actor, meta)`` not yet taken, or None."""
+        with self._lock:
+            p, self._pending = self._pending, None
+        return p
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.poll_s):
+            with self._lock:
+                run_id, have = self._run_id, self._version
+            if run_id is None:
+                continue
+            try:
+                ck = self.store.latest_checkpoint(run_id)
+                if ck is None or ck["version"] <= have:
+                    continue
+                actor, meta = self.loader(ck["path"])
+            except Exception:
+                self.errors += 1
+                log.exception("could not load the newest checkpoint")
+                continue
+            with self._lock:
+                if self._run_id == run_id and ck["version"] > self._version:
+                    self._version = ck["version"]
+                    self._pending = (actor, dict(meta, version=ck["version"], loaded_at=time.time()))
+
+
+@dataclass
+class _Episode:
+    ref: _EpisodeRef
+    index: int
+    mode: Modality
+    seed: int
+    obs: np.ndarray
+    segment: list = field(default_factory=list)
+    ret: float = 0.0
+    steps: int = 0
+    human_steps: int = 0
+    interventions: int = 0
+    controller: str | None = None
+    last_flush: float = 0.0
+
+
+class SimLoop:
+    """The quadrotor task in real time, with a human and an agent sharing the sticks."""
+
+    def __init__(self, store: Store, control: ControlState, config: SimConfig | None = None,
+                 viewer=None, loader: Callable | None = None,
+                 on_new_run: Callable[[int], None] | None = None, clock=time.perf_counter):
+        self.store, self.control = store, control
+        self.config = config or SimConfig()
+        self.viewer = viewer
+        self.on_new_run = on_new_run
+        self.clock = clock
+        if not self.config.pace > 0:
+            raise ValueError("pace must be > 0")
+        self.sim_dt = 1.0 / self.config.control_hz
+        self.dt = self.sim_dt / self.config.pace
+        self.env = QuadrotorLandingEnv(gusts=self.config.gusts)
+        self.model_hash = model_hash()
+        self.writer = StoreWriter(store)
+        if loader is None:
+            from app.worker import load_checkpoint as loader
+        self.watcher = CheckpointWatcher(store, self.config.checkpoint_poll_s, loader)
+        self.mode = Modality(self.config.mode)
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {[m.value for m in MODES]}")
+        self.switching = make_switching(self.config.switching)
+        self._commands: queue.Queue = queue.Queue()
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.paused = False
+        self.run_id: int | None = None
+        self.episode: _Episode | None = None
+        self.history: list[EpisodeOutcome] = []
+        self.recent = deque(maxlen=10)
+        self.last_outcome: str | None = None
+        self.episode_count = 0
+        self.policy_version: int | None = None
+        self.policy_latency_s: float | None = None
+        self.latencies: deque[float] = deque(maxlen=100)
+        self._actor = self._fresh_actor()
+        self._last_seq: int | None = None
+        # timing
+        self.jitter: deque[float] = deque(maxlen=4000)
+        self.compute: deque[float] = deque(maxlen=4000)
+        self.input_latency: deque[float] = deque(maxlen=4000)
+        self.overruns = 0
+        self.ticks = 0
+        self._rtf_window: deque[tuple[float, int]] = deque(maxlen=64)
+        self._snapshot: dict = {}
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self, run_id: int | None = None, run_name: str | None = None) -> None:
+        if run_id is None:
+            run_id = self._create_run(run_name)
+        self._use_run(run_id)
+        self._thread = threading.Thread(target=self._loop, name="col-sim", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the loop; the open episode's steps are committed (it stays open: a graceful
+        shutdown ends it as "aborted")."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+        if self.episode is not None:
+            self._end_episode("aborted", success=None)
+        self.watcher.stop()
+        self.writer.flush()
+        self.writer.close()
+
+    # ------------------------------------------------------------------ commands (any thread)
+    def command(self, name: str, value=None, wait: float = 2.0) -> dict:
+        """Queue a command for the loop thread and wait for it to run; return the new state."""
+        if name not in ("pause", "resume", "reset", "new_run", "mode", "switching"):
+            raise ValueError(f"unknown command {name!r}")
+        if name == "mode":
+            m = Modality(value) if value in {x.value for x in MODES} else None
+            if m is None:
+                raise ValueError(f"mode must be one of {[x.value for x in MODES]}")
+            value = m
+        if name == "switching":
+            make_switching(value)  # validates
+        done = threading.Event()
+        self._commands.put((name, value, done))
+        if self._thread is None or not self._thread.is_alive():
+            self._run_commands()
+        done.wait(wait)
+        return self.state()
+
+    def _run_commands(self) -> None:
+        while True:
+            try:
+                name, value, done = self._commands.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                if name == "pause":
+                    self.paused = True
+                elif name == "resume":
+                    self.paused = False
+                    self._rtf_window.clear()
+                elif name == "reset":
+                    if self.episode is not None:
+                        self._end_episode("aborted", success=None)
+                elif name == "mode":
+                    if self.episode is not None and value is not self.mode:
+                        self._end_episode("aborted", success=None)
+                    self.mode = value
+                elif name == "switching":
+                    self.switching = make_switching(value)
+                elif name == "new_run":
+                    if self.episode is not None:
+                        self._end_episode("aborted", success=None)
+                    self._use_run(self._create_run(value))
+                    if self.on_new_run is not None:
+                        self.on_new_run(self.run_id)
+            finally:
+                done.set()
+
+    # ------------------------------------------------------------------ runs and episodes
+    def _create_run(self, name: str | None) -> int:
+        name = name or time.strftime("run-%Y%m%d-%H%M%S")
+        cfg = {"gusts": self.config.gusts, "control_hz": self.config.control_hz, "seed": self.config.seed,
+               "model_hash": self.model_hash, "learner": "bc-realtime"}
+        return self.store.create_run(name, ENV_ID, cfg)
+
+    def _use_run(self, run_id: int) -> None:
+        self.run_id = run_id
+        self.episode = None
+        self.history.clear()
+        self.recent.clear()
+        self.episode_count = len(self.store.episodes(run_id))
+        ck = self.store.latest_checkpoint(run_id)
+        self._actor, self.policy_version = self._fresh_actor(), None
+        if ck is not None:
+            try:
+                from app.worker import load_checkpoint
+
+                self._actor, _ = load_checkpoint(ck["path"])
+                self.policy_version = ck["version"]
+            except Exception:
+                log.exception("could not load checkpoint %s", ck["path"])
+        self.watcher.watch(run_id, self.policy_version if self.policy_version is not None else -1)
+
+    def _fresh_actor(self):
+        """The untrained policy each run starts from (the seed: "each from a random policy")."""
+        return BC(OBS_DIM, ACT_DIM, BCConfig.realtime(), seed=self.config.seed).actor
+
+    def _start_episode(self) -> None:
+        index = self.episode_count
+        seed = self.config.seed * 100_003 + index
+        obs, _ = self.env.reset(seed=seed)
+        ref = _EpisodeRef()
+        self.writer.start_episode(ref, run_id=self.run_id, index=index, mode=self.mode.value, seed=seed,
+                                  model_hash=self.model_hash, policy_version=self.policy_version)
+        self.episode = _Episode(ref=ref, index=index, mode=self.mode, seed=seed, obs=obs,
+                                last_flush=self.clock())
+        self.episode_count += 1
+        if self.viewer is not None:
+            try:
+                self.viewer.update_many(self.env.frames, new_episode=True)
+            except Exception:
+                log.exception("viewer update failed")
+
+    def _flush(self) -> None:
+        ep = self.episode
+        if ep is not None and ep.segment:
+            self.writer.add_steps(ep.ref, ep.segment)
+            ep.segment = []
+            ep.last_flush = self.clock()
+
+    def _end_episode(self, outcome: str, success: bool | None) -> None:
+        ep = self.episode
+        self._flush()
+        self.writer.end_episode(ep.ref, outcome=outcome, success=success, ret=ep.ret, n_steps=ep.steps,
+                                human_steps=ep.human_steps, interventions=ep.interventions)
+        self.episode = None
+        self.last_outcome = outcome
+        if outcome != "aborted":
+            self.recent.append(bool(success))
+            self.history.append(EpisodeOutcome(ep.mode, bool(success), ep.human_steps))
+            self.mode = self.switching.next_modality(self.mode, self.history)
+
+    # ------------------------------------------------------------------ the loop
+    def _loop(self) -> None:
+        torch.set_num_threads(1)
+        deadline = self.clock()
+        while not self._stop.is_set():
+            self._run_commands()
+            now = self.clock()
+            if self.paused:
+                time.sleep(0.02)
+                deadline = self.clock()
+                continue
+            late = now - deadline
+            if late > self.dt:  # overran: resynchronise instead of bursting
+                self.overruns += 1
+                deadline = now
+                late = 0.0
+            self.jitter.append(late)
+            try:
+                self._tick(now)
+            except Exception:
+                log.exception("sim tick failed; resetting the episode")
+                if self.episode is not None:
+                    self._end_episode("aborted", success=None)
+            self.compute.append(self.clock() - now)
+            self.ticks += 1
+            self._rtf_window.append((now, self.ticks))
+            deadline += self.dt
+            wait = deadline - self.clock()
+            if wait > 0:
+                self._stop.wait(wait)
+
+    def tick(self) -> None:
+        """One control step now, on the caller's thread (only while the loop thread is not running)."""
+        if self._thread is not None and self._thread.is_alive():
+            raise RuntimeError("the loop thread is running")
+        if self.run_id is None:
+            self._use_run(self._create_run(None))
+        self._run_commands()
+        self._tick(self.clock())
+
+    def _swap_policy(self) -> None:
+        new = self.watcher.take()
+        if new is None:
+            return
+        self._actor, meta = new
+        self.policy_version = meta["version"]
+        data_time = meta.get("data_time")
+        if data_time is not None:
+            committed = self.writer.commit_time_of(data_time)
+            if committed is not None:
+                self.policy_latency_s = max(0.0, time.time() - committed)
+                self.latencies.append(self.policy_latency_s)
+
+    def _tick(self, now: float) -> None:
+        self._swap_policy()
+        if self.episode is None:
+            self._start_episode()
+        ep = self.episode
+        obs = ep.obs
+        with torch.no_grad():
+            proposal = self._actor.act(obs).astype(np.float32)
+        sample, fresh = self.control.current()
+        human = fresh and (self.mode is Modality.DEMONSTRATION or sample.takeover)
+        if human:
+            action = np.asarray(sample.axes, dtype=np.float32)
+            if sample.seq != self._last_seq:
+                self.input_latency.append(self.control.clock() - sample.received)
+                self._last_seq = sample.seq
+        else:
+            action = proposal
+        controller = "human" if human else "agent"
+        handover = ep.controller is not None and controller != ep.controller
+        if handover:
+            self._flush()  # commit at every hand-over
+        if human and ep.controller != "human" and self.mode is not Modality.DEMONSTRATION:
+            ep.interventions += 1
+        ep.controller = controller
+        state = mj_state(self.env)
+        obs2, reward, terminated, truncated, info = self.env.step(action)
+        wall = time.time()
+        ep.segment.append(StepRecord(
+            t=ep.steps, wall_time=wall, obs=obs, action=action, agent_action=proposal,
+            controller=controller, reward=float(reward), terminated=bool(terminated),
+            truncated=bool(truncated), handover=handover, mj_state=state,
+            gust=np.asarray(info["gust"], dtype=np.float32)))
+        ep.steps += 1
+        ep.human_steps += human
+        ep.ret += float(reward)
+        ep.obs = obs2
+        if self.viewer is not None:
+            try:
+                self.viewer.update_many(self.env.frames)
+            except Exception:
+                log.exception("viewer update failed")
+        self._publish(obs2, controller, sample, fresh)
+        if terminated or truncated:
+            self._end_episode(outcome_of(info, terminated), success=bool(info["success"]))
+        elif self.clock() - ep.last_flush >= self.config.flush_every_s:
+            self._flush()
+
+    # ------------------------------------------------------------------ state for the HUD
+    def _publish(self, obs, controller, sample, fresh) -> None:
+        ep = self.episode
+        snap = {
+            "controller": controller,
+            "episode": ep.index if ep else None,
+            "step": ep.steps if ep else 0,
+            "pad": [float(obs[12]), float(obs[13]), float(obs[14])],
+            "position": self.env.drone_position().round(3).tolist(),
+            "input_fresh": bool(fresh),
+            "input_source": sample.source if sample is not None else None,
+            "takeover": bool(fresh and sample.takeover),
+        }
+        with self._lock:
+            self._snapshot = snap
+
+    def rtf(self) -> float | None:
+        w = list(self._rtf_window)
+        if len(w) < 2 or w[-1][0] <= w[0][0]:
+            return None
+        return (w[-1][1] - w[0][1]) * self.sim_dt / (w[-1][0] - w[0][0])
+
+    def state(self) -> dict:
+        with self._lock:
+            snap = dict(self._snapshot)
+        ep = self.episode
+        out = {
+            "type": "state",
+            "mode": self.mode.value,
+            "switching": self.switching.kind,
+            "controller": snap.get("controller", "agent"),
+            "paused": self.paused,
+            "run_id": self.run_id,
+            "episode": ep.index if ep else snap.get("episode"),
+            "episode_id": ep.ref.id if ep else None,
+            "step": ep.steps if ep else 0,
+            "policy_version": self.policy_version,
+            "policy_latency_s": self.policy_latency_s,
+            "recent_successes": list(self.recent),
+            "last_outcome": self.last_outcome,
+            "input_fresh": snap.get("input_fresh", False),
+            "input_source": snap.get("input_source"),
+            "takeover": snap.get("takeover", False),
+            "input_rate_hz": self.control.rate_hz(),
+            "pad": snap.get("pad", [-1.0, -1.0, 0.0]),
+            "position": snap.get("position", [0.0, 0.0, 0.0]),
+            "rtf": self.rtf(),
+        }
+        return out
+
+    def stats(self) -> dict:
+        def q(values, p):
+            v = sorted(values)
+            return v[min(len(v) - 1, int(p * len(v)))] if v else None
+
+        return {
+            "ticks": self.ticks,
+            "overruns": self.overruns,
+            "jitter_median_s": q(self.jitter, 0.5), "jitter_p99_s": q(self.jitter, 0.99),
+            "compute_median_s": q(self.compute, 0.5), "compute_p99_s": q(self.compute, 0.99),
+            "input_latency_median_s": q(self.input_latency, 0.5),
+            "input_latency_p99_s": q(self.input_latency, 0.99),
+            "policy_latency_median_s": q(self.latencies, 0.5),
+            "rtf": self.rtf(),
+            "store_errors": self.writer.errors,
+        }

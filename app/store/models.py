@@ -1,0 +1,119 @@
+"""Tables of the store (SQLAlchemy 2.0 declarative, ``Mapped[...]``).
+
+Migration ``0001_initial`` creates exactly this schema; ``tests/test_store.py`` compares the two.
+Per-step arrays are little-endian blobs (float32 for obs/actions/gusts, float64 for the MuJoCo
+state), encoded and decoded only in ``repo.py``; BLOB on SQLite, BYTEA on PostgreSQL.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from sqlalchemy import JSON, Double, ForeignKey, Index, LargeBinary, MetaData, String, UniqueConstraint
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+
+# Deterministic constraint names, so that PostgreSQL and SQLite get the same schema as the migration.
+NAMING_CONVENTION = {
+    "ix": "ix_%(column_0_label)s",
+    "uq": "uq_%(table_name)s_%(column_0_N_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+
+class Base(DeclarativeBase):
+    metadata = MetaData(naming_convention=NAMING_CONVENTION)
+    # Double: a float column is 8 bytes on every backend (wall times need the precision).
+    type_annotation_map = {float: Double, dict[str, Any]: JSON, bytes: LargeBinary}
+
+
+class Run(Base):
+    """One training session: its config and every episode flown in it."""
+
+    __tablename__ = "runs"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String)
+    env_id: Mapped[str] = mapped_column(String)
+    created_at: Mapped[float]
+    config: Mapped[dict[str, Any]]
+    status: Mapped[str] = mapped_column(String, default="active", server_default="active")
+
+
+class Episode(Base):
+    """One episode; the summary columns are filled by ``end_episode`` (or ``mark_interrupted``)."""
+
+    __tablename__ = "episodes"
+    __table_args__ = (UniqueConstraint("run_id", "index"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"))
+    index: Mapped[int]
+    mode: Mapped[str] = mapped_column(String)
+    seed: Mapped[int]
+    model_hash: Mapped[str] = mapped_column(String)
+    policy_version: Mapped[int | None]
+    started_at: Mapped[float]
+    ended_at: Mapped[float | None]
+    outcome: Mapped[str | None] = mapped_column(String)
+    success: Mapped[bool | None]
+    ret: Mapped[float | None]
+    n_steps: Mapped[int] = mapped_column(default=0, server_default="0")
+    human_steps: Mapped[int] = mapped_column(default=0, server_default="0")
+    interventions: Mapped[int] = mapped_column(default=0, server_default="0")
+    label: Mapped[str | None] = mapped_column(String)
+
+
+class Step(Base):
+    """One control step; ``id`` is the global order the worker's feed follows."""
+
+    __tablename__ = "steps"
+    # The worker's feed: WHERE run_id = ? AND controller = 'human' AND id > ? ORDER BY id.
+    __table_args__ = (Index("ix_steps_run_controller_id", "run_id", "controller", "id"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True, autoincrement=True)
+    episode_id: Mapped[int] = mapped_column(ForeignKey("episodes.id"), index=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"), index=True)  # denormalised for the feed
+    t: Mapped[int]
+    wall_time: Mapped[float]
+    obs: Mapped[bytes]  # float32[15]
+    action: Mapped[bytes]  # float32[4], the executed action
+    agent_action: Mapped[bytes | None]  # float32[4], the agent's proposal
+    controller: Mapped[str] = mapped_column(String)  # "human" | "agent"
+    reward: Mapped[float]
+    terminated: Mapped[bool]
+    truncated: Mapped[bool]
+    handover: Mapped[bool]  # the controller changed at this step
+    mj_state: Mapped[bytes]  # float64[any]
+    gust: Mapped[bytes | None]  # float32[3]
+
+
+class Checkpoint(Base):
+    """A policy file announced by the worker; ``version`` counts up per run."""
+
+    __tablename__ = "checkpoints"
+    __table_args__ = (UniqueConstraint("run_id", "version"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"))
+    version: Mapped[int]
+    path: Mapped[str] = mapped_column(String)
+    created_at: Mapped[float]
+    n_samples: Mapped[int]
+    data_time: Mapped[float]  # wall time of the newest sample learned from
+    metrics: Mapped[dict[str, Any]]
+
+
+class Metric(Base):
+    """One scalar of a run's learning curves."""
+
+    __tablename__ = "metrics"
+    __table_args__ = (Index("ix_metrics_run_id_id", "run_id", "id"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"))
+    time: Mapped[float]
+    version: Mapped[int | None]
+    name: Mapped[str] = mapped_column(String)
+    value: Mapped[float]

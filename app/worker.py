@@ -1,0 +1,538 @@
+"""The live training worker: the seed's real-time BC update beside the simulation (SPEC §2).
+
+``python -m app.worker --db URL --run-id N --ckpt-dir DIR`` runs in its own process (one torch
+thread, ``nice`` 5, so the 10.5 Hz sim keeps real time on the same cores). It polls the store for
+new human-controlled steps; ``D_H`` is every human step of the run, and the store is its only
+source of truth, so a restarted worker reloads all of them and loses nothing. On new samples it
+applies the seed's rule: minibatches of 64 (uniform over ``D_H``) until the minibatch loss is
+below 0.005 or 2000 updates have run (``BCConfig.realtime()``). Samples that arrive while it
+trains are folded in (the store is checked between chunks of updates) and the count restarts.
+
+Publishing cadence. The sim should fly what was just taught as soon as possible, without a file
+per update. A checkpoint is published (1) ``FIRST_PUBLISH_AFTER`` (50) updates after new data was
+folded in, at most one such per ``MIN_PUBLISH_GAP`` s, so a first version that has seen the new
+samples reaches the sim ~0.1 s after the worker notices them; (2) every ``publish_every`` s
+(0.25) while training goes on; (3) when the rule stops (``phase: "final"``); (4) on SIGTERM if
+updates since the last one would be lost. Each is ``<ckpt-dir>/v<version>.pt`` (tmp file +
+``os.replace``), then announced with ``Store.add_checkpoint`` and ``Store.add_metrics`` rows.
+Versions are monotonic across restarts: a new worker continues after the largest version in
+the store or on disk, so even a file written but not announced before a crash is never reused.
+Every file is kept (the store references each; ~120 KB apiece); pruning is left to a later tool.
+
+Observation scaling. The actor scales its input with fixed buffers ``(obs - mean) / std``
+saved in the weights (networks.py). The env's observation bounds are far too loose for this
+(x in [-200, 200] m where flights stay within a few metres), so the scales come from ``D_H``:
+set from the first samples, then refreshed at each fold-in while ``D_H`` holds at most
+``SCALE_REFRESH_UNTIL`` samples and frozen after (late data moves the statistics little, and a
+frozen map keeps the optimiser's state meaningful). A refresh is *function preserving*: the
+first layer is re-expressed for the new scales (``W' = W diag(s_new / s_old)``,
+``b' = b + W (m_new - m_old) / s_old``), so the policy the sim flies does not jump. Each std is
+floored (``STD_FLOOR``): a person's first seconds barely move some values (yaw, body rates),
+and dividing by that tiny spread would blow up every later input.
+
+Also here: ``load_checkpoint`` (the sim swaps policies with it) and ``WorkerSupervisor``, which
+starts the process, restarts it with backoff when it dies, and stops it without leaving zombies.
+A heartbeat ``<ckpt-dir>/worker.json`` (pid, time, run, version, status) is rewritten at most
+once a second, and at once when the status changes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import logging
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from col_core.learn.bc import BC, BCConfig
+from col_core.learn.networks import Actor
+from col_core.learn.run import save_checkpoint
+from col_core.learn.types import Batch
+
+log = logging.getLogger("col.worker")
+
+OBS_DIM, ACT_DIM = 15, 4  # the quadrotor's observation and stick axes (the store's feed)
+FIRST_PUBLISH_AFTER = 50
+"""Updates between checks of the store, and before the first publish on new data."""
+MIN_PUBLISH_GAP = 0.1
+"""Seconds between two "new data" publishes (bounds the file rate when data streams in)."""
+SCALE_REFRESH_UNTIL = 2000
+"""Observation scales are refreshed while D_H holds at most this many samples."""
+HEARTBEAT_EVERY = 1.0
+#: Smallest std of each input (the quadrotor's OBS_NAMES order): m, rad, m/s, rad/s, pixels.
+STD_FLOOR = np.array([0.5, 0.5, 0.5, 0.05, 0.05, 0.1, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2, 10.0, 10.0, 5.0],
+                     dtype=np.float32)
+_VERSION_FILE = re.compile(r"^v(\d+)\.pt$")
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file that cannot be used (unreadable, not a BC policy, wrong sizes)."""
+
+
+# ---------------------------------------------------------------------------- checkpoints
+def read_checkpoint(path: str | os.PathLike) -> dict:
+    """The raw state of a worker checkpoint; ``CheckpointError`` if it is not one."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise CheckpointError(f"checkpoint {path} does not exist") from None
+    except Exception as e:  # pickle, zip and EOF errors all mean the same thing here
+        raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file: {type(e).__name__}: {e}") from e
+    need = ("algo", "config", "obs_dim", "act_dim", "actor", "version")
+    if not isinstance(state, dict) or any(k not in state for k in need) or state["algo"] != "BC":
+        raise CheckpointError(f"checkpoint {path} is not a BC policy written by the worker")
+    return state
+
+
+def load_checkpoint(path: str | os.PathLike, obs_dim: int | None = OBS_DIM,
+                    act_dim: int | None = ACT_DIM) -> tuple[Actor, dict]:
+    """Rebuild the policy of a worker checkpoint.
+
+    Args:
+        path: a ``v<version>.pt`` file.
+        obs_dim, act_dim: the sizes the caller flies with; a file for other sizes is refused
+            (None: accept any).
+
+    Returns:
+        The actor (eval mode) and the metadata: everything in the file but the weights and the
+        optimiser state (version, run_id, n_samples, last_step_id, data_time, time, ...).
+
+    Raises:
+        CheckpointError (a ValueError): unreadable file, not a BC policy, or other sizes.
+    """
+    state = read_checkpoint(path)
+    sizes = (int(state["obs_dim"]), int(state["act_dim"]))
+    for want, got, what in ((obs_dim, sizes[0], "observation"), (act_dim, sizes[1], "action")):
+        if want is not None and want != got:
+            raise CheckpointError(f"checkpoint {path} is for {what} size {got}, not {want}")
+    cfg = _bc_config(state["config"])
+    actor = Actor(*sizes, cfg.hidden, cfg.activation)
+    try:
+        actor.load_state_dict(state["actor"])
+    except RuntimeError as e:
+        raise CheckpointError(f"checkpoint {path}: weights do not match its config: {e}") from e
+    actor.eval()
+    return actor, {k: v for k, v in state.items() if k not in ("actor", "opt")}
+
+
+def _bc_config(d: dict) -> BCConfig:
+    return BCConfig(**{**d, "hidden": tuple(d["hidden"])})
+
+
+def _field(row, name: str):
+    """A field of a store row, whether the store hands back dicts or objects."""
+    return row[name] if isinstance(row, dict) else getattr(row, name)
+
+
+# ---------------------------------------------------------------------------- observation scaling
+def obs_scales(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and floored std of the observations in ``D_H``."""
+    mean = obs.mean(0).astype(np.float32)
+    std = obs.std(0).astype(np.float32)
+    floor = STD_FLOOR if obs.shape[1] == len(STD_FLOOR) else np.full(obs.shape[1], 1e-2, np.float32)
+    return mean, np.maximum(std, floor)
+
+
+@torch.no_grad()
+def rescale_inputs(actor: Actor, mean: np.ndarray, std: np.ndarray) -> None:
+    """Set new input scales and re-express the first layer so that ``actor(obs)`` is unchanged."""
+    m0, s0 = actor.obs_mean.clone(), actor.obs_std.clone()
+    actor.set_obs_scaling(mean, std)
+    m1, s1 = actor.obs_mean, actor.obs_std
+    first = actor.net[0]
+    first.bias += first.weight @ ((m1 - m0) / s0)
+    first.weight *= (s1 / s0)[None, :]
+
+
+# ---------------------------------------------------------------------------- the worker
+def _warm_up(seed: int) -> None:
+    """Pay torch's lazy imports (the optimiser's first construction takes seconds) before data comes."""
+    bc = BC(OBS_DIM, ACT_DIM, BCConfig.realtime(), seed=seed)
+    o, a, z = torch.zeros(2, OBS_DIM), torch.zeros(2, ACT_DIM), torch.zeros(2)
+    bc.update(Batch(o, a, z, o, z, torch.ones(2, dtype=torch.bool), torch.ones(2), torch.zeros(2, dtype=torch.long)))
+    torch.save(bc.state_dict(), io.BytesIO())
+
+
+@dataclass(frozen=True)
+class WorkerConfig:
+    """One worker process."""
+
+    db_url: str
+    run_id: int
+    ckpt_dir: Path
+    poll: float = 0.1
+    """Seconds between polls of the store when idle (and the least between two while training)."""
+    publish_every: float = 0.25
+    """Seconds between intermediate checkpoints while training."""
+    seed: int = 0
+    parent_pid: int | None = None
+    """Exit when this process is no longer our parent (the server died without stopping us)."""
+
+    def __post_init__(self) -> None:
+        if self.poll <= 0 or self.publish_every <= 0:
+            raise ValueError("poll and publish_every must be > 0")
+
+
+class LiveTrainer:
+    """D_H, the BC learner and the publishing of versions for one run (``run()`` is the loop)."""
+
+    def __init__(self, store, config: WorkerConfig, stop: threading.Event | None = None):
+        self.store, self.cfg = store, config
+        self.stop = stop or threading.Event()
+        self.dir = Path(config.ckpt_dir)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.obs = np.zeros((0, OBS_DIM), np.float32)
+        self.act = np.zeros((0, ACT_DIM), np.float32)
+        self.last_id, self.data_time = 0, None
+        self.trained_id = 0  # last step id that a published version has learned from
+        self.bc: BC | None = None
+        self.rng = np.random.default_rng(config.seed)
+        self.version = 0
+        self.train_seconds = 0.0
+        self.loss = math.nan
+        self._tensors = None
+        self._last_publish = -math.inf
+        self._since_publish = 0
+        self._beat = (-math.inf, None)
+
+    # ---------------------------------------------------------------- start-up
+    def resume(self) -> None:
+        """Latest announced checkpoint (if any) + every human sample of the run."""
+        for f in self.dir.glob("v*.pt.tmp"):  # a write cut short by a crash
+            f.unlink(missing_ok=True)
+        self.version = self._largest_version()
+        state = self._latest_state()
+        if state is not None:
+            self.bc = BC(int(state["obs_dim"]), int(state["act_dim"]), _bc_config(state["config"]),
+                         seed=self.cfg.seed + self.version)
+            self.bc.load_state_dict(state)
+            self.trained_id = int(state.get("last_step_id", 0))
+            self.train_seconds = float(state.get("train_seconds", 0.0))
+            self.loss = float(state.get("loss_bc", math.nan))
+            log.info("resumed run %d from v%d (%d samples)", self.cfg.run_id, state["version"], state["n_samples"])
+        if self.bc is None:
+            _warm_up(self.cfg.seed)
+        self.poll_store()
+        log.info("run %d: %d human samples in the store, next version v%d",
+                 self.cfg.run_id, len(self.obs), self.version + 1)
+
+    def _largest_version(self) -> int:
+        versions = [int(_field(r, "version")) for r in self.store.checkpoints(self.cfg.run_id)]
+        versions += [int(m.group(1)) for f in self.dir.iterdir() if (m := _VERSION_FILE.match(f.name))]
+        return max(versions, default=0)
+
+    def _latest_state(self) -> dict | None:
+        """The newest announced checkpoint of this run that can be read (older ones if not)."""
+        rows = sorted(self.store.checkpoints(self.cfg.run_id), key=lambda r: -int(_field(r, "version")))
+        for row in rows:
+            try:
+                state = read_checkpoint(_field(row, "path"))
+            except CheckpointError as e:
+                log.warning("skipping checkpoint: %s", e)
+                continue
+            if int(state.get("run_id", -1)) == self.cfg.run_id and "opt" in state:
+                return state
+            log.warning("skipping %s: not a checkpoint of run %d", _field(row, "path"), self.cfg.run_id)
+        return None
+
+    # ---------------------------------------------------------------- data
+    def poll_store(self) -> int:
+        """Fold new human samples into D_H; returns how many arrived."""
+        last_id, newest, obs, act = self.store.human_samples(self.cfg.run_id, after_id=self.last_id)
+        n = 0 if obs is None else len(obs)
+        if n == 0:
+            return 0
+        obs, act = np.asarray(obs, np.float32), np.asarray(act, np.float32)
+        if self.bc is not None and (obs.shape[1], act.shape[1]) != (self.bc.obs_dim, self.bc.act_dim):
+            raise ValueError(f"run {self.cfg.run_id}: samples of sizes {obs.shape[1]}/{act.shape[1]} do not "
+                             f"fit the checkpoint's {self.bc.obs_dim}/{self.bc.act_dim}")
+        self.obs = np.concatenate([self.obs, obs]) if len(self.obs) else obs
+        self.act = np.concatenate([self.act, act]) if len(self.act) else act
+        self.last_id = int(last_id)
+        if newest is not None:
+            self.data_time = max(float(newest), self.data_time or -math.inf)
+        if self.bc is None:
+            self.bc = BC(obs.shape[1], act.shape[1], BCConfig.realtime(), seed=self.cfg.seed)
+        if self.bc.config.obs_scaling and len(self.obs) - n < SCALE_REFRESH_UNTIL:
+            mean, std = obs_scales(self.obs)
+            if self.bc.updates == 0:
+                self.bc.actor.set_obs_scaling(mean, std)  # an untrained net: nothing to preserve
+            else:
+                rescale_inputs(self.bc.actor, mean, std)
+        self._tensors = (torch.from_numpy(self.obs), torch.from_numpy(self.act))
+        return n
+
+    def _batch(self) -> Batch:
+        o, a = self._tensors
+        idx = torch.from_numpy(self.rng.integers(0, len(o), size=self.bc.config.batch_size))
+        b = len(idx)
+        return Batch(o[idx], a[idx], torch.zeros(b), o[idx], torch.zeros(b),
+                     torch.ones(b, dtype=torch.bool), torch.ones(b), idx)
+
+    # ---------------------------------------------------------------- training
+    def train(self) -> None:
+        """The seed's rule on D_H, restarted whenever new samples arrive; publishes on the way."""
+        cfg, rule = self.cfg, self.bc.config
+        count, fresh, last_poll = 0, True, time.monotonic()
+        self._heartbeat("training", force=True)
+        while not self.stop.is_set() and self._parent_alive():
+            count += self._chunk(rule)
+            now = time.monotonic()
+            if self.loss < rule.loss_threshold or count >= rule.max_updates:
+                self._publish("final")
+                return
+            if now - last_poll >= cfg.poll:
+                last_poll = now
+                if self.poll_store():
+                    count, fresh = 0, True  # the seed's rule starts again on the grown D_H
+            gap = now - self._last_publish
+            if gap >= cfg.publish_every or (fresh and gap >= MIN_PUBLISH_GAP):
+                self._publish("intermediate")
+                fresh = False
+            self._heartbeat("training")
+        if self._since_publish:
+            self._publish("stopped")  # SIGTERM: keep what was learned since the last version
+
+    def _chunk(self, rule: BCConfig) -> int:
+        """Up to FIRST_PUBLISH_AFTER updates; stops early on a loss under the threshold or a stop."""
+        t0, n = time.perf_counter(), 0
+        while n < FIRST_PUBLISH_AFTER and not self.stop.is_set():
+            self.loss = self.bc.update(self._batch())["loss_bc"]
+            n += 1
+            if self.loss < rule.loss_threshold:
+                break
+        self.train_seconds += time.perf_counter() - t0
+        self._since_publish += n
+        return n
+
+    def pending(self) -> bool:
+        """D_H holds samples that no published version has learned from."""
+        return self.last_id > self.trained_id and len(self.obs) > 0
+
+    # ---------------------------------------------------------------- publishing
+    def _publish(self, phase: str) -> None:
+        self.version += 1
+        v, now = self.version, time.time()
+        path = (self.dir / f"v{v}.pt").resolve()
+        meta = {"version": v, "run_id": self.cfg.run_id, "n_samples": len(self.obs),
+                "last_step_id": self.last_id, "data_time": self.data_time, "time": now,
+                "phase": phase, "loss_bc": self.loss, "train_seconds": self.train_seconds}
+        save_checkpoint(path, {**self.bc.state_dict(), **meta})
+        metrics = {"loss_bc": self.loss, "updates": float(self.bc.updates),
+                   "n_samples": float(len(self.obs)), "train_seconds": self.train_seconds}
+        metrics = {k: v for k, v in metrics.items() if math.isfinite(v)}  # the store refuses NaN
+        self.store.add_checkpoint(self.cfg.run_id, v, str(path), len(self.obs), self.data_time,
+                                  {**metrics, "final": float(phase == "final")})
+        self.store.add_metrics(self.cfg.run_id, [{"time": now, "version": v, "name": k, "value": val}
+                                                 for k, val in metrics.items()])
+        self.trained_id, self._since_publish = self.last_id, 0
+        self._last_publish = time.monotonic()
+        (log.info if phase != "intermediate" else log.debug)(
+            "v%d %s: loss %.4g, %d samples, %d updates", v, phase, self.loss, len(self.obs), self.bc.updates)
+
+    def _heartbeat(self, status: str, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and status == self._beat[1] and now - self._beat[0] < HEARTBEAT_EVERY:
+            return
+        self._beat = (now, status)
+        beat = {"pid": os.getpid(), "time": time.time(), "run_id": self.cfg.run_id, "version": self.version,
+                "status": status, "n_samples": len(self.obs), "loss_bc": self.loss}
+        tmp = self.dir / "worker.json.tmp"
+        tmp.write_text(json.dumps(beat))
+        os.replace(tmp, self.dir / "worker.json")
+
+    def _parent_alive(self) -> bool:
+        return self.cfg.parent_pid is None or os.getppid() == self.cfg.parent_pid
+
+    # ---------------------------------------------------------------- the loop
+    def run(self) -> None:
+        """Resume, then poll / train until stopped."""
+        self._heartbeat("starting", force=True)
+        self.resume()
+        while not self.stop.is_set() and self._parent_alive():
+            if self.pending() or self.poll_store():
+                self.train()
+                continue
+            self._heartbeat("idle")
+            self.stop.wait(self.cfg.poll)
+        self._heartbeat("stopped", force=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m app.worker", description="live BC training worker")
+    p.add_argument("--db", required=True, help="SQLAlchemy URL of the store")
+    p.add_argument("--run-id", type=int, required=True)
+    p.add_argument("--ckpt-dir", type=Path, required=True)
+    p.add_argument("--poll", type=float, default=0.1, help="seconds between store polls")
+    p.add_argument("--publish-every", type=float, default=0.25, help="seconds between intermediate versions")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--parent-pid", type=int, default=None, help="exit when this process is gone")
+    a = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s worker[%(process)d] %(levelname)s %(message)s")
+    logging.getLogger("alembic").setLevel(logging.WARNING)
+    torch.set_num_threads(1)
+    try:
+        os.nice(5)  # the sim's real time comes first on shared cores
+    except OSError:
+        pass
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    from app.store import Store
+
+    cfg = WorkerConfig(a.db, a.run_id, a.ckpt_dir, a.poll, a.publish_every, a.seed, a.parent_pid)
+    LiveTrainer(Store(a.db), cfg, stop).run()
+    log.info("stopped")
+    return 0
+
+
+# ---------------------------------------------------------------------------- supervision
+class WorkerSupervisor:
+    """Runs ``python -m app.worker`` for one run; restarts it when it dies; stops it cleanly.
+
+    A daemon thread polls the process every 0.2 s. Any exit the supervisor did not ask for is
+    restarted after a backoff of 0.5 s, doubling to 5 s, back to 0.5 s once a process has stayed
+    up 30 s. ``restarts`` counts restarts for the current run (``switch_run`` resets it). The
+    worker's output goes to ``<ckpt_dir>/worker.log``. All methods are thread-safe.
+    """
+
+    POLL_S, BACKOFF_MIN, BACKOFF_MAX, STABLE_S, TERM_WAIT_S = 0.2, 0.5, 5.0, 30.0, 3.0
+
+    def __init__(self, db_url: str, run_id: int, ckpt_dir: str | os.PathLike,
+                 python: str = sys.executable, extra_args=()):
+        self.db_url, self.run_id, self.ckpt_dir = db_url, int(run_id), Path(ckpt_dir)
+        self.python, self.extra_args = python, tuple(str(x) for x in extra_args)
+        self.restarts, self.last_exit_code = 0, None
+        self._ctl = threading.RLock()  # serialises start / stop / switch_run
+        self._lock = threading.Lock()  # the process handle and counters (shared with the watcher)
+        self._proc: subprocess.Popen | None = None
+        self._logf = None
+        self._started_at = 0.0
+        self._halt = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    # ---------------------------------------------------------------- public
+    def command(self) -> list[str]:
+        return [self.python, "-m", "app.worker", "--db", self.db_url, "--run-id", str(self.run_id),
+                "--ckpt-dir", str(self.ckpt_dir), "--parent-pid", str(os.getpid()), *self.extra_args]
+
+    def start(self) -> None:
+        """Start the worker and its watcher (no-op if running)."""
+        with self._ctl:
+            if self._thread is not None:
+                return
+            self._halt.clear()
+            with self._lock:
+                self._spawn()
+            self._thread = threading.Thread(target=self._watch, name="worker-supervisor", daemon=True)
+            self._thread.start()
+
+    def stop(self) -> None:
+        """SIGTERM, wait up to 3 s, then SIGKILL; always reaps the process."""
+        with self._ctl:
+            self._halt.set()  # first, so that the watcher restarts nothing
+            thread, self._thread = self._thread, None
+            if thread is not None:
+                thread.join()
+            with self._lock:
+                proc, self._proc = self._proc, None
+                if proc is not None:
+                    self.last_exit_code = _terminate(proc, self.TERM_WAIT_S)
+                self._close_log()
+
+    def switch_run(self, run_id: int, ckpt_dir: str | os.PathLike) -> None:
+        """Stop the worker of the current run and start one for ``run_id``."""
+        with self._ctl:
+            self.stop()
+            with self._lock:
+                self.run_id, self.ckpt_dir = int(run_id), Path(ckpt_dir)
+                self.restarts, self.last_exit_code = 0, None
+            self.start()
+
+    @property
+    def alive(self) -> bool:
+        with self._lock:
+            return self._proc is not None and self._proc.poll() is None
+
+    @property
+    def pid(self) -> int | None:
+        with self._lock:
+            return None if self._proc is None else self._proc.pid
+
+    def __enter__(self) -> WorkerSupervisor:
+        self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    # ---------------------------------------------------------------- internals
+    def _spawn(self) -> None:
+        self.ckpt_dir.mkdir(parents=True, exist_ok=True)
+        self._close_log()
+        self._logf = open(self.ckpt_dir / "worker.log", "ab")
+        env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+        root = str(Path(__file__).resolve().parents[1])  # so that `-m app.worker` imports uninstalled
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+        try:
+            # Own session: a Ctrl-C in the server's terminal reaches the server, which stops us.
+            self._proc = subprocess.Popen(self.command(), stdin=subprocess.DEVNULL, stdout=self._logf,
+                                          stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        except OSError as e:
+            self._logf.write(f"supervisor: cannot start the worker: {e}\n".encode())
+            self._proc = None
+        self._started_at = time.monotonic()
+
+    def _watch(self) -> None:
+        backoff = self.BACKOFF_MIN
+        while not self._halt.wait(self.POLL_S):
+            with self._lock:
+                if self._halt.is_set():
+                    return
+                proc = self._proc
+                code = None if proc is None else proc.poll()  # poll() reaps: no zombie
+                if proc is not None and code is None:
+                    if time.monotonic() - self._started_at >= self.STABLE_S:
+                        backoff = self.BACKOFF_MIN
+                    continue
+                self.last_exit_code, self._proc = code, None
+                self._close_log()
+                delay, backoff = backoff, min(2 * backoff, self.BACKOFF_MAX)
+            if self._halt.wait(delay):
+                return
+            with self._lock:
+                if self._halt.is_set():
+                    return
+                self.restarts += 1
+                self._spawn()
+
+    def _close_log(self) -> None:
+        if self._logf is not None:
+            self._logf.close()
+            self._logf = None
+
+
+def _terminate(proc: subprocess.Popen, wait_s: float) -> int | None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            return proc.wait(wait_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    return proc.wait()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

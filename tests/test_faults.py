@@ -1,0 +1,74 @@
+"""Fault tests against a real ``col serve``: kill -9 of the server and of the worker."""
+
+import json
+import os
+import signal
+import threading
+import time
+
+import pytest
+from websockets.sync.client import connect
+
+from app.store import Store
+from serverproc import Server
+
+
+def pump_input(url: str, seconds: float, takeover=False):
+    """Send neutral-ish sticks at 30 Hz for ``seconds`` (a person holding a gamepad)."""
+    with connect(url.replace("http", "ws") + "/ws/control") as ws:
+        t_end = time.time() + seconds
+        seq = 0
+        while time.time() < t_end:
+            ws.send(json.dumps({"type": "input", "seq": seq, "axes": [0.1, 0.0, 0.0, -0.2],
+                                "takeover": takeover, "source": "gamepad", "age_ms": 0}))
+            seq += 1
+            time.sleep(1 / 30)
+
+
+def test_kill_9_of_the_server_loses_no_committed_step(tmp_path):
+    srv = Server(tmp_path, "--no-viewer", "--no-worker", "--no-gusts").start()
+    try:
+        pump_input(srv.url, 3.0)  # 3 s of flying: at least one 2-s flush
+        state = srv.get("/api/state")
+        episode_id = state["episode_id"]
+        assert state["controller"] == "human" or state["step"] > 0
+        reader = Store(srv.db)
+        committed = len(reader.steps(episode_id))
+        reader.close()
+        assert committed > 0
+        srv.kill()
+    finally:
+        srv.stop()
+    srv2 = Server(tmp_path, "--no-viewer", "--no-worker", "--no-gusts").start()
+    try:
+        assert srv2.get("/api/stats")["interrupted_at_start"] == 1
+        run_id = srv2.get("/api/state")["run_id"]
+        eps = {e["id"]: e for e in srv2.get(f"/api/runs/{run_id}/episodes")}
+        ep = eps[episode_id]
+        assert ep["outcome"] == "interrupted"
+        assert ep["n_steps"] >= committed and ep["human_steps"] > 0
+    finally:
+        srv2.stop()
+
+
+def test_kill_9_of_the_worker_restarts_it_and_the_sim_never_stalls(tmp_path):
+    srv = Server(tmp_path, "--no-viewer", "--no-gusts").start()
+    try:
+        srv.wait(lambda s: s["worker"]["alive"], 30)
+        pump_input(srv.url, 3.0)
+        s = srv.wait(lambda s: s["policy_version"] is not None, 30)
+        v1 = s["policy_version"]
+        pid = s["worker"]["pid"]
+        t0, ticks0 = time.time(), srv.get("/api/stats")["ticks"]
+        os.kill(pid, signal.SIGKILL)
+        s = srv.wait(lambda s: s["worker"]["restarts"] == 1 and s["worker"]["alive"]
+                     and s["worker"]["pid"] != pid, 20)
+        # more human data: the restarted worker resumes and publishes a newer version
+        pump_input(srv.url, 2.5)
+        s = srv.wait(lambda s: s["policy_version"] is not None and s["policy_version"] > v1, 40)
+        st = srv.get("/api/stats")
+        rate = (st["ticks"] - ticks0) / (time.time() - t0)
+        assert rate == pytest.approx(10.5, rel=0.1), rate
+        assert st["overruns"] == 0
+    finally:
+        srv.stop()

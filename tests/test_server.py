@@ -1,0 +1,135 @@
+"""The FastAPI app in-process: routes, the input websocket and its refusals."""
+
+import json
+import time
+
+import pytest
+from fastapi.testclient import TestClient
+
+from app.main import Settings, create_app
+
+
+@pytest.fixture
+def client(tmp_path):
+    settings = Settings(data_dir=tmp_path, viewer=False, worker=False)
+    with TestClient(create_app(settings)) as c:
+        yield c
+
+
+def inp(**kw):
+    m = {"type": "input", "seq": 1, "axes": [0.0, 0.0, 0.0, 0.3], "takeover": False, "source": "keyboard",
+         "age_ms": 0}
+    m.update(kw)
+    return json.dumps(m)
+
+
+def wait_state(client, pred, timeout=3.0):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        s = client.get("/api/state").json()
+        if pred(s):
+            return s
+        time.sleep(0.05)
+    raise AssertionError(f"state never matched: {s}")
+
+
+def test_openapi_describes_every_http_route(client):
+    spec = client.get("/openapi.json").json()
+    paths = set(spec["paths"])
+    for route in client.app.routes:
+        path = getattr(route, "path", "")
+        if path.startswith("/api") or path in ("/", "/dashboard"):
+            assert path in paths, path
+    assert {"/api/sim/mode", "/api/runs/{run_id}/export.csv", "/api/state"} <= paths
+
+
+def test_state_and_commands(client):
+    s = client.get("/api/state").json()
+    assert s["type"] == "state" and s["mode"] == "demonstration" and s["run_id"] >= 1
+    assert client.post("/api/sim/pause").json()["paused"] is True
+    assert client.post("/api/sim/resume").json()["paused"] is False
+    assert client.post("/api/sim/mode", json={"mode": "intervention"}).json()["mode"] == "intervention"
+    assert client.post("/api/sim/mode", json={"mode": "flying"}).status_code == 422
+    assert client.post("/api/sim/switching", json={"kind": "budget"}).json()["switching"] == "budget"
+    old = s["run_id"]
+    assert client.post("/api/sim/new-run", json={"name": "second"}).json()["run_id"] == old + 1
+    runs = client.get("/api/runs").json()
+    assert [r["name"] for r in runs][-1] == "second"
+    assert client.get("/api/runs/999").status_code == 404
+    assert client.get("/api/runs/999/episodes").status_code == 404
+
+
+def test_input_over_the_websocket_takes_control(client):
+    with client.websocket_connect("/ws/control") as ws:
+        for i in range(15):
+            ws.send_text(inp(seq=i))
+            time.sleep(0.03)
+        s = wait_state(client, lambda s: s["controller"] == "human")
+        assert s["input_source"] == "keyboard" and s["input_fresh"]
+        ws.send_text(json.dumps({"type": "ping", "t": 5}))
+        got = [json.loads(ws.receive_text()) for _ in range(30)]
+        assert any(m["type"] == "pong" and m["t"] == 5 for m in got)
+        assert any(m["type"] == "state" for m in got)
+    # page gone: after the dead-man the agent flies
+    wait_state(client, lambda s: s["controller"] == "agent")
+
+
+@pytest.mark.parametrize("bad", [
+    "not json", inp(axes=[0, 0, 0]), inp(axes=["a", 0, 0, 0]), inp(takeover="yes"),
+    '{"type": "input", "seq": 1, "axes": [NaN, 0, 0, 0], "takeover": false}', "x" * (1 << 20),
+    json.dumps({"type": "input", "axes": [0, 0, 0, 0], "pad": "y" * 2000}),
+])
+def test_malformed_messages_are_refused_and_the_connection_survives(client, bad):
+    with client.websocket_connect("/ws/control") as ws:
+        ws.send_text(bad)
+        for _ in range(40):
+            m = json.loads(ws.receive_text())
+            if m["type"] == "error":
+                break
+        else:
+            raise AssertionError("no error message")
+        ws.send_text(json.dumps({"type": "ping", "t": 1}))
+        for _ in range(40):
+            if json.loads(ws.receive_text())["type"] == "pong":
+                break
+        else:
+            raise AssertionError("connection did not survive a bad message")
+    assert client.get("/api/stats").json()["input_refused"] >= 1
+
+
+def test_a_flood_closes_the_connection_and_the_sim_keeps_its_rate(client):
+    t0 = client.get("/api/stats").json()["ticks"]
+    start = time.time()
+    with client.websocket_connect("/ws/control") as ws:
+        for i in range(400):
+            try:
+                ws.send_text(inp(seq=i))
+            except Exception:
+                break
+        closed = False
+        for _ in range(200):
+            try:
+                m = json.loads(ws.receive_text())
+            except Exception:
+                closed = True
+                break
+        assert closed, "a flooding connection must be closed"
+    time.sleep(1.0)
+    st = client.get("/api/stats").json()
+    rate = (st["ticks"] - t0) / (time.time() - start)
+    assert rate == pytest.approx(10.5, rel=0.2), rate
+
+
+def test_episodes_and_csv_export(client):
+    client.post("/api/sim/reset")
+    time.sleep(0.3)
+    client.post("/api/sim/reset")
+    run_id = client.get("/api/state").json()["run_id"]
+    eps = client.get(f"/api/runs/{run_id}/episodes").json()
+    assert eps and eps[0]["outcome"] == "aborted"
+    r = client.get(f"/api/runs/{run_id}/export.csv")
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/csv")
+    lines = r.text.strip().splitlines()
+    assert "controller" in lines[0] and len(lines) - 1 == sum(e["n_steps"] for e in eps)
+    assert client.get(f"/api/runs/{run_id}/metrics").json() == []
+    assert client.get(f"/api/runs/{run_id}/checkpoints").json() == []

@@ -1,0 +1,168 @@
+"""The real-time loop: arbitration, recording, hand-overs, replay, pacing, policy swaps."""
+
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from app.control import ControlState, parse_message
+from app.sim import SimConfig, SimLoop, mj_state
+from app.store import Store
+from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
+from col_core.pilots import QuadrotorPilot
+
+
+def human_msg(axes, takeover=False, seq=0):
+    return parse_message(json.dumps({"type": "input", "seq": seq, "axes": [float(a) for a in axes], "takeover": takeover,
+                                     "source": "gamepad", "age_ms": 0}))
+
+
+@pytest.fixture
+def store(tmp_path):
+    s = Store(f"sqlite:///{tmp_path / 'col.db'}")
+    yield s
+    s.close()
+
+
+def make_sim(store, **cfg):
+    control = ControlState()
+    sim = SimLoop(store, control, SimConfig(**cfg))
+    return sim, control
+
+
+def fly_with_pilot(sim, control, steps, takeover=lambda t: True):
+    """Tick the loop by hand with the scripted pilot's sticks as the 'human' input."""
+    pilot = QuadrotorPilot()
+    pilot.reset()
+    for i in range(steps):
+        obs = sim.episode.obs if sim.episode is not None else None
+        axes = pilot.act(obs) if obs is not None else np.zeros(4)
+        control.submit(human_msg(np.clip(axes, -1, 1), takeover(i), seq=i))
+        was = sim.episode
+        sim.tick()
+        if sim.episode is None or sim.episode is not was:
+            pilot.reset()
+
+
+def test_demonstration_steps_are_human_and_replay_exactly(store):
+    sim, control = make_sim(store, mode="demonstration", gusts=True)
+    fly_with_pilot(sim, control, 400)
+    sim.stop()
+    eps = [e for e in store.episodes(sim.run_id) if e["outcome"] != "aborted"]
+    assert eps, "the pilot should finish at least one episode in 400 steps"
+    ep = eps[0]
+    assert ep["mode"] == "demonstration" and ep["outcome"] in ("landed", "missed", "timeout")
+    steps = store.steps(ep["id"])
+    assert len(steps) == ep["n_steps"] == ep["human_steps"]
+    assert all(s["controller"] == "human" for s in steps)
+    assert [s["t"] for s in steps] == list(range(len(steps)))
+    # replay: the same seed and the recorded actions give the recorded observations and states
+    env = QuadrotorLandingEnv(gusts=True)
+    obs, _ = env.reset(seed=ep["seed"])
+    for s in steps:
+        np.testing.assert_array_equal(obs, s["obs"])
+        np.testing.assert_array_equal(mj_state(env), s["mj_state"])
+        obs, *_ = env.step(s["action"])
+    assert steps[-1]["terminated"] or steps[-1]["truncated"]
+
+
+def test_intervention_handovers_are_where_the_trigger_changed(store):
+    sim, control = make_sim(store, mode="intervention")
+    held = lambda i: 10 <= i < 30 or 50 <= i < 60
+    fly_with_pilot(sim, control, 80, takeover=held)
+    sim.stop()
+    ep = store.episodes(sim.run_id)[0]
+    steps = store.steps(ep["id"])
+    ctrl = [s["controller"] for s in steps]
+    assert ctrl[:10] == ["agent"] * 10 and ctrl[10:30] == ["human"] * 20 and ctrl[30:50] == ["agent"] * 20
+    assert [s["t"] for s in steps if s["handover"]] == [10, 30, 50, 60]
+    assert ep["interventions"] == 2 and ep["human_steps"] == 30
+    # the agent's proposal is recorded on every step, and executed when the agent flies
+    for s in steps:
+        assert s["agent_action"] is not None
+        if s["controller"] == "agent":
+            np.testing.assert_array_equal(s["action"], s["agent_action"])
+
+
+def test_stale_input_hands_control_back_to_the_agent(store):
+    sim, control = make_sim(store, mode="demonstration")
+    control.submit(human_msg([0, 0, 0, 0.5]))
+    sim.tick()
+    assert sim.state()["controller"] == "human"
+    time.sleep(0.3)  # past the 250 ms dead-man
+    sim.tick()
+    assert sim.state()["controller"] == "agent" and not sim.state()["input_fresh"]
+
+
+def test_mode_change_and_reset_abort_the_episode_keeping_its_steps(store):
+    sim, control = make_sim(store)
+    for _ in range(5):
+        sim.tick()
+    sim.command("mode", "autonomous")
+    sim.tick()
+    sim.command("reset")
+    sim.tick()
+    sim.stop()
+    eps = store.episodes(sim.run_id)
+    assert [e["outcome"] for e in eps] == ["aborted", "aborted", "aborted"]
+    assert eps[0]["n_steps"] == 5 and len(store.steps(eps[0]["id"])) == 5
+    assert eps[1]["mode"] == "autonomous"
+    with pytest.raises(ValueError):
+        sim.command("mode", "evaluation")
+
+
+def test_budget_switching_moves_from_demonstrations_to_interventions(store):
+    sim, control = make_sim(store, mode="demonstration", switching="budget")
+    sim.switching = type(sim.switching)(demonstration_episodes=1, intervention_episodes=1)
+    fly_with_pilot(sim, control, 500)
+    sim.stop()
+    modes = [e["mode"] for e in store.episodes(sim.run_id) if e["outcome"] != "aborted"]
+    assert modes[:2] == ["demonstration", "intervention"]
+
+
+def test_real_time_pacing_and_timing_stats(store):
+    sim, control = make_sim(store, mode="autonomous")
+    sim.start()
+    time.sleep(2.5)
+    st = sim.stats()
+    sim.stop()
+    assert 20 <= st["ticks"] <= 30, st  # 10.5 Hz for ~2.5 s
+    assert st["rtf"] == pytest.approx(1.0, abs=0.1)
+    assert st["jitter_p99_s"] < 0.03, st
+    assert st["overruns"] == 0
+
+
+def test_a_published_checkpoint_changes_the_agents_proposal(store, tmp_path):
+    from col_core.learn.bc import BC, BCConfig
+
+    loaded = {}
+
+    def loader(path):
+        state = torch.load(path, weights_only=False)
+        bc = BC(15, 4, BCConfig.realtime(), seed=1)
+        bc.load_state_dict(state)
+        loaded["path"] = path
+        return bc.actor, state
+
+    control = ControlState()
+    sim = SimLoop(store, control, SimConfig(mode="autonomous", checkpoint_poll_s=0.02), loader=loader)
+    sim.tick()
+    obs = np.zeros(15, dtype=np.float32)
+    p0 = sim._actor.act(obs)
+    bc = BC(15, 4, BCConfig.realtime(), seed=7)
+    with torch.no_grad():
+        for prm in bc.actor.parameters():
+            prm.add_(0.5)
+    path = tmp_path / "v1.pt"
+    torch.save(dict(bc.state_dict(), version=1, data_time=time.time()), path)
+    store.add_checkpoint(sim.run_id, 1, str(path), 10, time.time(), {})
+    deadline = time.time() + 3
+    while sim.policy_version != 1 and time.time() < deadline:
+        time.sleep(0.05)
+        sim.tick()
+    sim.stop()
+    assert sim.policy_version == 1 and loaded["path"] == str(path)
+    assert not np.allclose(sim._actor.act(obs), p0)

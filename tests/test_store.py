@@ -1,0 +1,421 @@
+"""The store on SQLite files: schema and migrations, exact array round trips, validation, the worker's
+feed, checkpoints, metrics, CSV export, and two processes sharing one database (including a writer
+killed with SIGKILL)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from alembic.autogenerate import compare_metadata
+from alembic.migration import MigrationContext
+from sqlalchemy import inspect
+
+from app.store import StepRecord, Store, StoreError, repo
+from app.store.models import Base
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def url(tmp_path):
+    return f"sqlite:///{tmp_path / 'db' / 'col.db'}"  # the "db" folder does not exist yet
+
+
+@pytest.fixture
+def store(url):
+    s = Store(url)
+    yield s
+    s.close()
+
+
+def _rec(t, controller="human", k=0.0, agent=None, handover=False, wall=None, reward=1.0):
+    """A valid step whose obs/action encode (t, k) so that rows can be told apart."""
+    obs = (np.arange(15, dtype=np.float32) + np.float32(t) + np.float32(k)).astype(np.float32)
+    action = np.array([t, -t, k, 0.5], np.float32)
+    wall = 1000.0 + t if wall is None else wall
+    return StepRecord(t, wall, obs, action, agent, controller, reward, False, False, handover, np.arange(7.0), None)
+
+
+def _episode(store, run=None, index=0, mode="demonstration"):
+    run = store.create_run("r", "quad", {"lr": 1e-3}) if run is None else run
+    return run, store.start_episode(run, index, mode, seed=7, model_hash="abc")
+
+
+def _child(code, *args):
+    """A second Python process running `code` from the repository root."""
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    return subprocess.Popen(
+        [sys.executable, "-c", textwrap.dedent(code), *args],
+        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+
+
+# ----------------------------------------------------------------------------- schema
+
+
+def test_migrations_create_the_schema_of_the_models(store):
+    with store._engine.connect() as conn:
+        tables = set(inspect(conn).get_table_names())
+        assert {"alembic_version", "runs", "episodes", "steps", "checkpoints", "metrics"} <= tables
+        assert conn.exec_driver_sql("SELECT version_num FROM alembic_version").scalars().all() == ["0001"]
+        assert compare_metadata(MigrationContext.configure(conn), Base.metadata) == []
+        index_names = {ix["name"] for ix in inspect(conn).get_indexes("steps")}
+        assert {"ix_steps_run_controller_id", "ix_steps_episode_id", "ix_steps_run_id"} <= index_names
+
+
+def test_reopening_is_a_no_op_upgrade_that_keeps_data(url):
+    with Store(url) as s:
+        run = s.create_run("keep", "quad", {"a": [1, 2]})
+    with Store(url) as s:
+        assert s.get_run(run)["config"] == {"a": [1, 2]}
+        with s._engine.connect() as conn:
+            assert conn.exec_driver_sql("SELECT count(*) FROM alembic_version").scalar() == 1
+
+
+def test_sqlite_pragmas_on_every_connection(store):
+    with store._engine.connect() as conn:
+        pragma = lambda name: conn.exec_driver_sql(f"PRAGMA {name}").scalar()
+        assert pragma("journal_mode") == "wal"
+        assert pragma("foreign_keys") == 1
+        assert pragma("synchronous") == 1  # NORMAL
+        assert pragma("busy_timeout") == repo.BUSY_TIMEOUT_MS
+    assert Path(store.url.removeprefix("sqlite:///")).is_file()
+
+
+# ----------------------------------------------------------------------------- runs and episodes
+
+
+def test_runs_and_counts(store):
+    a, ea = _episode(store)
+    b, eb = _episode(store)
+    store.start_episode(a, 1, "intervention", 0, "abc", policy_version=3)
+    store.add_steps(ea, [_rec(0), _rec(1, "agent"), _rec(2)])
+    store.add_steps(eb, [_rec(0, "agent")])
+    assert store.counts(a) == {"episodes": 2, "steps": 3, "human_steps": 2}
+    by_id = {r["id"]: r for r in store.list_runs()}
+    assert (by_id[a]["episodes"], by_id[a]["steps"], by_id[a]["human_steps"]) == (2, 3, 2)
+    assert (by_id[b]["episodes"], by_id[b]["steps"], by_id[b]["human_steps"]) == (1, 1, 0)
+    assert store.get_run(a)["status"] == "active" and store.get_run(999) is None
+    store.set_run_status(a, "finished")
+    assert store.get_run(a)["status"] == "finished"
+    assert [e["index"] for e in store.episodes(a)] == [0, 1]
+    assert store.episodes(a)[1]["policy_version"] == 3
+    with pytest.raises(StoreError):
+        store.start_episode(a, 1, "intervention", 0, "abc")  # index taken in this run
+    with pytest.raises(StoreError):
+        store.start_episode(a, 2, "flying", 0, "abc")
+
+
+def test_end_episode_once_and_unknown_ids(store):
+    _, ep = _episode(store)
+    store.add_steps(ep, [_rec(0)])
+    store.end_episode(ep, "landed", True, 12.5, 1, 1, 0)
+    got = store.get_episode(ep)
+    assert (got["outcome"], got["success"], got["ret"], got["n_steps"]) == ("landed", True, 12.5, 1)
+    assert got["ended_at"] >= got["started_at"]
+    with pytest.raises(StoreError, match="already ended"):
+        store.end_episode(ep, "missed", False, 0.0, 1, 1, 0)
+    assert store.get_episode(ep)["outcome"] == "landed"
+    with pytest.raises(StoreError, match="already ended"):
+        store.add_steps(ep, [_rec(1)])
+    with pytest.raises(StoreError, match="unknown"):
+        store.end_episode(12345, "landed", True, 0.0, 0, 0, 0)
+    with pytest.raises(StoreError, match="unknown"):
+        store.add_steps(12345, [_rec(0)])
+    with pytest.raises(StoreError, match="unknown"):
+        store.set_label(12345, "good")
+    with pytest.raises(StoreError):
+        store.start_episode(12345, 0, "demonstration", 0, "abc")  # no such run (foreign key)
+    store.set_label(ep, "good")
+    assert store.get_episode(ep)["label"] == "good" and store.get_episode(12345) is None
+
+
+def test_mark_interrupted_closes_only_open_episodes_with_recomputed_counts(store):
+    run, done = _episode(store)
+    store.add_steps(done, [_rec(0)])
+    store.end_episode(done, "landed", True, 9.0, 5, 4, 3)  # deliberately not what the steps say
+    open_ = store.start_episode(run, 1, "intervention", 0, "abc")
+    store.add_steps(open_, [
+        _rec(0, "agent", reward=0.5), _rec(1, "human", handover=True, reward=1.0), _rec(2, "human", reward=1.0),
+        _rec(3, "agent", handover=True, reward=0.5), _rec(4, "human", handover=True, reward=2.0),
+    ])  # fmt: skip
+    empty = store.start_episode(run, 2, "autonomous", 0, "abc")
+    assert store.mark_interrupted() == 2
+    o, e, d = store.get_episode(open_), store.get_episode(empty), store.get_episode(done)
+    assert o["outcome"] == "interrupted" and o["ended_at"] is not None
+    assert (o["n_steps"], o["human_steps"], o["interventions"], o["ret"]) == (5, 3, 2, 5.0)
+    assert (e["outcome"], e["n_steps"], e["human_steps"], e["interventions"]) == ("interrupted", 0, 0, 0)
+    assert (d["outcome"], d["n_steps"], d["human_steps"], d["interventions"], d["ret"]) == ("landed", 5, 4, 3, 9.0)
+    assert store.mark_interrupted() == 0
+
+
+# ----------------------------------------------------------------------------- steps
+
+
+def test_steps_round_trip_exactly(store):
+    run, ep = _episode(store)
+    rng = np.random.default_rng(0)
+    special = np.array([np.finfo(np.float32).tiny / 2, np.finfo(np.float32).max, -0.0, 1e-38, 1 / 3], np.float32)
+    obs = rng.standard_normal((3, 15)).astype(np.float32)
+    obs[0, :5] = special
+    recs = [
+        StepRecord(0, 1700000000.123456, obs[0], rng.standard_normal(4).astype(np.float32), None, "human",
+                   -1.25, False, False, False, rng.standard_normal(37), None),
+        StepRecord(1, 1700000000.223456, obs[1], rng.standard_normal(4).astype(np.float32),
+                   rng.standard_normal(4).astype(np.float32), "agent", 0.1, False, True, True,
+                   np.array([np.pi, -1e300, 5e-324]), np.array([0.1, -0.2, 0.3], np.float32)),
+        StepRecord(2, 1700000000.323456, list(obs[2]), [0.0, 1.0, -1.0, 0.25], None, "human",
+                   3.0, True, False, True, [1.0], None),
+    ]  # fmt: skip
+    store.add_steps(ep, recs)
+    got = store.steps(ep)
+    assert [g["t"] for g in got] == [0, 1, 2]
+    for g, r in zip(got, recs, strict=True):
+        assert g["obs"].dtype == np.float32 and g["action"].dtype == np.float32
+        assert g["mj_state"].dtype == np.float64
+        np.testing.assert_array_equal(g["obs"], np.asarray(r.obs, np.float32))
+        np.testing.assert_array_equal(g["action"], np.asarray(r.action, np.float32))
+        np.testing.assert_array_equal(g["mj_state"], np.asarray(r.mj_state, np.float64))
+        assert (g["agent_action"] is None) == (r.agent_action is None)
+        assert (g["gust"] is None) == (r.gust is None)
+        assert (g["controller"], g["reward"], g["wall_time"]) == (r.controller, r.reward, r.wall_time)
+        assert (g["terminated"], g["truncated"], g["handover"]) == (r.terminated, r.truncated, r.handover)
+        assert g["episode_id"] == ep and g["run_id"] == run
+    np.testing.assert_array_equal(got[1]["agent_action"], recs[1].agent_action)
+    np.testing.assert_array_equal(got[1]["gust"], recs[1].gust)
+    assert np.signbit(got[0]["obs"][2])  # -0.0 kept
+    got[0]["obs"][0] = 1.0  # decoded arrays are writable copies
+
+
+BAD = {
+    "obs too short": dict(obs=np.zeros(14, np.float32)),
+    "obs 2-D": dict(obs=np.zeros((1, 15), np.float32)),
+    "action too long": dict(action=np.zeros(5, np.float32)),
+    "NaN in obs": dict(obs=np.r_[np.zeros(14), np.nan].astype(np.float32)),
+    "inf in action": dict(action=np.array([0, 0, np.inf, 0], np.float32)),
+    "NaN in agent_action": dict(agent_action=np.array([0, np.nan, 0, 0], np.float32)),
+    "agent_action wrong length": dict(agent_action=np.zeros(3, np.float32)),
+    "bad controller": dict(controller="robot"),
+    "gust wrong length": dict(gust=np.zeros(2, np.float32)),
+    "NaN reward": dict(reward=float("nan")),
+    "non-integer t": dict(t=1.5),
+    "text obs": dict(obs=["a"] * 15),
+}
+
+
+@pytest.mark.parametrize("bad", BAD.values(), ids=BAD.keys())
+def test_a_bad_record_refuses_the_whole_batch(store, bad):
+    run, ep = _episode(store)
+    batch = [_rec(t) for t in range(5)]
+    batch[3] = replace(batch[3], **bad)
+    with pytest.raises(StoreError, match="step 3"):
+        store.add_steps(ep, batch)
+    assert store.counts(run)["steps"] == 0 and store.steps(ep) == []
+    store.add_steps(ep, [_rec(t) for t in range(5)])
+    store.add_steps(ep, [])
+    assert store.counts(run)["steps"] == 5
+
+
+def test_concurrent_writer_threads_share_one_store(store):
+    run = store.create_run("r", "quad", {})
+    eps = [store.start_episode(run, i, "demonstration", 0, "abc") for i in range(4)]
+    errors = []
+
+    def write(ep):
+        try:
+            for b in range(10):
+                store.add_steps(ep, [_rec(b * 5 + t) for t in range(5)])
+        except Exception as e:  # noqa: BLE001 - reported by the assertion below
+            errors.append(e)
+
+    threads = [threading.Thread(target=write, args=(ep,)) for ep in eps]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert errors == []
+    assert [len(store.steps(ep)) for ep in eps] == [50] * 4
+
+
+# ----------------------------------------------------------------------------- the worker's feed
+
+
+def test_human_samples_filters_by_run_controller_and_after_id(store):
+    run, ep = _episode(store)
+    _, ep_other = _episode(store)
+    recs = [_rec(t, "human" if t % 3 else "agent", wall=2000.0 - t) for t in range(9)]  # wall not monotone
+    store.add_steps(ep, recs)
+    store.add_steps(ep_other, [_rec(t, "human", k=100) for t in range(4)])
+    human = [r for r in recs if r.controller == "human"]
+
+    last, newest, obs, act = store.human_samples(run)
+    assert obs.shape == (6, 15) and act.shape == (6, 4) and obs.dtype == act.dtype == np.float32
+    np.testing.assert_array_equal(obs, np.stack([r.obs for r in human]))
+    np.testing.assert_array_equal(act, np.stack([r.action for r in human]))
+    assert newest == max(r.wall_time for r in human)
+    step_ids = [s["id"] for s in store.steps(ep) if s["controller"] == "human"]
+    assert last == step_ids[-1]
+
+    again = store.human_samples(run, after_id=last)
+    assert again[0] == last and again[1] is None and again[2].shape == (0, 15) and again[3].shape == (0, 4)
+
+    mid = store.human_samples(run, after_id=step_ids[2])
+    np.testing.assert_array_equal(mid[2], np.stack([r.obs for r in human[3:]]))
+    capped = store.human_samples(run, limit=2)
+    assert capped[0] == step_ids[1] and len(capped[2]) == 2
+
+    store.add_steps(ep, [_rec(9, "human", k=0.5), _rec(10, "agent")])
+    new_last, _, new_obs, _ = store.human_samples(run, after_id=last)
+    assert new_last > last and len(new_obs) == 1
+    np.testing.assert_array_equal(new_obs[0], _rec(9, k=0.5).obs)
+
+
+# ----------------------------------------------------------------------------- checkpoints, metrics
+
+
+def test_checkpoints_latest_by_version(store):
+    run = store.create_run("r", "quad", {})
+    other = store.create_run("o", "quad", {})
+    assert store.latest_checkpoint(run) is None
+    for v in (1, 3, 2):
+        store.add_checkpoint(run, v, f"data/checkpoints/run-{run}/v{v}.pt", 10 * v, 100.0 + v, {"loss": 1.0 / v})
+    latest = store.latest_checkpoint(run)
+    assert (latest["version"], latest["n_samples"], latest["data_time"]) == (3, 30, 103.0)
+    assert latest["path"].endswith("v3.pt") and latest["metrics"] == {"loss": 1.0 / 3}
+    assert [c["version"] for c in store.checkpoints(run)] == [1, 2, 3]
+    with pytest.raises(StoreError):
+        store.add_checkpoint(run, 3, "dup.pt", 0, 0.0, {})
+    assert store.latest_checkpoint(other) is None and store.checkpoints(other) == []
+
+
+def test_metrics_after_id_and_nan_refused(store):
+    run = store.create_run("r", "quad", {})
+    store.add_metrics(run, [{"time": 1.0, "version": None, "name": "loss", "value": 0.5},
+                            {"time": 2.0, "version": 1, "name": "loss", "value": 0.25}])  # fmt: skip
+    rows = store.metrics(run)
+    assert [(m["name"], m["value"], m["version"]) for m in rows] == [("loss", 0.5, None), ("loss", 0.25, 1)]
+    assert rows[0]["id"] < rows[1]["id"]
+    assert [m["value"] for m in store.metrics(run, after_id=rows[0]["id"])] == [0.25]
+    assert store.metrics(run, after_id=rows[1]["id"]) == []
+    with pytest.raises(StoreError, match="finite"):
+        store.add_metrics(run, [{"time": 3.0, "version": 2, "name": "ok", "value": 1.0},
+                                {"time": 3.0, "version": 2, "name": "loss", "value": float("nan")}])  # fmt: skip
+    with pytest.raises(StoreError):
+        store.add_metrics(run, [{"time": 3.0, "name": "no value"}])
+    assert len(store.metrics(run)) == 2
+
+
+# ----------------------------------------------------------------------------- CSV export
+
+
+def test_export_csv_header_and_rows(store, monkeypatch):
+    monkeypatch.setattr(repo, "CSV_CHUNK", 3)  # several chunks for 8 rows
+    run, ep = _episode(store)
+    ep2 = store.start_episode(run, 1, "intervention", 0, "abc")
+    store.add_steps(ep, [_rec(t, "human") for t in range(5)])
+    agent = np.array([0.1, 0.2, 0.3, 0.4], np.float32)
+    store.add_steps(ep2, [_rec(t, "agent", agent=agent) for t in range(3)])
+    f = io.StringIO()
+    assert store.export_steps_csv(run, f) == 8
+    f.seek(0)
+    rows = list(csv.DictReader(f))
+    header = list(rows[0])
+    assert header[:9] == ["episode", "mode", "t", "wall_time", "controller", "reward", "terminated", "truncated",
+                          "handover"]  # fmt: skip
+    assert header[9:] == [f"obs_{i}" for i in range(15)] + [f"action_{i}" for i in range(4)] + [
+        f"agent_action_{i}" for i in range(4)
+    ]
+    assert len(rows) == 8
+    assert [(r["episode"], r["mode"], r["t"]) for r in rows[4:6]] == [("0", "demonstration", "4"),
+                                                                      ("1", "intervention", "0")]  # fmt: skip
+    assert rows[0]["agent_action_0"] == "" and np.float32(rows[5]["agent_action_0"]) == agent[0]
+    assert np.float32(rows[7]["obs_14"]) == _rec(2).obs[14] and rows[7]["controller"] == "agent"
+    assert rows[0]["handover"] == "0" and float(rows[1]["wall_time"]) == 1001.0
+
+
+# ----------------------------------------------------------------------------- two processes
+
+
+READER = """
+import json, sys, time
+from app.store import Store
+store = Store(sys.argv[1]); run, expected = int(sys.argv[2]), int(sys.argv[3])
+print("ready", flush=True)
+last, seen, polls, t0 = 0, 0, 0, time.time()
+while seen < expected and time.time() - t0 < 30:
+    new_last, _, obs, act = store.human_samples(run, after_id=last)
+    assert new_last >= last and obs.shape[0] == act.shape[0]
+    assert (obs[:, 0] >= 0).all()  # every row decoded from a whole record
+    seen, last, polls = seen + len(obs), new_last, polls + 1
+    store.add_metrics(run, [{"time": time.time(), "version": None, "name": "seen", "value": seen}])
+print(json.dumps({"seen": seen, "polls": polls}), flush=True)
+"""
+
+
+def test_a_second_process_reads_and_writes_while_this_one_writes(url):
+    store = Store(url)
+    run, ep = _episode(store)
+    n_batches, per_batch = 40, 30
+    expected = n_batches * per_batch // 2
+    child = _child(READER, url, str(run), str(expected))
+    assert child.stdout.readline().strip() == "ready", child.stderr.read()
+    for b in range(n_batches):
+        store.add_steps(ep, [_rec(b * per_batch + t, "human" if t % 2 else "agent") for t in range(per_batch)])
+    out, err = child.communicate(timeout=60)
+    assert child.returncode == 0, err
+    result = json.loads(out.strip().splitlines()[-1])
+    assert result["seen"] == expected
+    assert len(store.metrics(run)) == result["polls"]  # every write of the reader landed too
+    store.close()
+
+
+WRITER_KILLED = """
+import sqlite3, sys, time
+import numpy as np
+from app.store import Store, StepRecord
+store = Store(sys.argv[1])
+run = store.create_run("r", "quad", {})
+ep = store.start_episode(run, 0, "demonstration", 0, "abc")
+store.add_steps(ep, [StepRecord(t, 1.0 + t, np.zeros(15), np.zeros(4), None, "human", 0.0, False, False, False,
+                                np.zeros(3), None) for t in range(10)])
+raw = sqlite3.connect(sys.argv[1].removeprefix("sqlite:///"), isolation_level=None)
+raw.execute("BEGIN IMMEDIATE")
+raw.execute("INSERT INTO steps (episode_id, run_id, t, wall_time, obs, action, agent_action, controller, reward, "
+            "terminated, truncated, handover, mj_state, gust) SELECT episode_id, run_id, t + 10, wall_time, obs, "
+            "action, agent_action, controller, reward, terminated, truncated, handover, mj_state, gust FROM steps")
+print(raw.execute("SELECT count(*) FROM steps").fetchone()[0], flush=True)
+time.sleep(60)
+"""
+
+
+def test_committed_steps_survive_a_killed_writer(url):
+    child = _child(WRITER_KILLED, url)
+    try:
+        assert child.stdout.readline().strip() == "20", child.stderr.read()  # 20 inside its open transaction
+        with Store(url) as reader:  # WAL: readable while the writer holds its transaction
+            assert reader.counts(1)["steps"] == 10
+    finally:
+        os.kill(child.pid, signal.SIGKILL)
+        child.communicate(timeout=10)
+    assert child.returncode == -signal.SIGKILL
+    with Store(url) as store:
+        assert store.counts(1) == {"episodes": 1, "steps": 10, "human_steps": 10}
+        assert [s["t"] for s in store.steps(1)] == list(range(10))
+        assert store.mark_interrupted() == 1
+        ep = store.get_episode(1)
+        assert (ep["outcome"], ep["n_steps"], ep["human_steps"]) == ("interrupted", 10, 10)
+        _, ep2 = _episode(store, run=1, index=1)  # the database takes writes again
+        store.add_steps(ep2, [_rec(0)])
+        assert store.counts(1)["steps"] == 11
