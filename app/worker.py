@@ -17,14 +17,18 @@ updates since the last one would be lost. Each is ``<ckpt-dir>/v<version>.pt`` (
 ``os.replace``), then announced with ``Store.add_checkpoint`` and ``Store.add_metrics`` rows.
 Versions are monotonic across restarts: a new worker continues after the largest version in
 the store or on disk, so even a file written but not announced before a crash is never reused.
-Every file is kept (the store references each; ~120 KB apiece); pruning is left to a later tool.
+Retention: every "final" version (the end of one pass of the rule, the seed's per-update model)
+is kept; intermediate versions are deleted once ``KEEP_INTERMEDIATE`` (10) newer ones exist, so
+a worker training non-stop (4 files/s, ~120 KB each) does not fill the disk. The store keeps the
+row of every version (its metrics stay plotted); resume skips rows whose file is gone.
 
 Observation scaling. The actor scales its input with fixed buffers ``(obs - mean) / std``
 saved in the weights (networks.py). The env's observation bounds are far too loose for this
 (x in [-200, 200] m where flights stay within a few metres), so the scales come from ``D_H``:
-set from the first samples, then refreshed at each fold-in while ``D_H`` holds at most
-``SCALE_REFRESH_UNTIL`` samples and frozen after (late data moves the statistics little, and a
-frozen map keeps the optimiser's state meaningful). A refresh is *function preserving*: the
+set from the first samples, then refreshed at each fold-in until they have been computed from
+``SCALE_REFRESH_UNTIL`` (2000) samples, and frozen after (late data moves the statistics little,
+and a frozen map keeps the optimiser's state meaningful; the count is saved, so a restart does
+not refresh them again). A refresh is *function preserving*: the
 first layer is re-expressed for the new scales (``W' = W diag(s_new / s_old)``,
 ``b' = b + W (m_new - m_old) / s_old``), so the policy the sim flies does not jump. Each std is
 floored (``STD_FLOOR``): a person's first seconds barely move some values (yaw, body rates),
@@ -52,6 +56,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Self
 
 import numpy as np
 import torch
@@ -69,7 +74,9 @@ FIRST_PUBLISH_AFTER = 50
 MIN_PUBLISH_GAP = 0.1
 """Seconds between two "new data" publishes (bounds the file rate when data streams in)."""
 SCALE_REFRESH_UNTIL = 2000
-"""Observation scales are refreshed while D_H holds at most this many samples."""
+"""Observation scales are refreshed until they come from at least this many samples."""
+KEEP_INTERMEDIATE = 10
+"""Intermediate checkpoint files kept on disk (final versions are all kept)."""
 HEARTBEAT_EVERY = 1.0
 #: Smallest std of each input (the quadrotor's OBS_NAMES order): m, rad, m/s, rad/s, pixels.
 STD_FLOOR = np.array([0.5, 0.5, 0.5, 0.05, 0.05, 0.1, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2, 10.0, 10.0, 5.0],
@@ -192,6 +199,7 @@ class LiveTrainer:
         self.store, self.cfg = store, config
         self.stop = stop or threading.Event()
         self.dir = Path(config.ckpt_dir)
+        self._intermediate: list[Path] = []
         self.dir.mkdir(parents=True, exist_ok=True)
         self.obs = np.zeros((0, OBS_DIM), np.float32)
         self.act = np.zeros((0, ACT_DIM), np.float32)
@@ -202,6 +210,7 @@ class LiveTrainer:
         self.version = 0
         self.train_seconds = 0.0
         self.loss = math.nan
+        self.scaled_on = 0  # how many samples the actor's input scales were computed from
         self._tensors = None
         self._last_publish = -math.inf
         self._since_publish = 0
@@ -221,6 +230,7 @@ class LiveTrainer:
             self.trained_id = int(state.get("last_step_id", 0))
             self.train_seconds = float(state.get("train_seconds", 0.0))
             self.loss = float(state.get("loss_bc", math.nan))
+            self.scaled_on = int(state.get("scaled_on", 0))
             log.info("resumed run %d from v%d (%d samples)", self.cfg.run_id, state["version"], state["n_samples"])
         if self.bc is None:
             _warm_up(self.cfg.seed)
@@ -265,12 +275,13 @@ class LiveTrainer:
             self.data_time = max(float(newest), self.data_time or -math.inf)
         if self.bc is None:
             self.bc = BC(obs.shape[1], act.shape[1], BCConfig.realtime(), seed=self.cfg.seed)
-        if self.bc.config.obs_scaling and len(self.obs) - n < SCALE_REFRESH_UNTIL:
+        if self.bc.config.obs_scaling and self.scaled_on < SCALE_REFRESH_UNTIL:
             mean, std = obs_scales(self.obs)
             if self.bc.updates == 0:
                 self.bc.actor.set_obs_scaling(mean, std)  # an untrained net: nothing to preserve
             else:
                 rescale_inputs(self.bc.actor, mean, std)
+            self.scaled_on = len(self.obs)
         self._tensors = (torch.from_numpy(self.obs), torch.from_numpy(self.act))
         return n
 
@@ -288,7 +299,7 @@ class LiveTrainer:
         count, fresh, last_poll = 0, True, time.monotonic()
         self._heartbeat("training", force=True)
         while not self.stop.is_set() and self._parent_alive():
-            count += self._chunk(rule)
+            count += self._chunk(rule, min(FIRST_PUBLISH_AFTER, rule.max_updates - count))
             now = time.monotonic()
             if self.loss < rule.loss_threshold or count >= rule.max_updates:
                 self._publish("final")
@@ -305,10 +316,10 @@ class LiveTrainer:
         if self._since_publish:
             self._publish("stopped")  # SIGTERM: keep what was learned since the last version
 
-    def _chunk(self, rule: BCConfig) -> int:
-        """Up to FIRST_PUBLISH_AFTER updates; stops early on a loss under the threshold or a stop."""
+    def _chunk(self, rule: BCConfig, limit: int = FIRST_PUBLISH_AFTER) -> int:
+        """Up to ``limit`` updates; stops early on a loss under the threshold or on a stop."""
         t0, n = time.perf_counter(), 0
-        while n < FIRST_PUBLISH_AFTER and not self.stop.is_set():
+        while n < limit and not self.stop.is_set():
             self.loss = self.bc.update(self._batch())["loss_bc"]
             n += 1
             if self.loss < rule.loss_threshold:
@@ -328,17 +339,26 @@ class LiveTrainer:
         path = (self.dir / f"v{v}.pt").resolve()
         meta = {"version": v, "run_id": self.cfg.run_id, "n_samples": len(self.obs),
                 "last_step_id": self.last_id, "data_time": self.data_time, "time": now,
-                "phase": phase, "loss_bc": self.loss, "train_seconds": self.train_seconds}
+                "phase": phase, "loss_bc": self.loss, "train_seconds": self.train_seconds,
+                "scaled_on": self.scaled_on}
         save_checkpoint(path, {**self.bc.state_dict(), **meta})
         metrics = {"loss_bc": self.loss, "updates": float(self.bc.updates),
                    "n_samples": float(len(self.obs)), "train_seconds": self.train_seconds}
-        metrics = {k: v for k, v in metrics.items() if math.isfinite(v)}  # the store refuses NaN
+        metrics = {k: val for k, val in metrics.items() if math.isfinite(val)}  # the store refuses NaN
         self.store.add_checkpoint(self.cfg.run_id, v, str(path), len(self.obs), self.data_time,
                                   {**metrics, "final": float(phase == "final")})
         self.store.add_metrics(self.cfg.run_id, [{"time": now, "version": v, "name": k, "value": val}
                                                  for k, val in metrics.items()])
         self.trained_id, self._since_publish = self.last_id, 0
         self._last_publish = time.monotonic()
+        if phase == "intermediate":
+            self._intermediate.append(path)
+            while len(self._intermediate) > KEEP_INTERMEDIATE:
+                old = self._intermediate.pop(0)
+                try:
+                    old.unlink()
+                except OSError:
+                    pass
         (log.info if phase != "intermediate" else log.debug)(
             "v%d %s: loss %.4g, %d samples, %d updates", v, phase, self.loss, len(self.obs), self.bc.updates)
 
@@ -348,7 +368,8 @@ class LiveTrainer:
             return
         self._beat = (now, status)
         beat = {"pid": os.getpid(), "time": time.time(), "run_id": self.cfg.run_id, "version": self.version,
-                "status": status, "n_samples": len(self.obs), "loss_bc": self.loss}
+                "status": status, "n_samples": len(self.obs),
+                "loss_bc": self.loss if math.isfinite(self.loss) else None}  # strict JSON: no NaN
         tmp = self.dir / "worker.json.tmp"
         tmp.write_text(json.dumps(beat))
         os.replace(tmp, self.dir / "worker.json")
@@ -471,7 +492,7 @@ class WorkerSupervisor:
         with self._lock:
             return None if self._proc is None else self._proc.pid
 
-    def __enter__(self) -> WorkerSupervisor:
+    def __enter__(self) -> Self:
         self.start()
         return self
 
@@ -482,7 +503,7 @@ class WorkerSupervisor:
     def _spawn(self) -> None:
         self.ckpt_dir.mkdir(parents=True, exist_ok=True)
         self._close_log()
-        self._logf = open(self.ckpt_dir / "worker.log", "ab")
+        self._logf = open(self.ckpt_dir / "worker.log", "ab")  # noqa: SIM115 (open while the child runs)
         env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
         root = str(Path(__file__).resolve().parents[1])  # so that `-m app.worker` imports uninstalled
         env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)

@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# The main job: bootstrap .venv/ and run col. Until the web app lands this flies the quadrotor
-# landing task with the scripted pilot and prints each episode's outcome. Extra arguments go
-# to `col fly` (e.g. `--pilot human --episodes 20`).
+# The main job: bootstrap .venv/ and run the trainer web app on http://127.0.0.1:8000/ with the
+# embedded SQLite store (data/col.db). Extra arguments go to `col serve` (e.g. `--port 8001`,
+# `--db postgresql+psycopg://...`, `--new-run`, `--no-gusts`).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/bootstrap.sh"
 cd "$root"
-exec "$root/.venv/bin/col" fly "$@"
+exec "$root/.venv/bin/col" serve "$@"

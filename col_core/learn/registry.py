@@ -11,7 +11,10 @@
 | bc        | L_BC (3x128 ELU)         | none                     | none          |
 | col+qnorm | as col, L_A / mean|Q|    | as col, L_A / mean|Q|    | fixed 25/75   |
 
-``col+qnorm`` is not in the seed: it is CoL with the documented remedy ``q_scale="mean_abs"``.
+``col+qnorm`` is not in the seed: it is CoL with the documented remedies ``q_scale="mean_abs"``
+(the actor's Q term normalised by its mean magnitude) and Gaussian exploration noise (sigma 0.2)
+instead of the seed's OU process, whose stationary std (~0.37) made one of three human-demo
+seeds collapse late in training (docs/learning.md).
 
 BC+DDPG keeps CoL's networks and learning rates so that only the losses and the buffer differ
 from CoL (the seed does not say which it used); its uniform buffer starts with the expert data.
@@ -39,7 +42,7 @@ ALGORITHMS: dict[str, AlgoSpec] = {
     "col": AlgoSpec(CoL, CoLConfig, True),
     "col-pt": AlgoSpec(CoL, lambda: CoLConfig(pretrain_steps=0), True),
     "col+per": AlgoSpec(CoL, lambda: CoLConfig(prioritized=True), True),
-    "col+qnorm": AlgoSpec(CoL, lambda: CoLConfig(q_scale="mean_abs"), True),
+    "col+qnorm": AlgoSpec(CoL, lambda: CoLConfig(q_scale="mean_abs", noise="gaussian"), True),
     "col-bc": AlgoSpec(CoL, lambda: CoLConfig(weights=LossWeights(bc=0.0)), True),
     "bc+ddpg": AlgoSpec(CoL, lambda: CoLConfig(pretrain_loss="bc", weights=LossWeights(bc=0.0),
                                                expert_fraction=0.0), True),

@@ -1,0 +1,139 @@
+"""End to end in Debian's chromium (Playwright, no downloaded browser).
+
+A fake gamepad, injected by an init script, flies a demonstration and then an intervention with
+the trigger held for part of it; the store must then hold those steps, with the hand-overs where
+the trigger changed. The 3D view must render (the screenshot is not blank).
+"""
+
+import io
+import time
+
+import pytest
+
+from app.store import Store
+from serverproc import Server
+
+CHROMIUM = "/usr/bin/chromium"  # Debian's package (apt-get install -y chromium); .ci/run installs it
+
+FAKE_PAD = """
+(() => {
+  const buttons = Array.from({length: 17}, () => ({pressed: false, touched: false, value: 0}));
+  const state = {axes: [0, 0, 0, 0], buttons};
+  window.__fakePad = {
+    set(axes, trigger) {
+      state.axes = axes.slice();
+      state.buttons[7] = {pressed: trigger, touched: trigger, value: trigger ? 1 : 0};
+    },
+  };
+  const pad = () => ({id: "Fake Gamepad (STANDARD GAMEPAD)", index: 0, connected: true, mapping: "standard",
+                      timestamp: performance.now(), axes: state.axes.slice(),
+                      buttons: state.buttons.map(b => ({...b})), vibrationActuator: null});
+  Object.defineProperty(Navigator.prototype, "getGamepads", {value: () => [pad(), null, null, null],
+                                                              configurable: true});
+  window.addEventListener("load", () => {
+    const e = new Event("gamepadconnected");
+    e.gamepad = pad();
+    window.dispatchEvent(e);
+  });
+})();
+"""
+
+
+def set_pad(page, throttle=0.0, trigger=False):
+    # standard mapping, Mode 2: axes[1] is the left stick's y, up (climb) is negative
+    page.evaluate("([t, g]) => window.__fakePad.set([0, -t, 0, 0], g)", [throttle, trigger])
+
+
+def not_blank(png: bytes) -> float:
+    from PIL import Image, ImageStat
+
+    img = Image.open(io.BytesIO(png)).convert("L")
+    return ImageStat.Stat(img).stddev[0]
+
+
+@pytest.fixture
+def server(tmp_path):
+    srv = Server(tmp_path, "--no-worker", "--no-gusts", "--new-run").start()
+    yield srv
+    srv.stop()
+
+
+def wait_for(pred, timeout, what):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        v = pred()
+        if v:
+            return v
+        time.sleep(0.2)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_fly_a_demonstration_and_an_intervention_from_the_browser(server, tmp_path):
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=[
+            "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync"])
+        try:
+            page = browser.new_page(viewport={"width": 1100, "height": 700})
+            page.add_init_script(FAKE_PAD)
+            page.goto(server.url + "/")
+            page.wait_for_function("window.colTrainer && window.colTrainer.wsOpen", timeout=30_000)
+            # the 3D view renders: wait for viser's canvas in the iframe, then look at it
+            frame = page.frame_locator("#view")
+            frame.locator("canvas").first.wait_for(timeout=60_000)
+            time.sleep(3)
+            shot = page.locator("#view").screenshot()
+            (tmp_path / "view.png").write_bytes(shot)
+            assert not_blank(shot) > 5.0, "the 3D view looks blank"
+            assert "gamepad" in page.locator("#input-status").inner_text().lower()
+
+            # ---------------- demonstration: the fake pad descends until the episode ends
+            page.select_option("#mode-select", "demonstration")
+            run_id = server.get("/api/state")["run_id"]
+            server.post("/api/sim/reset")
+            set_pad(page, throttle=-1.0)
+            st = wait_for(lambda: (lambda s: s if s["controller"] == "human" else None)(server.get("/api/state")),
+                          10, "the human to have control")
+            assert "YOU" in page.locator("#hud-controller").inner_text().upper()
+            rate = server.get("/api/state")["input_rate_hz"]
+            print(f"\ninput messages received with the 3D view on: {rate:.1f} Hz")
+            assert rate >= 15, rate
+
+            def finished(mode):
+                eps = [e for e in server.get(f"/api/runs/{run_id}/episodes")
+                       if e["mode"] == mode and e["outcome"] not in (None, "aborted")]
+                return eps[-1] if eps else None
+
+            demo = wait_for(lambda: finished("demonstration"), 60, "the demonstration to end")
+            store = Store(server.db)
+            steps = store.steps(demo["id"])
+            human = sum(s["controller"] == "human" for s in steps)
+            assert demo["human_steps"] == human and human >= 0.9 * len(steps), (human, len(steps))
+
+            # ---------------- intervention: trigger held 2 s, released 2 s, held to the ground
+            set_pad(page, throttle=0.0, trigger=False)
+            page.select_option("#mode-select", "intervention")
+            wait_for(lambda: server.get("/api/state")["mode"] == "intervention", 5, "intervention mode")
+            time.sleep(1.0)
+            set_pad(page, throttle=0.0, trigger=True)
+            time.sleep(2.0)
+            set_pad(page, throttle=0.0, trigger=False)
+            time.sleep(2.0)
+            set_pad(page, throttle=-1.0, trigger=True)
+            inter = wait_for(lambda: finished("intervention"), 60, "the intervention episode to end")
+            steps = store.steps(inter["id"])
+            store.close()
+            ctrl = [s["controller"] for s in steps]
+            flips = [s["t"] for s in steps if s["handover"]]
+            # agent -> human -> agent -> human: three hand-overs, each where the controller changed
+            print("flips", flips, "n", len(ctrl), inter, server.get("/api/state")["input_rate_hz"])
+            assert len(flips) == 3, (flips, ctrl)
+            assert all(ctrl[t] != ctrl[t - 1] for t in flips)
+            assert ctrl[0] == "agent" and ctrl[flips[0]] == "human" and ctrl[flips[1]] == "agent"
+            first_hold = flips[1] - flips[0]
+            assert 15 <= first_hold <= 28, first_hold  # ~2 s at 10.5 Hz
+            assert inter["interventions"] == 2
+        finally:
+            browser.close()
