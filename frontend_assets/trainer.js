@@ -1,0 +1,430 @@
+// The trainer page: the 3D view (viser, in an iframe), the HUD fed by `state` messages, the
+// controls (POST /api/sim/...), and the input sampler. The websocket lives in input_worker.js;
+// this thread only reads the gamepad / keyboard and posts each reading there (see docs/api.md).
+
+const $ = (id) => document.getElementById(id);
+
+/** For tests: the last state, how many input frames the worker sent, whether its socket is open. */
+const T = (window.colTrainer = { state: null, sent: 0, wsOpen: false, rttMs: null, config: null });
+
+// ---------------------------------------------------------------------------------------------
+// Input: Gamepad API (standard mapping, Mode 2) or the keyboard.
+
+const DEADZONE = 0.05;
+const TICK_MS = 33;          // the interval tick, beside requestAnimationFrame
+const MIN_TICK_GAP_MS = 8;   // rAF and the interval can fire together; one reading is enough
+const now = () => performance.timeOrigin + performance.now();
+
+/** Zero inside the dead-zone, rescaled outside it so that full stick is still +-1. */
+function deadzone(v) {
+  if (!Number.isFinite(v)) return 0;
+  const a = Math.abs(v);
+  if (a <= DEADZONE) return 0;
+  return Math.sign(v) * Math.min(1, (a - DEADZONE) / (1 - DEADZONE));
+}
+
+/** Mode 2: left x = yaw, left y = throttle (up climbs), right x = roll, right y = pitch (up = forward). */
+function readGamepad(gp) {
+  const ax = (i) => deadzone(gp.axes.length > i ? gp.axes[i] : 0);
+  const btn = (i) => gp.buttons[i];
+  const trigger = btn(7) ? btn(7).value > 0.5 : false;
+  const rb = btn(5) ? btn(5).pressed : false;
+  // axes order sent: [roll, pitch, yaw, throttle]
+  return { axes: [ax(2), -ax(3), ax(0), -ax(1)], takeover: trigger || rb };
+}
+
+// Physical key positions (event.code): on AZERTY the same keys read Z/S/Q/D.
+const KEYS = {
+  KeyW: ["throttle", +1], KeyS: ["throttle", -1],
+  KeyA: ["yaw", -1], KeyD: ["yaw", +1],
+  ArrowUp: ["pitch", +1], ArrowDown: ["pitch", -1],
+  ArrowLeft: ["roll", -1], ArrowRight: ["roll", +1],
+  Space: ["takeover", 1],
+};
+const AXIS_INDEX = { roll: 0, pitch: 1, yaw: 2, throttle: 3 };
+const held = new Set();
+let pageFocused = document.hasFocus();
+
+function readKeyboard() {
+  const axes = [0, 0, 0, 0];
+  let takeover = false;
+  for (const code of held) {
+    const [name, sign] = KEYS[code];
+    if (name === "takeover") takeover = true;
+    else axes[AXIS_INDEX[name]] += sign;
+  }
+  return { axes: axes.map((v) => Math.max(-1, Math.min(1, v))), takeover };
+}
+
+/** The gamepad to fly with: the first with the standard mapping, else the first connected. */
+function activeGamepad() {
+  let pads = [];
+  try {
+    pads = navigator.getGamepads ? Array.from(navigator.getGamepads()) : [];
+  } catch (_) {
+    return null;  // e.g. blocked outside a secure context
+  }
+  pads = pads.filter((p) => p && p.connected);
+  return pads.find((p) => p.mapping === "standard") || pads[0] || null;
+}
+
+let worker = null;
+let lastTick = 0;
+let lastInput = null;
+let lastPad = null;
+
+function tick(force = false) {
+  const t = now();
+  if (!force && t - lastTick < MIN_TICK_GAP_MS) return;
+  lastTick = t;
+  const gp = activeGamepad();
+  const keys = readKeyboard();
+  let input = { source: "keyboard", ...keys };
+  if (gp) {
+    // With a gamepad the sticks come from it; Space still takes over, as the page says.
+    const pad = readGamepad(gp);
+    input = { source: "gamepad", axes: pad.axes, takeover: pad.takeover || keys.takeover };
+  }
+  if (worker) worker.postMessage({ kind: "tick", t, ...input });
+  lastInput = input;
+  if ((gp && gp.id) !== (lastPad && lastPad.id)) {
+    lastPad = gp;
+    renderInputStatus();
+  }
+}
+
+function frame() {
+  tick();
+  renderLive();
+  requestAnimationFrame(frame);
+}
+
+function onKey(ev, down) {
+  if (!(ev.code in KEYS)) return;
+  // Browser shortcuts (Ctrl/Cmd/Alt + key) are not flying, but a release always counts.
+  if (down && (ev.ctrlKey || ev.metaKey || ev.altKey)) return;
+  ev.preventDefault();  // no scrolling, no select changes, no button presses by Space
+  if (down && ev.repeat) return;
+  const had = held.has(ev.code);
+  if (down) held.add(ev.code);
+  else held.delete(ev.code);
+  if (had !== down) tick(true);
+}
+
+function releaseAll() {
+  held.clear();
+  tick(true);
+}
+
+function setupInput() {
+  window.addEventListener("keydown", (ev) => onKey(ev, true), { capture: true });
+  window.addEventListener("keyup", (ev) => onKey(ev, false), { capture: true });
+  window.addEventListener("blur", () => { pageFocused = false; releaseAll(); renderInputStatus(); });
+  window.addEventListener("focus", () => { pageFocused = true; renderInputStatus(); });
+  document.addEventListener("visibilitychange", () => { if (document.hidden) releaseAll(); });
+  window.addEventListener("gamepadconnected", () => { tick(true); renderInputStatus(); });
+  window.addEventListener("gamepaddisconnected", () => { tick(true); renderInputStatus(); });
+  setInterval(() => tick(), TICK_MS);
+  requestAnimationFrame(frame);
+  tick(true);
+}
+
+// ---------------------------------------------------------------------------------------------
+// The worker (websocket) and the server's messages.
+
+function startWorker() {
+  worker = new Worker(new URL("./input_worker.js", import.meta.url));
+  worker.onmessage = (ev) => {
+    const m = ev.data || {};
+    if (m.kind === "server") onServerMessage(m.msg);
+    else if (m.kind === "stats") T.sent = m.sent;
+    else if (m.kind === "rtt") { T.rttMs = m.ms; renderLink(); }
+    else if (m.kind === "ws") { T.wsOpen = m.open; renderLink(); }
+  };
+  const proto = location.protocol === "https:" ? "wss" : "ws";
+  worker.postMessage({ kind: "connect", url: `${proto}://${location.host}/ws/control` });
+}
+
+let lastStateAt = 0;
+
+function onServerMessage(msg) {
+  if (msg.type === "state") setState(msg);
+  else if (msg.type === "error") showError(`server refused a message: ${msg.error}`);
+}
+
+function setState(s) {
+  if (!s || typeof s !== "object") return;
+  T.state = s;
+  lastStateAt = performance.now();
+  renderState(s);
+}
+
+// While the socket is down, keep the HUD alive over HTTP.
+async function pollWhileClosed() {
+  if (!T.wsOpen || performance.now() - lastStateAt > 3000) {
+    try { setState(await api("GET", "/api/state")); } catch (_) { /* shown by the stale badge */ }
+  }
+  $("hud-stale").hidden = performance.now() - lastStateAt < 2000;
+}
+
+// ---------------------------------------------------------------------------------------------
+// HTTP.
+
+async function api(method, path, body) {
+  const opts = { method, headers: {} };
+  if (body !== undefined) {
+    opts.headers["Content-Type"] = "application/json";
+    opts.body = JSON.stringify(body);
+  }
+  const r = await fetch(path, opts);
+  const text = await r.text();
+  let data = null;
+  try { data = text ? JSON.parse(text) : null; } catch (_) { data = text; }
+  if (!r.ok) {
+    const detail = data && typeof data === "object" ? data.detail || data.error || JSON.stringify(data) : data;
+    throw new Error(`${method} ${path}: ${r.status} ${typeof detail === "string" ? detail : JSON.stringify(detail)}`);
+  }
+  return data;
+}
+
+async function post(path, body) {
+  try {
+    setState(await api("POST", path, body));
+  } catch (e) {
+    showError(e.message);
+    if (T.state) renderState(T.state);  // put the selectors back
+  }
+}
+
+async function loadConfig() {
+  for (let wait = 500; ; wait = Math.min(wait * 2, 5000)) {
+    try {
+      return await api("GET", "/api/config");
+    } catch (e) {
+      showError(`waiting for the server (${e.message})`);
+      await new Promise((r) => setTimeout(r, wait));
+    }
+  }
+}
+
+function fillSelect(sel, values) {
+  sel.replaceChildren(...values.map((v) => new Option(v, v)));
+}
+
+function setupControls(config) {
+  const click = (id, path) => $(id).addEventListener("click", (ev) => { ev.currentTarget.blur(); post(path); });
+  click("btn-pause", "/api/sim/pause");
+  click("btn-resume", "/api/sim/resume");
+  click("btn-reset", "/api/sim/reset");
+  click("btn-new-run", "/api/sim/new-run");
+  const modeSel = $("mode-select");
+  const swSel = $("switching-select");
+  fillSelect(modeSel, config.modes || []);
+  fillSelect(swSel, config.switching || []);
+  // Blur after a change so that the arrow keys fly the drone instead of changing the option.
+  const change = (sel, path, key) => sel.addEventListener("change", async () => {
+    sel.blur();
+    sel.dataset.pending = "1";  // state messages sent before the POST must not flip it back
+    try {
+      await post(path, { [key]: sel.value });
+    } finally {
+      delete sel.dataset.pending;
+      if (T.state) renderState(T.state);  // a refused change goes back to the server's value
+    }
+  });
+  change(modeSel, "/api/sim/mode", "mode");
+  change(swSel, "/api/sim/switching", "kind");
+}
+
+// The 3D view's host. A same-site iframe (same host, another port) shares this page's renderer
+// process and main thread, so a software-rendered view starves our input ticks (measured in
+// headless Chromium: rAF 6-8/s, 6 % of input frames past the dead-man). On loopback the other
+// name for the same machine is another site, which gets its own process (rAF 60/s, age p50 4 ms).
+// `?view_host=<host>` overrides it (e.g. `?view_host=127.0.0.1` on a page at 127.0.0.1: the plain rule).
+const LOOPBACK_TWIN = { "127.0.0.1": "localhost", localhost: "127.0.0.1", "[::1]": "127.0.0.1" };
+function viewHost() {
+  const asked = new URLSearchParams(location.search).get("view_host");
+  if (asked && /^[\w.\-:\[\]]+$/.test(asked)) return asked;
+  return LOOPBACK_TWIN[location.hostname] || location.hostname;
+}
+
+function setupView(config) {
+  if (config.viser_port == null) {  // the server runs without its viewer
+    $("view-off").hidden = false;
+    $("view-link").hidden = true;
+    return;
+  }
+  const proto = location.protocol === "https:" ? "https" : "http";
+  const src = `${proto}://${viewHost()}:${config.viser_port}/`;
+  $("view").src = src;
+  $("view-link").href = src;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Rendering.
+
+const fmt = (v, digits = 1) => (typeof v === "number" && Number.isFinite(v) ? v.toFixed(digits) : "–");
+function setText(id, text) {
+  const el = $(id);
+  if (el && el.textContent !== text) el.textContent = text;
+}
+
+let errorTimer = null;
+function showError(text) {
+  const el = $("hud-error");
+  el.textContent = text;
+  el.hidden = false;
+  clearTimeout(errorTimer);
+  errorTimer = setTimeout(() => { el.hidden = true; }, 6000);
+}
+
+function renderState(s) {
+  setText("hud-mode", `${s.mode ?? "–"}${s.switching ? ` · switching: ${s.switching}` : ""}`);
+  const ctl = $("hud-controller");
+  const human = s.controller === "human";
+  setText("hud-controller", human ? "YOU HAVE CONTROL" : s.controller === "agent" ? "AGENT FLYING" : "–");
+  ctl.classList.toggle("human", human);
+  ctl.classList.toggle("agent", s.controller === "agent");
+  $("hud-paused").hidden = !s.paused;
+  $("btn-pause").classList.toggle("active", Boolean(s.paused));
+  $("btn-resume").classList.toggle("active", !s.paused);
+  setText("hud-episode", `${s.episode ?? "–"}${s.episode_id != null ? ` (id ${s.episode_id})` : ""} · run ${s.run_id ?? "–"}`);
+  setText("hud-step", String(s.step ?? "–"));
+  const version = s.policy_version == null ? "no policy yet" : `v${s.policy_version}`;
+  const latency = s.policy_latency_s == null ? "" : ` · ${fmt(s.policy_latency_s)} s from data to flight`;
+  setText("hud-policy", version + latency);
+  renderSuccesses(s.recent_successes || []);
+  setText("hud-outcome", s.last_outcome ?? "–");
+  const w = s.worker || {};
+  const off = w.enabled === false;  // the server was started without a training worker
+  setText("hud-worker", off ? "off" : `${w.alive ? "training" : "down"} · ${w.restarts ?? 0} restarts`);
+  $("hud-worker").classList.toggle("bad", !off && !w.alive);
+  const seen = s.input_fresh ? `fresh (${s.input_source ?? "?"}, ${fmt(s.input_rate_hz, 0)} Hz)` : "none / stale";
+  setText("hud-server-input", `${seen}${s.takeover ? " · take-over held" : ""}`);
+  $("hud-server-input").classList.toggle("bad", !s.input_fresh);
+  const p = s.position || [];
+  setText("hud-position", `x ${fmt(p[0])} y ${fmt(p[1])} z ${fmt(p[2])} m · rtf ${fmt(s.rtf, 2)}`);
+  syncSelect($("mode-select"), s.mode);
+  syncSelect($("switching-select"), s.switching);
+  drawPad(s.pad);
+  renderInputStatus();
+}
+
+function syncSelect(sel, value) {
+  if (value == null || document.activeElement === sel || sel.dataset.pending || sel.value === value) return;
+  if (![...sel.options].some((o) => o.value === value)) sel.add(new Option(value, value));
+  sel.value = value;
+}
+
+function renderSuccesses(list) {
+  const box = $("hud-successes");
+  const last = list.slice(-10);
+  const key = last.map((b) => (b ? 1 : 0)).join("");
+  if (box.dataset.key === key) return;
+  box.dataset.key = key;
+  const dots = [];
+  for (let i = 0; i < 10 - last.length; i++) dots.push(dot("empty", "no episode"));
+  last.forEach((ok) => dots.push(dot(ok ? "ok" : "fail", ok ? "success" : "failure")));
+  box.replaceChildren(...dots);
+  box.title = `${last.filter(Boolean).length}/${last.length} of the last episodes landed (oldest left)`;
+}
+
+function dot(cls, title) {
+  const d = document.createElement("span");
+  d.className = `dot ${cls}`;
+  d.title = title;
+  return d;
+}
+
+function renderLink() {
+  const rtt = T.rttMs == null ? "" : ` · round trip ${fmt(T.rttMs, 0)} ms`;
+  setText("hud-link", T.wsOpen ? `connected${rtt}` : "reconnecting…");
+  $("hud-link").classList.toggle("bad", !T.wsOpen);
+}
+
+const KEY_HELP = "W/S throttle up/down, A/D yaw left/right, ↑/↓ pitch forward/back, ←/→ roll left/right, Space (held) take over";
+
+function renderInputStatus() {
+  const mode = T.state && T.state.mode;
+  const parts = [];
+  const gp = lastPad;
+  if (gp) {
+    const mapping = gp.mapping === "standard" ? "" : " (non-standard mapping: the sticks may be wrong)";
+    parts.push(`Gamepad: ${gp.id}${mapping} — left stick yaw/throttle, right stick roll/pitch`);
+  } else {
+    let extra = " (press a button on a gamepad to connect it)";
+    if (!window.isSecureContext) extra = " (gamepads need https or localhost)";
+    parts.push(`No gamepad — keyboard: ${KEY_HELP}${extra}`);
+    if (!pageFocused) parts.push("keys released: click the page outside the 3D view to fly with the keyboard");
+  }
+  if (mode === "intervention") parts.push("hold the right trigger (or RB / Space) to take over");
+  setText("input-status", parts.join(" · "));
+  $("input-status").classList.toggle("warn", !gp && !pageFocused);
+}
+
+let liveKey = "";
+function renderLive() {
+  const i = lastInput;
+  if (!i) return;
+  const key = i.axes.join(",") + i.takeover;
+  if (key === liveKey) return;
+  liveKey = key;
+  ["roll", "pitch", "yaw", "throttle"].forEach((name, k) => {
+    const bar = $(`live-${name}`);
+    const v = i.axes[k];
+    bar.style.left = `${50 + Math.min(0, v) * 50}%`;
+    bar.style.width = `${Math.abs(v) * 50}%`;
+  });
+  $("live-takeover").classList.toggle("on", i.takeover);
+}
+
+function drawPad(pad) {
+  const c = $("pad-inset");
+  const g = c.getContext("2d");
+  const [px, py, r] = Array.isArray(pad) ? pad : [-1, -1, 0];
+  g.fillStyle = "#10161c";
+  g.fillRect(0, 0, c.width, c.height);
+  g.strokeStyle = "#2c3a46";
+  g.lineWidth = 2;
+  g.beginPath();
+  g.moveTo(c.width / 2, 0); g.lineTo(c.width / 2, c.height);
+  g.moveTo(0, c.height / 2); g.lineTo(c.width, c.height / 2);
+  g.stroke();
+  if (!(px >= 0 && py >= 0 && r > 0)) {
+    g.fillStyle = "#9aa7b2";
+    g.font = "24px sans-serif";
+    g.textAlign = "center";
+    g.fillText("pad out of view", c.width / 2, c.height / 2 - 12);
+    return;
+  }
+  g.beginPath();
+  g.arc(px, py, r, 0, 2 * Math.PI);
+  g.fillStyle = "rgba(255, 190, 60, 0.35)";
+  g.fill();
+  g.lineWidth = 3;
+  g.strokeStyle = "#ffbe3c";
+  g.stroke();
+  g.beginPath();
+  g.arc(px, py, 4, 0, 2 * Math.PI);
+  g.fillStyle = "#ffbe3c";
+  g.fill();
+}
+
+// ---------------------------------------------------------------------------------------------
+
+async function main() {
+  drawPad(null);
+  renderInputStatus();
+  renderLink();
+  setupInput();
+  startWorker();
+  const config = await loadConfig();
+  T.config = config;
+  setupView(config);
+  setupControls(config);
+  $("hud-error").hidden = true;
+  try { setState(await api("GET", "/api/state")); } catch (e) { showError(e.message); }
+  setInterval(pollWhileClosed, 1000);
+}
+
+main();
