@@ -128,12 +128,20 @@ def test_fly_a_demonstration_and_an_intervention_from_the_browser(server, tmp_pa
             ctrl = [s["controller"] for s in steps]
             flips = [s["t"] for s in steps if s["handover"]]
             # agent -> human -> agent -> human: three hand-overs, each where the controller changed
-            print("flips", flips, "n", len(ctrl), inter, server.get("/api/state")["input_rate_hz"])
             assert len(flips) == 3, (flips, ctrl)
             assert all(ctrl[t] != ctrl[t - 1] for t in flips)
             assert ctrl[0] == "agent" and ctrl[flips[0]] == "human" and ctrl[flips[1]] == "agent"
             first_hold = flips[1] - flips[0]
             assert 15 <= first_hold <= 28, first_hold  # ~2 s at 10.5 Hz
             assert inter["interventions"] == 2
+
+            # ---------------- the dashboard lists those episodes and draws its plots
+            page.goto(server.url + "/dashboard")
+            page.wait_for_function(
+                "document.querySelectorAll('#episodes-table tbody tr').length >= 2", timeout=20_000)
+            for plot in ("#plot-return", "#plot-samples", "#plot-interventions"):
+                page.locator(f"{plot} canvas").first.wait_for(timeout=10_000)
+            href = page.locator("#export-csv").get_attribute("href")
+            assert href == f"/api/runs/{run_id}/export.csv"
         finally:
             browser.close()

@@ -166,3 +166,34 @@ def test_a_published_checkpoint_changes_the_agents_proposal(store, tmp_path):
     sim.stop()
     assert sim.policy_version == 1 and loaded["path"] == str(path)
     assert not np.allclose(sim._actor.act(obs), p0)
+
+
+def test_worker_round_trip_human_samples_to_the_agents_new_proposal(store, tmp_path):
+    """Human samples in -> the real worker process publishes -> the sim's agent flies it."""
+    from app.worker import WorkerSupervisor
+
+    sim, control = make_sim(store, mode="demonstration", checkpoint_poll_s=0.05)
+    sim.tick()
+    probe = np.array(sim.episode.obs, dtype=np.float32)
+    before = sim._actor.act(probe)
+    sup = WorkerSupervisor(store.url, sim.run_id, tmp_path / "ckpt")
+    sup.start()
+    try:
+        beat = tmp_path / "ckpt" / "worker.json"
+        deadline = time.time() + 60  # a worker that has started (torch imported) and waits for data
+        while time.time() < deadline and not (beat.exists() and '"idle"' in beat.read_text()):
+            time.sleep(0.1)
+        fly_with_pilot(sim, control, 60)
+        sim._flush()  # commit the segment now (as a hand-over or episode end would)
+        assert sim.writer.flush()
+        deadline = time.time() + 60
+        while sim.policy_version is None and time.time() < deadline:
+            time.sleep(0.05)
+            sim.tick()
+    finally:
+        sup.stop()
+        sim.stop()
+    assert sim.policy_version is not None, "no policy version reached the sim"
+    assert not np.allclose(sim._actor.act(probe), before)
+    print(f"\nsamples committed -> agent flying the new policy: {sim.policy_latency_s:.3f} s")
+    assert sim.policy_latency_s is not None and sim.policy_latency_s < 5
