@@ -72,3 +72,39 @@ def test_kill_9_of_the_worker_restarts_it_and_the_sim_never_stalls(tmp_path):
         assert st["overruns"] == 0
     finally:
         srv.stop()
+
+
+def test_malformed_frames_on_a_real_server_are_refused_and_the_sim_keeps_its_rate(tmp_path):
+    srv = Server(tmp_path, "--no-viewer", "--no-worker").start()
+    ws_url = srv.url.replace("http", "ws") + "/ws/control"
+    try:
+        t0, ticks0 = time.time(), srv.get("/api/stats")["ticks"]
+        with connect(ws_url) as ws:
+            for bad in ("not json", '{"type": "input", "axes": [NaN, 0, 0, 0]}',
+                        '{"type": "input", "axes": [0, 0, 0], "takeover": 1}', b"\xff\x00binary"):
+                ws.send(bad)
+                while (m := json.loads(ws.recv(timeout=5)))["type"] != "error":
+                    pass
+        # 1 MB: uvicorn's frame limit (64 KiB) closes the connection before we parse it
+        with connect(ws_url, max_size=None) as ws:
+            ws.send("x" * (1 << 20))
+            with pytest.raises(Exception):
+                for _ in range(100):
+                    ws.recv(timeout=5)
+        # a flood: more than 200 messages in a second closes the connection
+        with connect(ws_url) as ws:
+            with pytest.raises(Exception):
+                for i in range(2000):
+                    ws.send(json.dumps({"type": "input", "seq": i, "axes": [0, 0, 0, 0], "takeover": False,
+                                        "source": "gamepad", "age_ms": 0}))
+                for _ in range(1000):
+                    ws.recv(timeout=5)
+        time.sleep(1.0)
+        st = srv.get("/api/stats")
+        rate = (st["ticks"] - ticks0) / (time.time() - t0)
+        assert rate == pytest.approx(10.5, rel=0.1), rate
+        assert st["input_refused"] >= 4 and st["overruns"] == 0
+        assert srv.proc.poll() is None  # still serving
+        srv.get("/api/state")
+    finally:
+        srv.stop()
