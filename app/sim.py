@@ -10,9 +10,11 @@ One thread (``SimLoop``) owns the env. Each tick it
 Who flies, by modality (SPEC §1):
 - Demonstration: the human, whenever their input is fresh (dead-man, ``control.py``); with no
   fresh input the agent holds the drone (recorded as agent steps, never as human samples).
-- Intervention and Autonomous: the agent, unless the human holds the take-over trigger
-  (fresh input with ``takeover``); releasing hands back. A take-over in Autonomous mode is
-  recorded as an intervention, as in Intervention mode.
+- Intervention, Autonomous and Evaluation: the agent, unless the human holds the take-over
+  trigger (fresh input with ``takeover``); releasing hands back. A take-over in Autonomous or
+  Evaluation mode is recorded as an intervention, as in Intervention mode.
+- Evaluation: the person judges with good / bad presses (``label()``); a press at step k is
+  stored as a label over the steps ``LIVE_WINDOW_S`` before it, with its window.
 
 Writes never block the loop: a ``StoreWriter`` thread commits them in order. Steps are committed
 at every hand-over, at the end of every episode and at the latest every ``flush_every_s``, so a
@@ -53,7 +55,11 @@ from col_core.learn.bc import BC, BCConfig
 log = logging.getLogger("col.sim")
 
 ENV_ID = "col/QuadrotorLanding-v0"
-MODES = (Modality.DEMONSTRATION, Modality.INTERVENTION, Modality.AUTONOMOUS)
+MODES = (Modality.DEMONSTRATION, Modality.INTERVENTION, Modality.AUTONOMOUS, Modality.EVALUATION)
+LABELS = ("good", "bad")
+#: A live good/bad press covers the steps flown between these delays before it (TAMER's
+#: credit window: people press 0.2-1 s after what they judge; Knox & Stone 2009).
+LIVE_WINDOW_S = (0.2, 1.0)
 OBS_DIM, ACT_DIM = 15, 4
 
 
@@ -287,6 +293,8 @@ class SimLoop:
         self.ticks = 0
         self._rtf_window: deque[tuple[float, int]] = deque(maxlen=64)
         self._snapshot: dict = {}
+        self.labels_live = 0
+        self.labels_dropped = 0
 
     # ------------------------------------------------------------------ lifecycle
     def start(self, run_id: int | None = None, run_name: str | None = None) -> None:
@@ -311,7 +319,7 @@ class SimLoop:
     # ------------------------------------------------------------------ commands (any thread)
     def command(self, name: str, value=None, wait: float = 2.0) -> dict:
         """Queue a command for the loop thread and wait for it to run; return the new state."""
-        if name not in ("pause", "resume", "reset", "new_run", "mode", "switching"):
+        if name not in ("pause", "resume", "reset", "new_run", "mode", "switching", "label"):
             raise ValueError(f"unknown command {name!r}")
         if name == "mode":
             m = Modality(value) if value in {x.value for x in MODES} else None
@@ -348,6 +356,8 @@ class SimLoop:
                     self.mode = value
                 elif name == "switching":
                     self.switching = make_switching(value)
+                elif name == "label":
+                    self._label(**value)
                 elif name == "new_run":
                     if self.episode is not None:
                         self._end_episode("aborted", success=None)
@@ -356,6 +366,29 @@ class SimLoop:
                         self.on_new_run(self.run_id)
             finally:
                 done.set()
+
+    def label(self, label: str, client_id: str | None = None, user_id: int | None = None,
+              wait: float = 2.0) -> dict:
+        """A live good / bad press: labels the steps ``LIVE_WINDOW_S`` before now."""
+        if label not in LABELS:
+            raise ValueError(f"label must be one of {LABELS}")
+        return self.command("label", {"label": label, "client_id": client_id, "user_id": user_id}, wait)
+
+    def _label(self, label: str, client_id: str | None, user_id: int | None) -> None:
+        ep = self.episode
+        if ep is None or ep.steps == 0:
+            self.labels_dropped += 1
+            return
+        hz = self.config.control_hz
+        last = ep.steps - 1
+        t_end = max(0, last - round(LIVE_WINDOW_S[0] * hz))
+        t_start = max(0, last - round(LIVE_WINDOW_S[1] * hz))
+        ref, store = ep.ref, self.store
+        self._flush()  # the covered steps must be in the store before the label that cites them
+        window = LIVE_WINDOW_S[1] - LIVE_WINDOW_S[0]
+        self.writer.call(lambda: store.add_label(ref.id, user_id, label, t_start, t_end, "live", window,
+                                                 client_id))
+        self.labels_live += 1
 
     # ------------------------------------------------------------------ runs and episodes
     def _create_run(self, name: str | None) -> int:

@@ -312,8 +312,8 @@ class Viewer:
         self.server.initial_camera.look_at = CAMERA_LOOK_AT
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
         # the trainer page has its own HUD: keep viser's panel out of the way (collapsed)
-        self.server.gui.configure_theme(control_layout="collapsible", control_width="small",
-                                        show_logo=False, show_share_button=False)
+        self.server.gui.configure_theme(control_width="small", show_logo=False, show_share_button=False)
+        self.server.gui.main_panel.minimize()
 
     def _add_geom(self, g: int, parent: str) -> None:
         """One visual geom as a viser primitive, posed relative to its body's node."""
