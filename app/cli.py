@@ -4,7 +4,9 @@ It sits at the top of the dependency graph: its subcommands call into ``col_core
 the web-app issue on, into ``app``), while ``col_core`` imports nothing of ``app``.
 
 Subcommands:
-    col serve       the trainer web app (FastAPI on 127.0.0.1:8000, viser view, store, worker)
+    col serve       the trainer web app (FastAPI on 127.0.0.1:8000, viser view, store, worker);
+                    sign-in is on whenever the host is not loopback
+    col users       who may sign in: add (prints the token once), list, revoke, revoke-token
     col fly         fly the quadrotor task with the scripted pilot (or the simulated human) and
                     print each episode's outcome; the main job until the web app exists
     col bench env   simulation speed: control steps/s, real-time factor, overhead over mj_step
@@ -179,28 +181,76 @@ def _serve(args: argparse.Namespace) -> int:
     import logging
     from pathlib import Path
 
-    import torch
-    import uvicorn
-
-    from app.main import Settings, create_app
+    from app.auth import resolve_mode
 
     if not 0 < args.port < 65536 or not 0 < args.viser_port < 65536:
         raise ValueError("ports must be in 1..65535")
     if not 0 < args.pace <= 100:
         raise ValueError("--pace must be in (0, 100]")
-    if args.host not in ("127.0.0.1", "localhost", "::1"):
-        print(f"warning: serving on {args.host}: anyone who can reach it can fly the drone and read "
-              "the store (remote labeling with accounts arrives with the auth issue)", file=sys.stderr)
+    auth = resolve_mode(args.auth, args.host)  # refuses auth off on a non-loopback host, before any import
+
+    import torch
+    import uvicorn
+
+    from app.main import Settings, create_app
+
+    if auth == "on" and not args.no_viewer:
+        print("note: the 3D view (viser, its own port) has no sign-in; it shows the flight only",
+              file=sys.stderr)  # fmt: skip
     torch.set_num_threads(1)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     settings = Settings(db=args.db or "", data_dir=Path(args.data_dir), host=args.host,
                         viser_port=args.viser_port, viewer=not args.no_viewer, worker=not args.no_worker,
                         new_run=args.new_run, run_name=args.run_name, gusts=not args.no_gusts,
-                        seed=args.seed, mode=args.mode, switching=args.switching, pace=args.pace)
-    print(f"col trainer on http://{args.host}:{args.port}/  (store: {settings.db_url()})", flush=True)
-    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="warning",
+                        seed=args.seed, mode=args.mode, switching=args.switching, pace=args.pace, auth=auth)
+    from sqlalchemy.engine import make_url
+
+    store = make_url(settings.db_url()).render_as_string(hide_password=True)
+    print(f"col trainer on http://{args.host}:{args.port}/  (store: {store}, sign-in {auth})", flush=True)
+    # No access log: its lines carry query strings, and the websocket may pass ?token=.
+    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="warning", access_log=False,
                 ws_max_size=1 << 16, ws_ping_interval=20)
     return 0
+
+
+def _users(args: argparse.Namespace) -> int:
+    from app.store import Store, default_url
+
+    with Store(args.db or default_url(args.data_dir)) as store:
+        if args.users == "add":
+            _, token = store.create_user(args.name, args.role)
+            print(f"user {args.name} ({args.role}) added; its token, shown this once (keep it secret):",
+                  file=sys.stderr)  # fmt: skip
+            print(token, flush=True)
+        elif args.users == "add-token":
+            found = [u for u in store.users() if u["name"] == args.name]
+            if not found:
+                raise ValueError(f"no user named {args.name!r}")
+            token = store.add_token(found[0]["id"])
+            print(f"new token of {args.name}, shown this once (keep it secret):", file=sys.stderr)
+            print(token, flush=True)
+        elif args.users == "list":
+            print(_users_table(store.users()))
+        elif args.users == "revoke":
+            n = store.revoke_user(args.name)
+            print(f"revoked {args.name} and {n} active token(s)")
+        else:
+            print(f"revoked token {args.prefix} (id {store.revoke_token(args.prefix)})")
+    return 0
+
+
+def _users_table(users: list[dict]) -> str:
+    import time
+
+    when = lambda t: "-" if t is None else time.strftime("%Y-%m-%d %H:%M", time.localtime(t))
+    rows = [("name", "role", "created", "status", "tokens (prefix: status, last used)")]
+    for u in users:
+        toks = ", ".join(f"{t['prefix']}: {'revoked' if t['revoked_at'] else 'active'}, {when(t['last_used_at'])}"
+                         for t in u["tokens"])  # fmt: skip
+        rows.append((u["name"], u["role"], when(u["created_at"]), "revoked" if u["revoked_at"] else "active",
+                     toks or "-"))  # fmt: skip
+    widths = [max(len(r[i]) for r in rows) for i in range(4)]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r[:4], widths, strict=True)) + "  " + r[4] for r in rows)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -221,8 +271,29 @@ def build_parser() -> argparse.ArgumentParser:
     srv.add_argument("--seed", type=int, default=0)
     srv.add_argument("--no-worker", action="store_true", help="do not start the training worker")
     srv.add_argument("--no-viewer", action="store_true", help="do not start the 3D view")
+    srv.add_argument("--auth", choices=("on", "off", "auto"), default="auto",
+                     help="sign-in with tokens (default auto: on unless --host is loopback; off is refused "
+                          "on a non-loopback host)")  # fmt: skip
     srv.add_argument("--pace", type=float, default=1.0, help=argparse.SUPPRESS)  # benchmarks: x real time
     srv.set_defaults(func=_serve)
+
+    usr = sub.add_parser("users", help="who may sign in when auth is on: add, list, revoke")
+    usr_sub = usr.add_subparsers(dest="users", required=True)
+    store_args = argparse.ArgumentParser(add_help=False)
+    store_args.add_argument("--db", default=None, help="SQLAlchemy URL (default: SQLite file <data-dir>/col.db)")
+    store_args.add_argument("--data-dir", default="data", help="as for col serve")
+    add = usr_sub.add_parser("add", parents=[store_args], help="add a user and print its token (once)")
+    add.add_argument("name")
+    add.add_argument("--role", choices=("trainer", "labeler", "viewer"), required=True,
+                     help="trainer: fly and command the sim; labeler: label episodes; viewer: read only")
+    tok = usr_sub.add_parser("add-token", parents=[store_args], help="print a new token of an existing user (once)")
+    tok.add_argument("name")
+    usr_sub.add_parser("list", parents=[store_args], help="users, roles and token prefixes (never a token)")
+    rev = usr_sub.add_parser("revoke", parents=[store_args], help="revoke a user and all of its tokens")
+    rev.add_argument("name")
+    rvt = usr_sub.add_parser("revoke-token", parents=[store_args], help="revoke one token by its prefix")
+    rvt.add_argument("prefix", help="the first 6 characters, as `col users list` shows them")
+    usr.set_defaults(func=_users)
 
     fly = sub.add_parser("fly", help="fly the quadrotor task with a scripted pilot and print outcomes")
     fly.add_argument("--episodes", type=int, default=10)

@@ -85,10 +85,30 @@ def parse_message(raw: str | bytes) -> dict:
     kind = msg.get("type")
     if kind == "input":
         return _parse_input(msg)
+    if kind == "label":
+        return _parse_label(msg)
     if kind == "ping":
         t = msg.get("t", 0.0)
         return {"type": "ping", "t": _finite_number(t, "t", -1e15, 1e15)}
-    raise InputError('unknown message type; expected "input" or "ping"')
+    raise InputError('unknown message type; expected "input", "label" or "ping"')
+
+
+LABELS = ("good", "bad")
+_CLIENT_ID_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.:")
+
+
+def parse_client_id(value) -> str:
+    """An idempotency key from the browser: 1-64 characters of [A-Za-z0-9-_.:]."""
+    if not isinstance(value, str) or not 0 < len(value) <= 64 or not set(value) <= _CLIENT_ID_CHARS:
+        raise InputError("client_id must be 1-64 characters of letters, digits and -_.:")
+    return value
+
+
+def _parse_label(msg: dict) -> dict:
+    label = msg.get("label")
+    if label not in LABELS:
+        raise InputError('label must be "good" or "bad"')
+    return {"type": "label", "label": label, "client_id": parse_client_id(msg.get("client_id"))}
 
 
 def _refuse_constant(name: str):

@@ -3,7 +3,8 @@
 ``create_app(settings)`` wires the parts together in its lifespan: the store (migrated, open
 episodes of a crashed server marked interrupted), the viser viewer on its own port, the sim
 loop thread, and the supervised training worker. Routes only translate HTTP to calls on those
-objects; all rules live in ``control.py``, ``sim.py``, ``store/`` and ``worker.py``.
+objects; all rules live in ``control.py``, ``sim.py``, ``store/`` and ``worker.py``. Who may call
+what is ``auth.py``'s: every route names the least role it needs (viewer, labeler, trainer).
 """
 
 from __future__ import annotations
@@ -18,14 +19,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from fastapi import FastAPI, HTTPException, WebSocket, WebSocketDisconnect
+from fastapi import FastAPI, HTTPException, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import FileResponse, StreamingResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel
 
-from app.control import FLOOD_LIMIT, ControlState, FloodGuard, InputError, parse_message
+from app import auth
+from app.auth import PageViewer, Trainer, require
+from app.control import FLOOD_LIMIT, ControlState, FloodGuard, InputError, parse_client_id, parse_message
 from app.sim import MODES, SimConfig, SimLoop
-from app.store import Store
+from app.store import Store, default_url
 
 log = logging.getLogger("col.server")
 
@@ -51,13 +54,24 @@ class Settings:
     switching: str = "manual"
     pace: float = 1.0
     """Wall-clock speed-up of the sim (benchmarks only; 1 = real time)."""
+    auth: str = "auto"
+    """Sign-in: "on" (tokens), "off" (one local trainer; loopback hosts only) or "auto" (on unless
+    ``host`` is loopback); resolved to "on" or "off" at construction."""
+
+    def __post_init__(self) -> None:
+        self.auth = auth.resolve_mode(self.auth, self.host)
 
     def db_url(self) -> str:
-        return self.db or f"sqlite:///{(Path(self.data_dir) / 'col.db').as_posix()}"
+        return self.db or default_url(self.data_dir)
 
 
 class ModeBody(BaseModel):
-    mode: Literal["demonstration", "intervention", "autonomous"]
+    mode: Literal["demonstration", "intervention", "autonomous", "evaluation"]
+
+
+class LabelBody(BaseModel):
+    label: Literal["good", "bad"]
+    client_id: str
 
 
 class SwitchingBody(BaseModel):
@@ -77,6 +91,8 @@ class Services:
         self.interrupted = self.store.mark_interrupted()
         if self.interrupted:
             log.warning("marked %d episode(s) of an earlier server interrupted", self.interrupted)
+        if settings.auth == "on" and not any(u["revoked_at"] is None for u in self.store.users()):
+            log.warning("auth is on and the store has no active user: add one with `col users add NAME --role trainer`")
         self.control = ControlState()
         self.viewer = None
         if settings.viewer:
@@ -133,6 +149,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
+        auth.install_log_redaction()
         services = await asyncio.to_thread(Services, settings)
         app.state.col = services
         try:
@@ -141,34 +158,39 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             await asyncio.to_thread(services.close)
 
     app = FastAPI(title="col — the Cycle-of-Learning trainer", version="0.1.0", lifespan=lifespan)
+    # The browser code under /static is public (the sign-in page needs none of it); data is not.
     if ASSETS.is_dir():
         app.mount("/static", StaticFiles(directory=ASSETS), name="static")
 
     def svc() -> Services:
         return app.state.col
 
-    # ------------------------------------------------------------------ pages
-    @app.get("/", include_in_schema=True, response_class=FileResponse, summary="The trainer page")
-    def index():
-        return FileResponse(ASSETS / "index.html")
+    app.state.auth = auth.Authenticator(settings.auth, lambda token: svc().store.user_for_token(token))
+    app.include_router(auth.router)
+    viewer, trainer = [require("viewer")], [require("trainer")]  # the least role of each route
+
+    # ------------------------------------------------------------------ pages (the sign-in form without a user)
+    @app.get("/", response_class=FileResponse, summary="The trainer page")
+    def index(request: Request, user: PageViewer):
+        return auth.page_response(request, user, ASSETS / "index.html")
 
     @app.get("/dashboard", response_class=FileResponse, summary="The training dashboard")
-    def dashboard():
-        return FileResponse(ASSETS / "dashboard.html")
+    def dashboard(request: Request, user: PageViewer):
+        return auth.page_response(request, user, ASSETS / "dashboard.html")
 
     # ------------------------------------------------------------------ sim
-    @app.get("/api/config", summary="What the page needs to connect")
+    @app.get("/api/config", summary="What the page needs to connect", dependencies=viewer)
     def config() -> dict:
         s = svc()
         return {"viser_port": s.viewer.port if s.viewer else None, "control_hz": s.sim.config.control_hz,
                 "input_hz": 30, "deadman_ms": int(s.control.deadman_s * 1000),
                 "modes": [m.value for m in MODES], "switching": ["manual", "budget", "performance"]}
 
-    @app.get("/api/state", summary="The HUD state (as the websocket's state message)")
+    @app.get("/api/state", summary="The HUD state (as the websocket's state message)", dependencies=viewer)
     def state() -> dict:
         return svc().state()
 
-    @app.get("/api/stats", summary="Loop timing, latencies and process memory")
+    @app.get("/api/stats", summary="Loop timing, latencies and process memory", dependencies=viewer)
     def stats() -> dict:
         s = svc()
         out = s.sim.stats()
@@ -187,29 +209,38 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             raise HTTPException(422, str(exc)) from None
         return s.state()
 
-    @app.post("/api/sim/pause", summary="Pause the simulation (the episode stays open)")
+    @app.post("/api/sim/pause", summary="Pause the simulation (the episode stays open)", dependencies=trainer)
     def pause() -> dict:
         return _cmd("pause")
 
-    @app.post("/api/sim/resume", summary="Resume the simulation")
+    @app.post("/api/sim/resume", summary="Resume the simulation", dependencies=trainer)
     def resume() -> dict:
         return _cmd("resume")
 
-    @app.post("/api/sim/reset", summary="End the episode (aborted) and start a new one")
+    @app.post("/api/sim/reset", summary="End the episode (aborted) and start a new one", dependencies=trainer)
     def reset() -> dict:
         return _cmd("reset")
 
-    @app.post("/api/sim/new-run", summary="Start a new run (new policy from scratch)")
+    @app.post("/api/sim/new-run", summary="Start a new run (new policy from scratch)", dependencies=trainer)
     def new_run(body: NewRunBody | None = None) -> dict:
         return _cmd("new_run", body.name if body else None)
 
-    @app.post("/api/sim/mode", summary="Switch the modality by hand (restarts the episode)")
+    @app.post("/api/sim/mode", summary="Switch the modality by hand (restarts the episode)", dependencies=trainer)
     def mode(body: ModeBody) -> dict:
         return _cmd("mode", body.mode)
 
-    @app.post("/api/sim/switching", summary="Choose the switching function")
+    @app.post("/api/sim/switching", summary="Choose the switching function", dependencies=trainer)
     def switching(body: SwitchingBody) -> dict:
         return _cmd("switching", body.kind)
+
+    @app.post("/api/sim/label", summary="A live good / bad judgement of the agent (Evaluation mode)")
+    def label(body: LabelBody, user: Trainer) -> dict:
+        try:
+            parse_client_id(body.client_id)
+        except InputError as exc:
+            raise HTTPException(422, str(exc)) from None
+        svc().sim.label(body.label, body.client_id, user.user_id)
+        return {"ok": True, "client_id": body.client_id}
 
     # ------------------------------------------------------------------ runs (store)
     def _run_or_404(run_id: int) -> dict:
@@ -218,31 +249,31 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             raise HTTPException(404, f"no run {run_id}")
         return run
 
-    @app.get("/api/runs", summary="All runs, with counts")
+    @app.get("/api/runs", summary="All runs, with counts", dependencies=viewer)
     def runs() -> list[dict]:
         return svc().store.list_runs()
 
-    @app.get("/api/runs/{run_id}", summary="One run")
+    @app.get("/api/runs/{run_id}", summary="One run", dependencies=viewer)
     def run(run_id: int) -> dict:
         return _run_or_404(run_id)
 
-    @app.get("/api/runs/{run_id}/episodes", summary="A run's episodes")
+    @app.get("/api/runs/{run_id}/episodes", summary="A run's episodes", dependencies=viewer)
     def episodes(run_id: int) -> list[dict]:
         _run_or_404(run_id)
         return svc().store.episodes(run_id)
 
-    @app.get("/api/runs/{run_id}/metrics", summary="A run's training metrics after an id")
+    @app.get("/api/runs/{run_id}/metrics", summary="A run's training metrics after an id", dependencies=viewer)
     def metrics(run_id: int, after: int = 0) -> list[dict]:
         _run_or_404(run_id)
         return svc().store.metrics(run_id, after_id=after)
 
-    @app.get("/api/runs/{run_id}/checkpoints", summary="A run's policy versions")
+    @app.get("/api/runs/{run_id}/checkpoints", summary="A run's policy versions", dependencies=viewer)
     def checkpoints(run_id: int) -> list[dict]:
         _run_or_404(run_id)
         return svc().store.checkpoints(run_id)
 
     @app.get("/api/runs/{run_id}/export.csv", summary="Every step of a run as CSV",
-             response_class=StreamingResponse)
+             response_class=StreamingResponse, dependencies=viewer)
     def export(run_id: int):
         _run_or_404(run_id)
         tmp = tempfile.SpooledTemporaryFile(max_size=8 << 20, mode="w+", newline="")
@@ -262,6 +293,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # ------------------------------------------------------------------ the input websocket
     @app.websocket("/ws/control")
     async def control_ws(ws: WebSocket):
+        user = await auth.websocket_user(ws, "trainer")
+        if user is None:  # refused before the handshake completes
+            return
         await ws.accept()
         s = svc()
         guard = FloodGuard()
@@ -286,6 +320,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                     continue
                 if msg["type"] == "input":
                     s.control.submit(msg, received)
+                elif msg["type"] == "label":
+                    await asyncio.to_thread(s.sim.label, msg["label"], msg["client_id"], user.user_id)
+                    await ws.send_text(json.dumps({"type": "label_ack", "client_id": msg["client_id"]}))
                 else:
                     await ws.send_text(json.dumps({"type": "pong", "t": msg["t"], "server_time": time.time()}))
         except (WebSocketDisconnect, RuntimeError):

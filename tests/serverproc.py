@@ -7,6 +7,7 @@ import socket
 import subprocess
 import sys
 import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 
@@ -18,8 +19,11 @@ def free_port() -> int:
 
 
 class Server:
-    def __init__(self, data_dir: Path, *args: str, port: int | None = None, viser_port: int | None = None):
+    def __init__(self, data_dir: Path, *args: str, port: int | None = None, viser_port: int | None = None,
+                 token: str | None = None):
         self.data_dir = Path(data_dir)
+        self.token = token
+        """Sent as ``Authorization: Bearer`` by get/post (for a server with auth on)."""
         self.port = port or free_port()
         self.viser_port = viser_port or free_port()
         self.args = args
@@ -48,18 +52,26 @@ class Server:
             try:
                 self.get("/api/state")
                 return self
+            except urllib.error.HTTPError as e:
+                if e.code == 401:  # auth on and no token: it is up
+                    return self
+                time.sleep(0.2)
             except OSError:
                 time.sleep(0.2)
         raise RuntimeError(f"server did not come up: {self.log.read_text()[-3000:]}")
 
+    def _headers(self) -> dict[str, str]:
+        return {"Authorization": f"Bearer {self.token}"} if self.token else {}
+
     def get(self, path: str):
-        with urllib.request.urlopen(self.url + path, timeout=5) as r:
+        req = urllib.request.Request(self.url + path, headers=self._headers())
+        with urllib.request.urlopen(req, timeout=5) as r:
             return json.loads(r.read())
 
     def post(self, path: str, body: dict | None = None):
         data = json.dumps(body).encode() if body is not None else b""
         req = urllib.request.Request(self.url + path, data=data, method="POST",
-                                     headers={"Content-Type": "application/json"})
+                                     headers={"Content-Type": "application/json", **self._headers()})
         with urllib.request.urlopen(req, timeout=5) as r:
             return json.loads(r.read())
 

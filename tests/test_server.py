@@ -133,3 +133,25 @@ def test_episodes_and_csv_export(client):
     assert "controller" in lines[0] and len(lines) - 1 == sum(e["n_steps"] for e in eps)
     assert client.get(f"/api/runs/{run_id}/metrics").json() == []
     assert client.get(f"/api/runs/{run_id}/checkpoints").json() == []
+
+
+def test_live_labels_over_http_and_the_websocket_are_stored_once(client):
+    client.post("/api/sim/mode", json={"mode": "evaluation"})
+    time.sleep(0.6)  # a few agent steps
+    r = client.post("/api/sim/label", json={"label": "good", "client_id": "p1"})
+    assert r.status_code == 200
+    assert client.post("/api/sim/label", json={"label": "good", "client_id": "p1"}).status_code == 200
+    assert client.post("/api/sim/label", json={"label": "meh", "client_id": "p2"}).status_code == 422
+    assert client.post("/api/sim/label", json={"label": "bad", "client_id": "x" * 65}).status_code == 422
+    with client.websocket_connect("/ws/control") as ws:
+        ws.send_text(json.dumps({"type": "label", "label": "bad", "client_id": "p3"}))
+        for _ in range(40):
+            if json.loads(ws.receive_text())["type"] == "label_ack":
+                break
+        else:
+            raise AssertionError("no label_ack")
+    s = client.get("/api/state").json()
+    store = client.app.state.col.store
+    client.app.state.col.sim.writer.flush()
+    labels = store.labels(s["episode_id"])
+    assert sorted(lab["client_id"] for lab in labels) == ["p1", "p3"]

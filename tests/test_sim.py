@@ -111,7 +111,7 @@ def test_mode_change_and_reset_abort_the_episode_keeping_its_steps(store):
     assert eps[0]["n_steps"] == 5 and len(store.steps(eps[0]["id"])) == 5
     assert eps[1]["mode"] == "autonomous"
     with pytest.raises(ValueError):
-        sim.command("mode", "evaluation")
+        sim.command("mode", "rl")
 
 
 def test_budget_switching_moves_from_demonstrations_to_interventions(store):
@@ -197,3 +197,28 @@ def test_worker_round_trip_human_samples_to_the_agents_new_proposal(store, tmp_p
     assert not np.allclose(sim._actor.act(probe), before)
     print(f"\nsamples committed -> agent flying the new policy: {sim.policy_latency_s:.3f} s")
     assert sim.policy_latency_s is not None and sim.policy_latency_s < 5
+
+
+def test_live_labels_in_evaluation_mode_cover_the_window_before_the_press(store):
+    from app.sim import LIVE_WINDOW_S
+
+    sim, control = make_sim(store, mode="evaluation")
+    for _ in range(30):
+        sim.tick()
+    assert sim.state()["controller"] == "agent"
+    sim.label("good", client_id="press-1")
+    sim.label("good", client_id="press-1")  # a retried message is stored once
+    for _ in range(5):
+        sim.tick()
+    sim.label("bad", client_id="press-2")
+    with pytest.raises(ValueError):
+        sim.label("meh")
+    sim.stop()
+    ep = store.episodes(sim.run_id)[0]
+    labels = sorted(store.labels(ep["id"]), key=lambda lab: lab["t_end"])
+    assert [lab["label"] for lab in labels] == ["good", "bad"]
+    hz = 10.5
+    assert labels[0]["t_end"] == 29 - round(LIVE_WINDOW_S[0] * hz)
+    assert labels[0]["t_start"] == 29 - round(LIVE_WINDOW_S[1] * hz)
+    assert labels[1]["t_end"] - labels[0]["t_end"] == 5
+    assert all(lab["source"] == "live" for lab in labels)

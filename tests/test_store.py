@@ -1,6 +1,8 @@
-"""The store on SQLite files: schema and migrations, exact array round trips, validation, the worker's
-feed, checkpoints, metrics, CSV export, and two processes sharing one database (including a writer
-killed with SIGKILL)."""
+"""The store on both backends (a SQLite file and a PostgreSQL database, see ``store_url`` in
+conftest.py): schema and migrations, exact round trips of arrays, floats, booleans and JSON,
+validation, the worker's feed, checkpoints, metrics, CSV export, threads sharing one store, and two
+processes sharing one database (including a writer killed with SIGKILL mid-transaction).
+SQLite-only: the pragmas and the file; PostgreSQL-only: the column types."""
 
 from __future__ import annotations
 
@@ -13,24 +15,30 @@ import subprocess
 import sys
 import textwrap
 import threading
+import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
-from sqlalchemy import inspect
+from alembic.script import ScriptDirectory
+from sqlalchemy import create_engine, inspect
+from sqlalchemy.engine import make_url
 
 from app.store import StepRecord, Store, StoreError, repo
 from app.store.models import Base
 
 ROOT = Path(__file__).resolve().parents[1]
+REVISIONS = [r.revision for r in reversed(list(ScriptDirectory.from_config(repo.alembic_config()).walk_revisions()))]
+HEAD = REVISIONS[-1]
 
 
 @pytest.fixture
-def url(tmp_path):
-    return f"sqlite:///{tmp_path / 'db' / 'col.db'}"  # the "db" folder does not exist yet
+def url(store_url):
+    return store_url
 
 
 @pytest.fixture
@@ -38,6 +46,10 @@ def store(url):
     s = Store(url)
     yield s
     s.close()
+
+
+def _backend(url):
+    return make_url(url).get_backend_name()
 
 
 def _rec(t, controller="human", k=0.0, agent=None, handover=False, wall=None, reward=1.0):
@@ -53,26 +65,61 @@ def _episode(store, run=None, index=0, mode="demonstration"):
     return run, store.start_episode(run, index, mode, seed=7, model_hash="abc")
 
 
-def _child(code, *args):
+def _child(code, *args, stdin=None):
     """A second Python process running `code` from the repository root."""
     env = dict(os.environ, OMP_NUM_THREADS="1")
     return subprocess.Popen(
         [sys.executable, "-c", textwrap.dedent(code), *args],
-        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        cwd=ROOT, env=env, stdin=stdin, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- schema
 
 
+def _schema_matches_models(conn):
+    tables = set(inspect(conn).get_table_names())
+    assert {"alembic_version", "runs", "episodes", "steps", "checkpoints", "metrics"} <= tables
+    assert conn.exec_driver_sql("SELECT version_num FROM alembic_version").scalars().all() == [HEAD]
+    assert compare_metadata(MigrationContext.configure(conn), Base.metadata) == []
+    index_names = {ix["name"] for ix in inspect(conn).get_indexes("steps")}
+    assert {"ix_steps_run_controller_id", "ix_steps_episode_id", "ix_steps_run_id"} <= index_names
+
+
 def test_migrations_create_the_schema_of_the_models(store):
     with store._engine.connect() as conn:
-        tables = set(inspect(conn).get_table_names())
-        assert {"alembic_version", "runs", "episodes", "steps", "checkpoints", "metrics"} <= tables
-        assert conn.exec_driver_sql("SELECT version_num FROM alembic_version").scalars().all() == ["0001"]
-        assert compare_metadata(MigrationContext.configure(conn), Base.metadata) == []
-        index_names = {ix["name"] for ix in inspect(conn).get_indexes("steps")}
-        assert {"ix_steps_run_controller_id", "ix_steps_episode_id", "ix_steps_run_id"} <= index_names
+        _schema_matches_models(conn)
+
+
+def test_migrations_one_at_a_time_from_empty_to_head_down_to_base_and_up_again(url):
+    _, engine = repo._make_engine(url)  # the store's own engine settings (SQLite: pragmas, BEGIN IMMEDIATE)
+
+    def migrate(fn, rev):
+        with engine.begin() as conn:
+            fn(repo.alembic_config(conn), rev)
+
+    def version():
+        with engine.connect() as conn:
+            return MigrationContext.configure(conn).get_current_heads()
+
+    try:
+        assert version() == ()
+        for rev in REVISIONS:
+            migrate(command.upgrade, rev)
+            assert version() == (rev,)
+        with engine.connect() as conn:
+            _schema_matches_models(conn)
+        migrate(command.downgrade, "base")
+        with engine.connect() as conn:
+            assert set(inspect(conn).get_table_names()) <= {"alembic_version"}
+        assert version() == ()
+        migrate(command.upgrade, "head")
+    finally:
+        engine.dispose()
+    with Store(url) as s:  # a store opens the migrated database as it is
+        assert s.list_runs() == []
+        with s._engine.connect() as conn:
+            _schema_matches_models(conn)
 
 
 def test_reopening_is_a_no_op_upgrade_that_keeps_data(url):
@@ -84,14 +131,91 @@ def test_reopening_is_a_no_op_upgrade_that_keeps_data(url):
             assert conn.exec_driver_sql("SELECT count(*) FROM alembic_version").scalar() == 1
 
 
-def test_sqlite_pragmas_on_every_connection(store):
-    with store._engine.connect() as conn:
+OPEN_AT_ONCE = """
+import sys
+from app.store import Store
+print("ready", flush=True)
+sys.stdin.readline()
+with Store(sys.argv[1]) as s:
+    s.create_run("r", "quad", {})
+print("ok", flush=True)
+"""
+
+
+def test_processes_opening_an_empty_database_at_once_migrate_it_once(url, request):
+    children = [_child(OPEN_AT_ONCE, url, stdin=subprocess.PIPE) for _ in range(3)]
+    for c in children:
+        assert c.stdout.readline().strip() == "ready", c.stderr.read()
+    for c in children:  # released together: each finds an empty database
+        c.stdin.write("go\n")
+        c.stdin.flush()
+    results = [c.communicate(timeout=60) for c in children]
+    for c, (out, err) in zip(children, results, strict=True):
+        assert c.returncode == 0 and out.strip().endswith("ok"), err
+    with Store(url) as s:
+        assert len(s.list_runs()) == 3
+        with s._engine.connect() as conn:
+            _schema_matches_models(conn)
+
+
+def test_sqlite_pragmas_and_file(sqlite_url):
+    with Store(sqlite_url) as store, store._engine.connect() as conn:
         pragma = lambda name: conn.exec_driver_sql(f"PRAGMA {name}").scalar()
         assert pragma("journal_mode") == "wal"
         assert pragma("foreign_keys") == 1
         assert pragma("synchronous") == 1  # NORMAL
         assert pragma("busy_timeout") == repo.BUSY_TIMEOUT_MS
-    assert Path(store.url.removeprefix("sqlite:///")).is_file()
+    assert Path(sqlite_url.removeprefix("sqlite:///")).is_file()  # its folder was created
+
+
+@pytest.mark.postgresql
+def test_postgresql_column_types(pg_url):
+    with Store(pg_url) as store, store._engine.connect() as conn:
+        ins = inspect(conn)
+        types = {(t, c["name"]): str(c["type"]) for t in ("runs", "episodes", "steps") for c in ins.get_columns(t)}
+        assert {types["steps", k] for k in ("obs", "action", "agent_action", "mj_state", "gust")} == {"BYTEA"}
+        assert {types["steps", k] for k in ("wall_time", "reward")} == {"DOUBLE PRECISION"}
+        assert {types["steps", k] for k in ("terminated", "truncated", "handover")} == {"BOOLEAN"}
+        assert types["episodes", "success"] == "BOOLEAN" and types["runs", "config"] == "JSON"
+        assert conn.exec_driver_sql("SHOW server_encoding").scalar() == "UTF8"
+
+
+# ----------------------------------------------------------------------------- values
+
+
+def test_json_floats_booleans_and_big_integers_round_trip(store):
+    config = {"lr": 1e-3, "third": 1 / 3, "tiny": 5e-324, "big": 2**62, "neg": -(2**53) - 1, "none": None,
+              "flags": [True, False], "nested": {"ünïcødé ☃": ["a", {"b": [1.5, -0.0]}]}, "empty": {}}  # fmt: skip
+    run = store.create_run("naïve ☃", "col/Quadrotor-v0", config)
+    got = store.get_run(run)
+    assert got["config"] == config and got["name"] == "naïve ☃"
+    assert json.dumps(got["config"], sort_keys=True) == json.dumps(config, sort_keys=True)  # same floats, same types
+    assert type(got["created_at"]) is float
+    metrics = {"loss": np.nextafter(1.0, 2.0).item(), "n": 3, "ok": True, "per": [0.1, 0.2]}
+    store.add_checkpoint(run, 1, "v1.pt", 2**31 - 1, 1700000000.000001, metrics)
+    ck = store.latest_checkpoint(run)
+    assert ck["metrics"] == metrics and ck["data_time"] == 1700000000.000001 and ck["n_samples"] == 2**31 - 1
+    values = [np.nextafter(1.0, 2.0).item(), 5e-324, 1.7976931348623157e308, -0.0, 1 / 3, -1e-300]
+    store.add_metrics(run, [{"time": 1700000000.0 + i * 1e-6, "version": 2**31 - 1, "name": "v", "value": v}
+                            for i, v in enumerate(values)])  # fmt: skip
+    got = store.metrics(run)
+    assert [m["value"] for m in got] == values  # (SQLite REAL keeps no -0.0: compares equal to 0.0)
+    assert [m["time"] for m in got] == [1700000000.0 + i * 1e-6 for i in range(len(values))]
+    ep = store.start_episode(run, 0, "evaluation", seed=0, model_hash="h")
+    store.end_episode(ep, "missed", False, 5e-324, 0, 0, 0)
+    e = store.get_episode(ep)
+    assert e["success"] is False and e["ret"] == 5e-324
+    ep2 = store.start_episode(run, 1, "evaluation", seed=0, model_hash="h")
+    store.end_episode(ep2, "timeout", None, None, 0, 0, 0)
+    assert store.get_episode(ep2)["success"] is None and store.get_episode(ep2)["ret"] is None
+
+
+def test_seeds_beyond_32_bits(store, url, request):
+    # The sim's seeds are config.seed * 100_003 + index: `col serve --seed 21475` already passes 2**31.
+    run = store.create_run("r", "quad", {})
+    ep = store.start_episode(run, 0, "demonstration", seed=21475 * 100_003, model_hash="abc")
+    ep2 = store.start_episode(run, 1, "demonstration", seed=2**63 - 1, model_hash="abc")
+    assert store.get_episode(ep)["seed"] == 21475 * 100_003 and store.get_episode(ep2)["seed"] == 2**63 - 1
 
 
 # ----------------------------------------------------------------------------- runs and episodes
@@ -191,9 +315,12 @@ def test_steps_round_trip_exactly(store):
         assert (g["agent_action"] is None) == (r.agent_action is None)
         assert (g["gust"] is None) == (r.gust is None)
         assert (g["controller"], g["reward"], g["wall_time"]) == (r.controller, r.reward, r.wall_time)
-        assert (g["terminated"], g["truncated"], g["handover"]) == (r.terminated, r.truncated, r.handover)
+        assert type(g["reward"]) is type(g["wall_time"]) is float
+        flags = (g["terminated"], g["truncated"], g["handover"])
+        assert flags == (r.terminated, r.truncated, r.handover) and {type(f) for f in flags} == {bool}
         assert g["episode_id"] == ep and g["run_id"] == run
     np.testing.assert_array_equal(got[1]["agent_action"], recs[1].agent_action)
+    assert got[1]["mj_state"].tobytes() == np.array([np.pi, -1e300, 5e-324]).tobytes()  # bit for bit
     np.testing.assert_array_equal(got[1]["gust"], recs[1].gust)
     assert np.signbit(got[0]["obs"][2])  # -0.0 kept
     got[0]["obs"][0] = 1.0  # decoded arrays are writable copies
@@ -246,7 +373,11 @@ def test_concurrent_writer_threads_share_one_store(store):
     for th in threads:
         th.join()
     assert errors == []
-    assert [len(store.steps(ep)) for ep in eps] == [50] * 4
+    steps = [store.steps(ep) for ep in eps]
+    assert [[s["t"] for s in st] for st in steps] == [list(range(50))] * 4  # each batch whole and in order
+    assert len({s["id"] for st in steps for s in st}) == 200
+    assert store.counts(run) == {"episodes": 4, "steps": 200, "human_steps": 200}
+    assert store.human_samples(run)[2].shape == (200, 15)
 
 
 # ----------------------------------------------------------------------------- the worker's feed
@@ -381,8 +512,10 @@ def test_a_second_process_reads_and_writes_while_this_one_writes(url):
     store.close()
 
 
+# The child commits an episode of 10 steps, then, in a transaction it never commits, copies them
+# (t + 10) and labels the episode; it prints the count its transaction sees and waits to be killed.
 WRITER_KILLED = """
-import sqlite3, sys, time
+import sys, time
 import numpy as np
 from app.store import Store, StepRecord
 store = Store(sys.argv[1])
@@ -390,32 +523,59 @@ run = store.create_run("r", "quad", {})
 ep = store.start_episode(run, 0, "demonstration", 0, "abc")
 store.add_steps(ep, [StepRecord(t, 1.0 + t, np.zeros(15), np.zeros(4), None, "human", 0.0, False, False, False,
                                 np.zeros(3), None) for t in range(10)])
-raw = sqlite3.connect(sys.argv[1].removeprefix("sqlite:///"), isolation_level=None)
-raw.execute("BEGIN IMMEDIATE")
-raw.execute("INSERT INTO steps (episode_id, run_id, t, wall_time, obs, action, agent_action, controller, reward, "
-            "terminated, truncated, handover, mj_state, gust) SELECT episode_id, run_id, t + 10, wall_time, obs, "
-            "action, agent_action, controller, reward, terminated, truncated, handover, mj_state, gust FROM steps")
-print(raw.execute("SELECT count(*) FROM steps").fetchone()[0], flush=True)
+COPY = ("INSERT INTO steps (episode_id, run_id, t, wall_time, obs, action, agent_action, controller, reward, "
+        "terminated, truncated, handover, mj_state, gust) SELECT episode_id, run_id, t + 10, wall_time, obs, "
+        "action, agent_action, controller, reward, terminated, truncated, handover, mj_state, gust FROM steps")
+if sys.argv[1].startswith("sqlite"):
+    import sqlite3
+    raw = sqlite3.connect(sys.argv[1].removeprefix("sqlite:///"), isolation_level=None)
+    raw.execute("BEGIN IMMEDIATE")
+    run_sql = lambda sql: raw.execute(sql)
+else:
+    from sqlalchemy import create_engine
+    raw = create_engine(sys.argv[1]).connect()  # its transaction begins at the first statement
+    run_sql = lambda sql: raw.exec_driver_sql(sql)
+run_sql(COPY)
+run_sql("UPDATE episodes SET label = 'uncommitted'")  # PostgreSQL: holds the episode's row lock
+print(run_sql("SELECT count(*) FROM steps").fetchone()[0], flush=True)
 time.sleep(60)
 """
+
+
+def _open_transactions(url):
+    engine = create_engine(url)
+    try:
+        with engine.connect() as conn:
+            return conn.exec_driver_sql(
+                "SELECT count(*) FROM pg_stat_activity WHERE datname = current_database() "
+                "AND state IN ('idle in transaction', 'idle in transaction (aborted)')").scalar()  # fmt: skip
+    finally:
+        engine.dispose()
 
 
 def test_committed_steps_survive_a_killed_writer(url):
     child = _child(WRITER_KILLED, url)
     try:
         assert child.stdout.readline().strip() == "20", child.stderr.read()  # 20 inside its open transaction
-        with Store(url) as reader:  # WAL: readable while the writer holds its transaction
-            assert reader.counts(1)["steps"] == 10
+        with Store(url) as reader:  # SQLite WAL / PostgreSQL MVCC: readable while the writer holds its transaction
+            assert reader.counts(1)["steps"] == 10 and reader.get_episode(1)["label"] is None
     finally:
         os.kill(child.pid, signal.SIGKILL)
         child.communicate(timeout=10)
     assert child.returncode == -signal.SIGKILL
+    if _backend(url) == "postgresql":  # the server notices the dead client and rolls its transaction back
+        deadline = time.monotonic() + 10
+        while _open_transactions(url) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert _open_transactions(url) == 0
     with Store(url) as store:
         assert store.counts(1) == {"episodes": 1, "steps": 10, "human_steps": 10}
         assert [s["t"] for s in store.steps(1)] == list(range(10))
-        assert store.mark_interrupted() == 1
+        assert store.mark_interrupted() == 1  # (on PostgreSQL this waits for the dead writer's row lock)
         ep = store.get_episode(1)
-        assert (ep["outcome"], ep["n_steps"], ep["human_steps"]) == ("interrupted", 10, 10)
+        assert (ep["outcome"], ep["n_steps"], ep["human_steps"], ep["label"]) == ("interrupted", 10, 10, None)
         _, ep2 = _episode(store, run=1, index=1)  # the database takes writes again
         store.add_steps(ep2, [_rec(0)])
         assert store.counts(1)["steps"] == 11
+        last, _, obs, _ = store.human_samples(1)
+        assert len(obs) == 11 and last == store.steps(ep2)[0]["id"]  # the feed skips the lost rows' ids

@@ -1,6 +1,7 @@
 """Tables of the store (SQLAlchemy 2.0 declarative, ``Mapped[...]``).
 
-Migration ``0001_initial`` creates exactly this schema; ``tests/test_store.py`` compares the two.
+Migrations ``0001_initial`` and ``0002_users_labels`` create exactly this schema;
+``tests/test_store.py`` compares the two.
 Per-step arrays are little-endian blobs (float32 for obs/actions/gusts, float64 for the MuJoCo
 state), encoded and decoded only in ``repo.py``; BLOB on SQLite, BYTEA on PostgreSQL.
 """
@@ -9,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from sqlalchemy import JSON, Double, ForeignKey, Index, LargeBinary, MetaData, String, UniqueConstraint
+from sqlalchemy import JSON, BigInteger, Double, ForeignKey, Integer, Index, LargeBinary, MetaData, String, UniqueConstraint, column
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
 # Deterministic constraint names, so that PostgreSQL and SQLite get the same schema as the migration.
@@ -51,7 +52,7 @@ class Episode(Base):
     run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"))
     index: Mapped[int]
     mode: Mapped[str] = mapped_column(String)
-    seed: Mapped[int]
+    seed: Mapped[int] = mapped_column(BigInteger().with_variant(Integer(), "sqlite"))
     model_hash: Mapped[str] = mapped_column(String)
     policy_version: Mapped[int | None]
     started_at: Mapped[float]
@@ -117,3 +118,56 @@ class Metric(Base):
     version: Mapped[int | None]
     name: Mapped[str] = mapped_column(String)
     value: Mapped[float]
+
+
+class User(Base):
+    """A person who may sign in when auth is on; ``role`` is "trainer", "labeler" or "viewer"."""
+
+    __tablename__ = "users"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String, unique=True)
+    role: Mapped[str] = mapped_column(String)
+    created_at: Mapped[float]
+    revoked_at: Mapped[float | None]
+
+
+class Token(Base):
+    """A sign-in token of a user. Only its SHA-256 is kept: the token itself is shown once."""
+
+    __tablename__ = "tokens"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("users.id"), index=True)
+    token_hash: Mapped[str] = mapped_column(String, unique=True)  # sha256 hex of the token
+    prefix: Mapped[str] = mapped_column(String)  # its first 6 characters, to name it in listings
+    created_at: Mapped[float]
+    revoked_at: Mapped[float | None]
+    last_used_at: Mapped[float | None]
+
+
+class Label(Base):
+    """A good/bad judgement of steps ``t_start..t_end`` (inclusive) of an episode.
+
+    ``client_id`` is the browser's idempotency key: unique per user, so a retried POST stores one
+    row. The local trainer (auth off) has ``user_id`` NULL, and NULLs never collide in a UNIQUE
+    constraint, so a partial unique index covers that case on both SQLite and PostgreSQL.
+    """
+
+    __tablename__ = "labels"
+    __table_args__ = (
+        UniqueConstraint("user_id", "client_id"),
+        Index("uq_labels_local_client_id", "client_id", unique=True,
+              sqlite_where=column("user_id").is_(None), postgresql_where=column("user_id").is_(None)),
+    )  # fmt: skip
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    episode_id: Mapped[int] = mapped_column(ForeignKey("episodes.id"), index=True)
+    user_id: Mapped[int | None] = mapped_column(ForeignKey("users.id"))
+    label: Mapped[str] = mapped_column(String)  # "good" | "bad"
+    t_start: Mapped[int]
+    t_end: Mapped[int]
+    source: Mapped[str] = mapped_column(String)  # "live" | "replay" | "simulated"
+    window_s: Mapped[float | None]  # credit window of a live label
+    created_at: Mapped[float]
+    client_id: Mapped[str] = mapped_column(String)

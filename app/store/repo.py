@@ -1,5 +1,8 @@
 """The store: the only code that reads or writes the database.
 
+It holds the trainer's runs, episodes, steps, checkpoints and metrics, and (from migration 0002)
+the users who may sign in, their tokens (as SHA-256 only) and the good/bad labels of steps.
+
 Every step flown in the trainer goes through ``Store.add_steps``; it is the source of truth for all
 human data, so writes are validated before anything is written and each call is one transaction.
 Per-step arrays are serialised here and nowhere else: little-endian float32 blobs for
@@ -19,9 +22,14 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import hashlib
+import logging
 import math
 import operator
+import re
+import secrets
 import time
+import uuid
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,13 +41,16 @@ from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
 from numpy.typing import ArrayLike
-from sqlalchemy import Engine, case, create_engine, event, func, insert, select, update
+from sqlalchemy import (Double, Engine, and_, case, cast, create_engine, event, exists, func, insert, select, text,
+                        update)
 from sqlalchemy.engine import make_url
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 from sqlalchemy.pool import StaticPool
 
-from app.store.models import Base, Checkpoint, Episode, Metric, Run, Step
+from app.store.models import Base, Checkpoint, Episode, Label, Metric, Run, Step, Token, User
+
+log = logging.getLogger("col.store")
 
 OBS_DIM, ACT_DIM, GUST_DIM = 15, 4, 3
 CONTROLLERS = ("human", "agent")
@@ -47,10 +58,22 @@ MODES = ("demonstration", "intervention", "autonomous", "evaluation", "rl")
 OUTCOMES = ("landed", "missed", "timeout", "interrupted", "aborted")
 BUSY_TIMEOUT_MS = 5000
 CSV_CHUNK = 2000  # rows fetched and written at a time by export_steps_csv
+ROLES = ("trainer", "labeler", "viewer")
+LABELS = ("good", "bad")
+LABEL_SOURCES = ("live", "replay", "simulated")
+TOKEN_BYTES = 32
+TOKEN_PREFIX_CHARS = 6
+LAST_USED_EVERY_S = 60.0  # user_for_token writes last_used_at at most this often per token
+LIVE_SLACK_STEPS = 64  # an open episode's label may reach this far past its committed steps (~6 s)
+_USER_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.@-]{0,63}")
 
 _F32, _F64 = np.dtype("<f4"), np.dtype("<f8")
 _MIGRATIONS = Path(__file__).resolve().parent / "migrations"
 
+
+
+MIGRATION_LOCK_KEY = 0x636F6C5F6D6967
+"""PostgreSQL advisory lock held while migrating (two servers opening one new database)."""
 
 class StoreError(ValueError):
     """A refused write or an unknown id; nothing was written."""
@@ -194,6 +217,16 @@ def _make_engine(url: str) -> tuple[Engine, Engine]:
     return engine, engine.execution_options(sqlite_begin="IMMEDIATE")
 
 
+def default_url(data_dir: str | Path) -> str:
+    """The SQLite file ``<data_dir>/col.db`` that ``col serve`` and ``col users`` use by default."""
+    return f"sqlite:///{(Path(data_dir) / 'col.db').as_posix()}"
+
+
+def hash_token(token: str) -> str:
+    """SHA-256 hex of a token: tokens are 32 random bytes, so a fast hash is enough (no salt)."""
+    return hashlib.sha256(token.encode()).hexdigest()
+
+
 def alembic_config(connection=None) -> Config:
     """Alembic configuration of the store's migrations, built in code (no alembic.ini)."""
     cfg = Config()
@@ -228,6 +261,8 @@ class Store:
                 return
         # One write transaction: a second process migrating at the same time waits, then finds head.
         with self._write_engine.begin() as conn:
+            if conn.dialect.name == "postgresql":  # PostgreSQL does not queue DDL: serialise explicitly
+                conn.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": MIGRATION_LOCK_KEY})
             command.upgrade(alembic_config(conn), "head")
 
     def close(self) -> None:
@@ -521,6 +556,220 @@ class Store:
             q = select(Metric).where(Metric.run_id == run_id, Metric.id > after_id).order_by(Metric.id)
             return [_as_dict(m) for m in s.scalars(q)]
 
+    # ------------------------------------------------------------------------- users and tokens
+
+    def create_user(self, name: str, role: str) -> tuple[int, str]:
+        """Add a user with a first token; return (user_id, token). The token is not kept: show it once."""
+        if not isinstance(name, str) or not _USER_NAME.fullmatch(name):
+            raise StoreError("a user name is 1-64 letters, digits or _ . @ -, starting with a letter or digit")
+        if role not in ROLES:
+            raise StoreError(f"role must be one of {ROLES}, got {role!r}")
+        token, digest = _new_token()
+        with self._write("create_user") as s:
+            if s.scalar(select(User.id).where(User.name == name)) is not None:
+                raise StoreError(f"a user named {name!r} exists (names stay taken after a revoke)")
+            user = User(name=name, role=role, created_at=time.time())
+            s.add(user)
+            s.flush()
+            s.add(Token(user_id=user.id, token_hash=digest, prefix=token[:TOKEN_PREFIX_CHARS], created_at=time.time()))
+            return user.id, token
+
+    def add_token(self, user_id: int) -> str:
+        """Issue another token to an active user and return it (shown once)."""
+        token, digest = _new_token()
+        with self._write("add_token") as s:
+            user = s.get(User, user_id)
+            if user is None or user.revoked_at is not None:
+                raise StoreError(f"user {user_id} is {'unknown' if user is None else 'revoked'}")
+            s.add(Token(user_id=user_id, token_hash=digest, prefix=token[:TOKEN_PREFIX_CHARS], created_at=time.time()))
+        return token
+
+    def revoke_token(self, prefix_or_id: str | int) -> int:
+        """Revoke one token, named by its id (int) or its 6-character prefix (str); return its id.
+
+        A prefix shared by several active tokens is refused (name the id instead). Revoking an
+        already revoked token is a no-op.
+        """
+        by_id = isinstance(prefix_or_id, int)
+        where = Token.id == prefix_or_id if by_id else Token.prefix == str(prefix_or_id)
+        with self._write("revoke_token") as s:
+            found = s.execute(select(Token.id, Token.revoked_at).where(where)).all()
+            if not found:
+                raise StoreError(f"no token {'id' if by_id else 'prefix'} {prefix_or_id!r}")
+            active = [t.id for t in found if t.revoked_at is None]
+            if len(active) > 1:
+                raise StoreError(f"prefix {prefix_or_id!r} names tokens {active}: revoke one by id")
+            if not active:
+                return found[0].id
+            s.execute(update(Token).where(Token.id == active[0]).values(revoked_at=time.time()))
+            return active[0]
+
+    def revoke_user(self, name: str) -> int:
+        """Revoke a user and every token of theirs; return how many tokens were still active."""
+        now = time.time()
+        with self._write("revoke_user") as s:
+            user_id = s.scalar(select(User.id).where(User.name == name))
+            if user_id is None:
+                raise StoreError(f"no user named {name!r}")
+            s.execute(update(User).where(User.id == user_id, User.revoked_at.is_(None)).values(revoked_at=now))
+            q = update(Token).where(Token.user_id == user_id, Token.revoked_at.is_(None)).values(revoked_at=now)
+            return s.execute(q).rowcount
+
+    def users(self) -> list[dict[str, Any]]:
+        """Every user, oldest first, with their tokens' id, prefix and times (never a hash)."""
+        with self._read() as s:
+            users = [_as_dict(u) for u in s.scalars(select(User).order_by(User.id))]
+            q = select(Token.id, Token.user_id, Token.prefix, Token.created_at, Token.revoked_at, Token.last_used_at)
+            tokens = s.execute(q.order_by(Token.id)).mappings().all()
+        for u in users:
+            u["tokens"] = [{k: t[k] for k in t if k != "user_id"} for t in tokens if t["user_id"] == u["id"]]
+        return users
+
+    def user_for_token(self, token: str) -> dict[str, Any] | None:
+        """The active user a token signs in, as {user_id, name, role, token_id}; None if unknown or revoked.
+
+        Notes the token's ``last_used_at``, writing at most once a minute per token.
+        """
+        if not isinstance(token, str) or not 0 < len(token) <= 256:
+            return None
+        q = (
+            select(Token.id, Token.last_used_at, User.id.label("user_id"), User.name, User.role)
+            .join(User, Token.user_id == User.id)
+            .where(Token.token_hash == hash_token(token), Token.revoked_at.is_(None), User.revoked_at.is_(None))
+        )
+        with self._engine.connect() as conn:
+            row = conn.execute(q).one_or_none()
+        if row is None:
+            return None
+        now = time.time()
+        if row.last_used_at is None or now - row.last_used_at >= LAST_USED_EVERY_S:
+            self._note_token_use(row.id, now)
+        return {"user_id": row.user_id, "name": row.name, "role": row.role, "token_id": row.id}
+
+    def _note_token_use(self, token_id: int, now: float) -> None:
+        stale = (Token.last_used_at.is_(None)) | (Token.last_used_at < now - LAST_USED_EVERY_S)
+        try:
+            with self._writer.begin() as s:
+                s.execute(update(Token).where(Token.id == token_id, stale).values(last_used_at=now))
+        except SQLAlchemyError:  # bookkeeping only: a busy database must not refuse a sign-in
+            log.debug("could not note the use of token %d", token_id, exc_info=True)
+
+    # ------------------------------------------------------------------------- labels
+
+    def add_label(
+        self,
+        episode_id: int,
+        user_id: int | None,
+        label: str,
+        t_start: int,
+        t_end: int,
+        source: str,
+        window_s: float | None = None,
+        client_id: str | None = None,
+    ) -> tuple[int, bool]:
+        """Store a good/bad label of steps ``t_start..t_end`` (inclusive); return (label_id, created).
+
+        Idempotent on (user_id, client_id): a retry with the same key returns the first row's id
+        and ``created=False`` (even when two identical inserts race); the same key with another
+        episode, label or range is refused. ``user_id`` None is the local trainer (auth off);
+        ``client_id`` None gets a fresh key. The range must lie within the episode: below its
+        ``n_steps`` once it has ended; while it is open, at most ``LIVE_SLACK_STEPS`` past its
+        last committed step (the sim writes steps in batches, a live label may run ahead).
+        """
+        row = _label_row(episode_id, user_id, label, t_start, t_end, source, window_s, client_id)
+        existing = self._label_by_key(user_id, row["client_id"])
+        if existing is not None:
+            return _same_label(existing, row), False
+        try:
+            with self._writer.begin() as s:
+                found = s.scalars(select(Label).where(_label_key(user_id, row["client_id"]))).first()
+                if found is not None:  # inserted since the read above
+                    return _same_label(_as_dict(found), row), False
+                self._check_label_range(s, row)
+                new = Label(**row, created_at=time.time())
+                s.add(new)
+                s.flush()
+                return new.id, True
+        except IntegrityError as e:  # a concurrent insert of the same key won the race (or a bad user_id)
+            existing = self._label_by_key(user_id, row["client_id"])
+            if existing is None:
+                raise StoreError(f"add_label: {e.orig}") from e
+            return _same_label(existing, row), False
+
+    def _label_by_key(self, user_id: int | None, client_id: str) -> dict[str, Any] | None:
+        with self._read() as s:
+            found = s.scalars(select(Label).where(_label_key(user_id, client_id))).first()
+            return None if found is None else _as_dict(found)
+
+    @staticmethod
+    def _check_label_range(s: Session, row: dict[str, Any]) -> None:
+        ep = s.execute(select(Episode.ended_at, Episode.n_steps).where(Episode.id == row["episode_id"])).one_or_none()
+        if ep is None:
+            raise StoreError(f"add_label: episode {row['episode_id']} is unknown")
+        if ep.ended_at is not None:
+            limit, what = ep.n_steps - 1, f"its {ep.n_steps} steps"
+        else:
+            last = s.scalar(select(func.max(Step.t)).where(Step.episode_id == row["episode_id"]))
+            limit = (-1 if last is None else last) + LIVE_SLACK_STEPS
+            what = f"{LIVE_SLACK_STEPS} steps past its last committed step ({last}) while it is open"
+            what = what if last is not None else f"steps 0..{limit} while it is open with none committed"
+        if row["t_end"] > limit:
+            raise StoreError(f"add_label: steps {row['t_start']}..{row['t_end']} are not within episode "
+                             f"{row['episode_id']}: {what}")  # fmt: skip
+
+    def labels(self, episode_id: int) -> list[dict[str, Any]]:
+        """An episode's labels in the order they were stored, each with the user's name (None: local)."""
+        return self._labels(Label.episode_id == episode_id)
+
+    def labels_for_run(self, run_id: int) -> list[dict[str, Any]]:
+        """Every label of a run's episodes in the order they were stored."""
+        return self._labels(Episode.run_id == run_id)
+
+    def _labels(self, where) -> list[dict[str, Any]]:
+        q = (
+            select(Label, User.name)
+            .join(Episode, Label.episode_id == Episode.id)
+            .outerjoin(User, Label.user_id == User.id)
+            .where(where)
+            .order_by(Label.id)
+        )
+        with self._read() as s:
+            return [_as_dict(lab) | {"user": name} for lab, name in s.execute(q)]
+
+    def label_queue(self, run_id: int | None = None, user_id: int | None = None, limit: int = 20) -> list[dict]:
+        """Ended episodes (with steps) that ``user_id`` has not labelled yet, the most useful first.
+
+        Order: episodes nobody has labelled; then the most disputed (good/bad votes nearest
+        50/50); then the newest. Each row is the episode with its ``good`` and ``bad`` counts.
+        """
+        votes = _votes().subquery()
+        good, bad = func.coalesce(votes.c.good, 0), func.coalesce(votes.c.bad, 0)
+        total = good + bad
+        margin = cast(func.abs(good - bad), Double) / func.nullif(total, 0)  # 0 = an even split
+        mine = exists().where(Label.episode_id == Episode.id, _label_user(user_id))
+        q = (
+            select(Episode, good, bad)
+            .outerjoin(votes, votes.c.episode_id == Episode.id)
+            .where(Episode.ended_at.is_not(None), Episode.n_steps > 0, ~mine)
+            .order_by(case((total == 0, 0), else_=1), func.coalesce(margin, 0.0), Episode.ended_at.desc(),
+                      Episode.id.desc())
+            .limit(max(0, int(limit)))
+        )  # fmt: skip
+        if run_id is not None:
+            q = q.where(Episode.run_id == run_id)
+        with self._read() as s:
+            return [_as_dict(ep) | {"good": g, "bad": b} for ep, g, b in s.execute(q)]
+
+    def agreement(self, episode_id: int) -> dict[str, Any]:
+        """Votes on an episode: {"good": n, "bad": n, "agreement": majority share, None without votes}.
+
+        Each label row is one vote (a person may label several ranges of one episode).
+        """
+        with self._read() as s:
+            row = s.execute(_votes().where(Label.episode_id == episode_id)).one_or_none()
+        good, bad = (0, 0) if row is None else (int(row.good), int(row.bad))
+        return {"good": good, "bad": bad, "agreement": max(good, bad) / (good + bad) if good + bad else None}
+
 
 def _csv_rows(chunk: Sequence[Any]) -> list[list[Any]]:
     """Rows of export_steps_csv for one chunk; arrays written as shortest float32 strings."""
@@ -533,3 +782,61 @@ def _csv_rows(chunk: Sequence[Any]) -> list[list[Any]]:
         agent = none if agent is None else np.frombuffer(agent, _F32).astype(str).tolist()
         out.append([index, mode, t, wall, who, reward, int(term), int(trunc), int(hand), *o, *a, *agent])
     return out
+
+
+# ----------------------------------------------------------------------------- users and labels
+
+
+def _new_token() -> tuple[str, str]:
+    """A fresh token (43 URL-safe characters) and its hash."""
+    token = secrets.token_urlsafe(TOKEN_BYTES)
+    return token, hash_token(token)
+
+
+def _label_user(user_id: int | None):
+    return Label.user_id.is_(None) if user_id is None else Label.user_id == user_id
+
+
+def _label_key(user_id: int | None, client_id: str):
+    return and_(_label_user(user_id), Label.client_id == client_id)
+
+
+def _votes():
+    """SELECT episode_id, good, bad FROM labels GROUP BY episode_id."""
+    count = lambda value: func.sum(case((Label.label == value, 1), else_=0))
+    return select(Label.episode_id, count("good").label("good"), count("bad").label("bad")).group_by(Label.episode_id)
+
+
+def _label_row(episode_id, user_id, label, t_start, t_end, source, window_s, client_id) -> dict[str, Any]:
+    """Validate add_label's arguments (not yet the range against the episode) into a row."""
+    if label not in LABELS:
+        raise StoreError(f"label must be one of {LABELS}, got {label!r}")
+    if source not in LABEL_SOURCES:
+        raise StoreError(f"source must be one of {LABEL_SOURCES}, got {source!r}")
+    try:
+        t_start, t_end = operator.index(t_start), operator.index(t_end)
+    except TypeError:
+        raise StoreError(f"t_start and t_end must be integers, got {t_start!r}, {t_end!r}") from None
+    if not 0 <= t_start <= t_end:
+        raise StoreError(f"need 0 <= t_start <= t_end, got {t_start}..{t_end}")
+    if window_s is not None:
+        try:
+            window_s = float(window_s)
+        except (TypeError, ValueError):
+            raise StoreError(f"window_s must be a number, got {window_s!r}") from None
+        if not (math.isfinite(window_s) and window_s >= 0):
+            raise StoreError(f"window_s must be finite and >= 0, got {window_s}")
+    client_id = uuid.uuid4().hex if client_id is None else client_id
+    if not isinstance(client_id, str) or not 0 < len(client_id) <= 128:
+        raise StoreError("client_id must be a string of 1-128 characters")
+    return dict(episode_id=episode_id, user_id=user_id, label=label, t_start=t_start, t_end=t_end, source=source,
+                window_s=window_s, client_id=client_id)  # fmt: skip
+
+
+def _same_label(existing: dict[str, Any], row: dict[str, Any]) -> int:
+    """The id of a stored label that a retry names again; another label under its key is refused."""
+    keys = ("episode_id", "label", "t_start", "t_end")
+    if any(existing[k] != row[k] for k in keys):
+        raise StoreError(f"client_id {row['client_id']!r} already names label {existing['id']} "
+                         f"({', '.join(f'{k}={existing[k]}' for k in keys)})")  # fmt: skip
+    return existing["id"]
