@@ -41,6 +41,9 @@ const KEYS = {
   ArrowLeft: ["roll", -1], ArrowRight: ["roll", +1],
   Space: ["takeover", 1],
 };
+// Judgements (Evaluation mode): G = good, B = bad; on a gamepad A (buttons[0]) = good, B = bad.
+const LABEL_KEYS = { KeyG: "good", KeyB: "bad" };
+const LABEL_BUTTONS = { 0: "good", 1: "bad" };
 const AXIS_INDEX = { roll: 0, pitch: 1, yaw: 2, throttle: 3 };
 const held = new Set();
 let pageFocused = document.hasFocus();
@@ -72,6 +75,26 @@ let worker = null;
 let lastTick = 0;
 let lastInput = null;
 let lastPad = null;
+const padLabelHeld = {};
+
+// A judgement is POSTed with an idempotency key, so a retry after a lost answer is stored once.
+const PAGE_ID = Math.random().toString(36).slice(2, 10);
+let labelCount = 0;
+async function sendLabel(label) {
+  const client_id = `p${PAGE_ID}-${++labelCount}`;
+  for (let attempt = 0; attempt < 3; attempt++) {
+    try {
+      await api("POST", "/api/sim/label", { label, client_id });
+      T.labels = (T.labels || 0) + 1;
+      const el = $("hud-label");
+      if (el) { el.textContent = `${label} (${T.labels} sent)`; el.className = label; }
+      return;
+    } catch (e) {
+      if (attempt === 2) showError(e.message);
+      await new Promise((r) => setTimeout(r, 300));
+    }
+  }
+}
 
 function tick(force = false) {
   const t = now();
@@ -87,6 +110,14 @@ function tick(force = false) {
   }
   if (worker) worker.postMessage({ kind: "tick", t, ...input });
   lastInput = input;
+  if (gp) {  // judgement buttons: act on the press (edge), not while held
+    for (const [i, label] of Object.entries(LABEL_BUTTONS)) {
+      const b = gp.buttons[i];
+      const down = !!(b && b.pressed);
+      if (down && !padLabelHeld[i]) sendLabel(label);
+      padLabelHeld[i] = down;
+    }
+  }
   if ((gp && gp.id) !== (lastPad && lastPad.id)) {
     lastPad = gp;
     renderInputStatus();
@@ -100,6 +131,13 @@ function frame() {
 }
 
 function onKey(ev, down) {
+  if (ev.code in LABEL_KEYS) {
+    if (down && !ev.repeat && !(ev.ctrlKey || ev.metaKey || ev.altKey)) {
+      ev.preventDefault();
+      sendLabel(LABEL_KEYS[ev.code]);
+    }
+    return;
+  }
   if (!(ev.code in KEYS)) return;
   // Browser shortcuts (Ctrl/Cmd/Alt + key) are not flying, but a release always counts.
   if (down && (ev.ctrlKey || ev.metaKey || ev.altKey)) return;
@@ -217,6 +255,10 @@ function setupControls(config) {
   click("btn-resume", "/api/sim/resume");
   click("btn-reset", "/api/sim/reset");
   click("btn-new-run", "/api/sim/new-run");
+  for (const label of ["good", "bad"]) {
+    const b = $(`btn-${label}`);
+    if (b) b.addEventListener("click", (ev) => { ev.currentTarget.blur(); sendLabel(label); });
+  }
   const modeSel = $("mode-select");
   const swSel = $("switching-select");
   fillSelect(modeSel, config.modes || []);

@@ -135,6 +135,21 @@ def test_fly_a_demonstration_and_an_intervention_from_the_browser(server, tmp_pa
             assert 15 <= first_hold <= 28, first_hold  # ~2 s at 10.5 Hz
             assert inter["interventions"] == 2
 
+            # ---------------- evaluation: the agent flies, the person judges (key G, page button)
+            set_pad(page, throttle=0.0, trigger=False)
+            page.select_option("#mode-select", "evaluation")
+            wait_for(lambda: server.get("/api/state")["mode"] == "evaluation", 5, "evaluation mode")
+            time.sleep(1.5)
+            page.keyboard.press("KeyG")
+            page.click("#btn-bad")
+            eval_ep = server.get("/api/state")["episode_id"]
+            store = Store(server.db)
+            got = wait_for(lambda: (lambda labs: labs if len(labs) >= 2 else None)(store.labels(eval_ep)),
+                           10, "two live labels in the store")
+            store.close()
+            assert sorted(lab["label"] for lab in got) == ["bad", "good"]
+            assert all(lab["source"] == "live" and lab["t_start"] <= lab["t_end"] for lab in got)
+
             # ---------------- the dashboard lists those episodes and draws its plots
             page.goto(server.url + "/dashboard")
             page.wait_for_function(
