@@ -14,6 +14,7 @@ Subcommands:
     col train       train one algorithm on one env from demonstrations (checkpoints, CSV under data/)
     col eval        evaluate a checkpoint over seeded episodes
     col bench learn the seed's learning comparisons (lunar, quadrotor, throughput tables)
+    col bench label many remote labelers at once while the trainer flies (labels stored once, latency, jitter)
 """
 
 from __future__ import annotations
@@ -322,6 +323,15 @@ def build_parser() -> argparse.ArgumentParser:
     bs.add_argument("--hour-seconds", type=float, default=180.0, help="accelerated phase (0: skip)")
     bs.add_argument("--pace", type=float, default=20.0, help="speed-up of the accelerated phase")
     bs.set_defaults(func=lambda a: __import__("app.bench_serve", fromlist=["main_cmd"]).main_cmd(a))
+
+    bl = bench_sub.add_parser("label", help="many remote labelers at once while the trainer flies (auth on)")
+    bl.add_argument("--seconds", type=float, default=30.0, help="length of each phase (baseline, labeling)")
+    bl.add_argument("--labelers", type=int, default=20)
+    bl.add_argument("--think-s", type=float, default=0.5, help="each labeler's pause between two labels")
+    bl.add_argument("--episodes", type=int, default=12, help="episodes recorded before the server starts")
+    bl.add_argument("--no-worker", action="store_true", help="serve without the training worker")
+    bl.add_argument("--no-baseline", action="store_true", help="skip the phase with the trainer flying alone")
+    bl.set_defaults(func=lambda a: __import__("app.bench_label", fromlist=["main_cmd"]).main_cmd(a))
 
     lrn = bench_sub.add_parser("learn", help="the seed's learning comparisons at a budget that runs here")
     lrn.add_argument("table", choices=("lunar", "quadrotor", "protocol", "throughput", "all"))

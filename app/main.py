@@ -27,6 +27,7 @@ from pydantic import BaseModel
 from app import auth
 from app.auth import PageViewer, Trainer, require
 from app.control import FLOOD_LIMIT, ControlState, FloodGuard, InputError, parse_client_id, parse_message
+from app.routes import labels as label_routes
 from app.sim import MODES, SimConfig, SimLoop
 from app.store import Store, default_url
 
@@ -167,6 +168,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app.state.auth = auth.Authenticator(settings.auth, lambda token: svc().store.user_for_token(token))
     app.include_router(auth.router)
+    app.include_router(label_routes.router)  # /label, its queue, replays and labels (labeler role)
     viewer, trainer = [require("viewer")], [require("trainer")]  # the least role of each route
 
     # ------------------------------------------------------------------ pages (the sign-in form without a user)

@@ -25,6 +25,7 @@ from app import auth
 from app.auth import FailureLimiter, RedactTokens
 from app.cli import main
 from app.main import Settings, create_app
+from app.routes import labels as label_routes
 from app.store import Store, default_url
 from serverproc import Server
 
@@ -32,7 +33,10 @@ from serverproc import Server
 DOCS = {"/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc"}
 PUBLIC_API = {"/api/auth/login", "/api/auth/logout"}
 PUBLIC_MOUNTS = {"/static"}
-PAGES = {"/", "/dashboard"}
+PAGES = {"/", "/dashboard", "/label"}
+# The remote labeling routes need the labeler role; the replay of episode 1, still being flown here, is a 409.
+LABELER_ONLY = {re.sub(r"\{[^}]+\}", "1", r.path) for r in label_routes.router.routes}
+RUNNING = {"/api/episodes/1/replay"}
 
 
 @pytest.fixture(scope="module")
@@ -146,7 +150,8 @@ def test_a_labeler_reads_but_never_commands_the_sim_nor_flies(client, tokens):
         assert r.status_code == 403 and "trainer" in r.json()["detail"], (method, path)
     for method, path in routes:
         if method == "GET":
-            assert call(client, method, path, bearer(tokens["labeler"])).status_code == 200, path
+            assert call(client, method, path, bearer(tokens["labeler"])).status_code == (
+                409 if path in RUNNING else 200), path
     assert ws_refused(client, headers=bearer(tokens["labeler"])) == 4403
     assert ws_refused(client, f"/ws/control?token={tokens['labeler']}") == 4403
 
@@ -154,7 +159,9 @@ def test_a_labeler_reads_but_never_commands_the_sim_nor_flies(client, tokens):
 def test_a_viewer_reads_everything_and_changes_nothing(client, tokens):
     for method, path in http_routes(client.app):
         r = call(client, method, path, bearer(tokens["viewer"]))
-        if method == "GET":
+        if path in LABELER_ONLY:
+            assert r.status_code == 403, path
+        elif method == "GET":
             assert r.status_code == 200, path
         elif path.startswith("/api/sim/"):
             assert r.status_code == 403, path
@@ -170,7 +177,7 @@ def test_a_trainer_may_do_everything(client, tokens):
         r = call(client, method, path, h)
         assert r.status_code not in (401, 403, 429) and r.status_code < 500, (method, path, r.status_code)
         if method == "GET":
-            assert r.status_code == 200, path
+            assert r.status_code == (409 if path in RUNNING else 200), path
     assert client.post("/api/sim/mode", json={"mode": "intervention"}, headers=h).json()["mode"] == "intervention"
     assert client.post("/api/sim/pause", headers=h).json()["paused"] is True
     assert client.post("/api/sim/resume", headers=h).json()["paused"] is False
