@@ -164,7 +164,8 @@ def _bench_learn(args: argparse.Namespace) -> int:
         res = learn.run_quadrotor(cfg)
         title = (f"Quadrotor landing (sparse), 5 pilot demonstrations, {cfg.env_steps} env steps, "
                  f"{cfg.pretrain_steps} pre-training updates, {cfg.seeds} seeds")
-        print(learn.table(res, cmd, title, cfg.final_eval_episodes, success=True), flush=True)
+        # the seed reports no such table for its quadrotor task: no reference column
+        print(learn.table(res, cmd, title, cfg.final_eval_episodes, success=True, reference={}), flush=True)
         print(f"  results: {learn.save(res, 'quadrotor')}", flush=True)
     if args.table in ("protocol", "all"):
         from col_core.bench import protocol

@@ -162,7 +162,10 @@ def _ms(values) -> str:
     return f"{v.mean():8.1f} +- {se:5.1f}"
 
 
-def table(results: list[dict], command: str, title: str, final_episodes: int = 100, success: bool = False) -> str:
+def table(results: list[dict], command: str, title: str, final_episodes: int = 100, success: bool = False,
+          reference: dict | None = None) -> str:
+    """The seed-shaped table; ``reference`` is the seed's column (default: its Lunar dense table)."""
+    reference = SEED_TABLE if reference is None else reference
     groups: dict[tuple, list[dict]] = {}
     for r in results:
         groups.setdefault((r["algo"], r["demonstrator"]), []).append(r)
@@ -173,7 +176,7 @@ def table(results: list[dict], command: str, title: str, final_episodes: int = 1
         succ = f"{100 * np.mean([r['final_success'] for r in rs]):7.1f}%" if success else " " * 8
         lines.append(f"  {algo:<10} {dem:<6} {len(rs):>2} {_ms(r['start'] for r in rs):>17} "
                      f"{_ms(r['during'] for r in rs):>17} {_ms(r['final'] for r in rs):>17} {succ}  "
-                     f"{SEED_TABLE.get(algo, '')}")
+                     f"{reference.get(algo, '')}")
     return "\n".join(lines)
 
 
