@@ -1,10 +1,15 @@
-"""Scripted demonstrators and the simulated human (stand-ins for people)."""
+"""Scripted demonstrators, the simulated human and the simulated evaluator (stand-ins for people)."""
 
 from __future__ import annotations
 
 from col_core.pilots.base import Pilot, TakeoverRule
+from col_core.pilots.evaluator import EpisodeLabels, EvaluatorConfig, SimulatedEvaluator
 from col_core.pilots.human import HumanConfig, SimulatedHuman
-from col_core.pilots.lunar import LunarHeuristicPilot, LunarTakeoverConfig, LunarTakeoverRule
+from col_core.pilots.lunar import (
+    LunarHeuristicPilot,
+    LunarTakeoverConfig,
+    LunarTakeoverRule,
+)
 from col_core.pilots.quadrotor import (
     QuadrotorPilot,
     QuadrotorPilotConfig,
@@ -45,19 +50,22 @@ def lunar_human(seed: int | None = None, config: HumanConfig | None = None) -> S
 
 
 __all__ = [
+    "HUMAN_QUADROTOR_PILOT",
     "LUNAR_HUMAN",
+    "EpisodeLabels",
+    "EvaluatorConfig",
+    "HumanConfig",
     "LunarHeuristicPilot",
     "LunarTakeoverConfig",
     "LunarTakeoverRule",
-    "lunar_human",
-    "HUMAN_QUADROTOR_PILOT",
-    "HumanConfig",
     "Pilot",
     "QuadrotorPilot",
     "QuadrotorPilotConfig",
     "QuadrotorTakeoverConfig",
     "QuadrotorTakeoverRule",
+    "SimulatedEvaluator",
     "SimulatedHuman",
     "TakeoverRule",
+    "lunar_human",
     "quadrotor_human",
 ]
