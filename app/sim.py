@@ -51,15 +51,17 @@ from app.store import StepRecord, Store
 from col_core.cycle import EpisodeOutcome, Modality, make_switching
 from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
 from col_core.learn.bc import BC, BCConfig
+from col_core.learn.reward import CreditConfig
 
 log = logging.getLogger("col.sim")
 
 ENV_ID = "col/QuadrotorLanding-v0"
 MODES = (Modality.DEMONSTRATION, Modality.INTERVENTION, Modality.AUTONOMOUS, Modality.EVALUATION)
 LABELS = ("good", "bad")
-#: A live good/bad press covers the steps flown between these delays before it (TAMER's
-#: credit window: people press 0.2-1 s after what they judge; Knox & Stone 2009).
-LIVE_WINDOW_S = (0.2, 1.0)
+#: A live good/bad press covers the steps flown between these delays before it: the learning
+#: core's credit window (TAMER's reasoning, ``col_core.learn.reward.CreditConfig``), so stored
+#: labels and the reward model agree on which steps a press judged.
+LIVE_WINDOW_S = (CreditConfig().delay_min, CreditConfig().delay_max)
 OBS_DIM, ACT_DIM = 15, 4
 
 
