@@ -161,7 +161,10 @@ def _bench_learn(args: argparse.Namespace) -> int:
             print(learn.table(res, cmd, title, cfg.final_eval_episodes), flush=True)
             print(f"  results: {learn.save(res, f'lunar-{reward}')}", flush=True)
     if args.table in ("quadrotor", "all"):
-        res = learn.run_quadrotor(cfg)
+        from col_core.learn.registry import ALGORITHMS
+
+        chosen = args.methods if args.methods != list(ALGORITHMS) else None  # None: the table's default
+        res = learn.run_quadrotor(cfg, **({"methods": tuple(chosen)} if chosen else {}))
         title = (f"Quadrotor landing (sparse), 5 pilot demonstrations, {cfg.env_steps} env steps, "
                  f"{cfg.pretrain_steps} pre-training updates, {cfg.seeds} seeds")
         # the seed reports no such table for its quadrotor task: no reference column

@@ -115,7 +115,7 @@ def _map(fn, jobs, workers: int) -> list[dict]:
         return [f.result() for f in futures]
 
 
-PRETRAINED = ("col", "col+qnorm", "col+per", "col-bc", "bc+ddpg")
+PRETRAINED = ("col", "col+qnorm", "col+cons", "col+per", "col-bc", "bc+ddpg")
 
 
 def lunar_jobs(cfg: LearnBenchConfig, reward: str, methods, demonstrators):

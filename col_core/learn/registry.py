@@ -10,11 +10,14 @@
 | ddpg      | none                     | L_Q1 + L_A (DDPG nets)   | uniform       |
 | bc        | L_BC (3x128 ELU)         | none                     | none          |
 | col+qnorm | as col, L_A / mean|Q|    | as col, L_A / mean|Q|    | fixed 25/75   |
+| col+cons  | as col+qnorm, l_A 0.01   | as col+qnorm, l_A 0.01, actor lr 1e-5 | fixed 25/75 |
 
 ``col+qnorm`` is not in the seed: it is CoL with the documented remedies ``q_scale="mean_abs"``
 (the actor's Q term normalised by its mean magnitude) and Gaussian exploration noise (sigma 0.2)
 instead of the seed's OU process, whose stationary std (~0.37) made one of three human-demo
-seeds collapse late in training (docs/learning.md).
+seeds collapse late in training (docs/learning.md). ``col+cons`` ("conservative") adds the settings
+that kept the BC policy in the full offline cycle (cycle.py): the actor's Q term at weight 0.01
+and an actor learning rate of 1e-5, for small-data tasks whose critic has seen little.
 
 BC+DDPG keeps CoL's networks and learning rates so that only the losses and the buffer differ
 from CoL (the seed does not say which it used); its uniform buffer starts with the expert data.
@@ -43,6 +46,8 @@ ALGORITHMS: dict[str, AlgoSpec] = {
     "col-pt": AlgoSpec(CoL, lambda: CoLConfig(pretrain_steps=0), True),
     "col+per": AlgoSpec(CoL, lambda: CoLConfig(prioritized=True), True),
     "col+qnorm": AlgoSpec(CoL, lambda: CoLConfig(q_scale="mean_abs", noise="gaussian"), True),
+    "col+cons": AlgoSpec(CoL, lambda: CoLConfig(q_scale="mean_abs", noise="gaussian", actor_lr=1e-5,
+                                                weights=LossWeights(actor=0.01)), True),
     "col-bc": AlgoSpec(CoL, lambda: CoLConfig(weights=LossWeights(bc=0.0)), True),
     "bc+ddpg": AlgoSpec(CoL, lambda: CoLConfig(pretrain_loss="bc", weights=LossWeights(bc=0.0),
                                                expert_fraction=0.0), True),
