@@ -258,6 +258,39 @@ def _users_table(users: list[dict]) -> str:
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(r[:4], widths, strict=True)) + "  " + r[4] for r in rows)
 
 
+def _bench_cycle(args: argparse.Namespace) -> int:
+    import math
+    import time
+
+    from col_core.cycle import FullCycleConfig, run_full_cycles
+
+    cfgs = [FullCycleConfig(participant=p, gusts=args.gusts, demo_episodes=args.demo_episodes,
+                            intervention_episodes=args.intervention_episodes,
+                            evaluation_episodes=args.evaluation_episodes, rl_episodes=args.rl_episodes,
+                            eval_episodes=args.eval_episodes) for p in range(args.participants)]
+    t0 = time.perf_counter()
+    rows = run_full_cycles(cfgs, workers=args.workers)
+    stages = ("demonstration", "intervention", "evaluation", "rl")
+
+    def ms(values):
+        v = [100 * x for x in values]
+        m = sum(v) / len(v)
+        se = math.sqrt(sum((x - m) ** 2 for x in v) / (len(v) - 1) / len(v)) if len(v) > 1 else 0.0
+        return f"{m:5.1f} +- {se:4.1f}"
+
+    print(f"$ col {shlex.join(sys.argv[1:])}")
+    print(f"full Cycle-of-Learning with simulated people, gusts {'on' if args.gusts else 'off'}: success % over "
+          f"{args.eval_episodes} landings after each stage ({time.perf_counter() - t0:.0f} s)")
+    print("  participant  " + "  ".join(f"{s:>13}" for s in stages) + "  rl - intervention")
+    for r in rows:
+        s = r["success"]
+        print(f"  {r['participant']:>11}  " + "  ".join(f"{100 * s[k]:13.1f}" for k in stages)
+              + f"  {100 * (s['rl'] - s['intervention']):+17.1f}")
+    print("  mean +- s.e. " + "  ".join(f"{ms([r['success'][k] for r in rows]):>13}" for k in stages)
+          + f"  {ms([r['success']['rl'] - r['success']['intervention'] for r in rows]):>17}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="col", description="Cycle-of-Learning trainer")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -336,6 +369,17 @@ def build_parser() -> argparse.ArgumentParser:
     bl.add_argument("--no-worker", action="store_true", help="serve without the training worker")
     bl.add_argument("--no-baseline", action="store_true", help="skip the phase with the trainer flying alone")
     bl.set_defaults(func=lambda a: __import__("app.bench_label", fromlist=["main_cmd"]).main_cmd(a))
+
+    cyc = bench_sub.add_parser("cycle", help="the whole cycle (demos, interventions, evaluations, RL) offline")
+    cyc.add_argument("--participants", type=int, default=5)
+    cyc.add_argument("--gusts", action="store_true")
+    cyc.add_argument("--demo-episodes", type=int, default=2)
+    cyc.add_argument("--intervention-episodes", type=int, default=2)
+    cyc.add_argument("--evaluation-episodes", type=int, default=10)
+    cyc.add_argument("--rl-episodes", type=int, default=20)
+    cyc.add_argument("--eval-episodes", type=int, default=100, help="landings evaluated after each stage")
+    cyc.add_argument("--workers", type=int, default=2)
+    cyc.set_defaults(func=_bench_cycle)
 
     lrn = bench_sub.add_parser("learn", help="the seed's learning comparisons at a budget that runs here")
     lrn.add_argument("table", choices=("lunar", "quadrotor", "protocol", "throughput", "all"))
