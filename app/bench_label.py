@@ -18,8 +18,6 @@ from __future__ import annotations
 import json
 import random
 import shlex
-import socket
-import subprocess
 import sys
 import tempfile
 import threading
@@ -30,6 +28,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from app.serverproc import Server
 
 CONTROL_HZ = 10.5
 
@@ -54,12 +54,6 @@ class LabelBenchConfig:
 # ----------------------------------------------------------------------------- the server
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 class _Client:
     """JSON over HTTP with one bearer token."""
 
@@ -75,38 +69,6 @@ class _Client:
                 return r.status, json.loads(r.read())
         except urllib.error.HTTPError as e:
             return e.code, json.loads(e.read() or b"null")
-
-
-class _Server:
-    def __init__(self, data_dir: Path, token: str, *args: str):
-        self.port = _free_port()
-        self.log = open(data_dir / f"server-{self.port}.log", "ab")  # noqa: SIM115 - closed in stop()
-        cmd = [sys.executable, "-m", "app", "serve", "--port", str(self.port), "--data-dir", str(data_dir),
-               "--auth", "on", "--no-viewer", "--new-run", "--mode", "intervention", *args]  # fmt: skip
-        self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT)
-        self.client = _Client(self.url, token)
-        deadline = time.time() + 90
-        while True:
-            try:
-                if self.client.request("GET", "/api/state")[0] == 200:
-                    return
-            except OSError:
-                pass
-            if self.proc.poll() is not None or time.time() > deadline:
-                raise RuntimeError("server did not start; see " + self.log.name)
-            time.sleep(0.2)
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    def stop(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(30)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-        self.log.close()
 
 
 def _record(db_url: str, n_episodes: int, n_labelers: int) -> tuple[str, list[str], list[int]]:
@@ -214,7 +176,7 @@ def _label(k: int, client: _Client, episodes: list[int], cfg: LabelBenchConfig, 
 # ----------------------------------------------------------------------------- phases
 
 
-def _phase(srv: _Server, trainer: str, cfg: LabelBenchConfig, labelers: list[str] | None,
+def _phase(srv: Server, trainer: str, cfg: LabelBenchConfig, labelers: list[str] | None,
            episodes: list[int]) -> dict:  # fmt: skip
     before = srv.client.request("GET", "/api/stats")[1]
     stop, tally, sent = threading.Event(), _Tally(), []
@@ -276,7 +238,9 @@ def run(cfg: LabelBenchConfig, out_dir: Path | None = None) -> dict:
     result: dict = {"config": cfg.__dict__, "data_dir": str(tmp), "episodes": len(episodes)}
     # One server per phase: /api/stats' jitter covers the last 4000 steps, which would mix the phases.
     for name, people in [("baseline", None)] * cfg.baseline + [("labeling", labelers)]:
-        srv = _Server(tmp, trainer, *extra)
+        srv = Server(tmp, "--auth", "on", "--no-viewer", "--new-run", "--mode", "intervention", *extra,
+                     token=trainer).start(90)
+        srv.client = _Client(srv.url, trainer)
         try:
             result[name] = _phase(srv, trainer, cfg, people, episodes)
         finally:

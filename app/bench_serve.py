@@ -15,66 +15,17 @@ server and the worker at the end, and the store's growth per hour of flying.
 from __future__ import annotations
 
 import json
-import os
 import shlex
-import socket
 import statistics
-import subprocess
 import sys
 import tempfile
 import threading
 import time
-import urllib.request
 from pathlib import Path
 
+from app.serverproc import Server
+
 CONTROL_HZ = 10.5
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class _Server:
-    def __init__(self, data_dir: Path, *args: str):
-        self.port, self.viser = _free_port(), _free_port()
-        self.data_dir = data_dir
-        self.log = open(data_dir / f"server-{self.port}.log", "ab")
-        cmd = [sys.executable, "-m", "app", "serve", "--port", str(self.port), "--viser-port", str(self.viser),
-               "--data-dir", str(data_dir), *args]
-        self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT)
-        deadline = time.time() + 90
-        while True:
-            try:
-                self.get("/api/state")
-                break
-            except OSError:
-                if self.proc.poll() is not None or time.time() > deadline:
-                    raise RuntimeError("server did not start; see " + self.log.name) from None
-                time.sleep(0.2)
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    def get(self, path: str):
-        with urllib.request.urlopen(self.url + path, timeout=5) as r:
-            return json.loads(r.read())
-
-    def post(self, path: str, body: dict | None = None):
-        req = urllib.request.Request(self.url + path, data=json.dumps(body or {}).encode(), method="POST",
-                                     headers={"Content-Type": "application/json"})
-        with urllib.request.urlopen(req, timeout=5) as r:
-            return json.loads(r.read())
-
-    def stop(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(30)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-        self.log.close()
 
 
 def _pilot(url: str, seconds: float, stop: threading.Event, rtts: list[float], hold=(3.0, 5.0)) -> int:
@@ -128,7 +79,7 @@ def run(seconds: float = 60.0, hour_seconds: float = 180.0, pace: float = 20.0, 
     result: dict = {"seconds": seconds, "pace": pace, "data_dir": str(tmp)}
     # ---------------------------------------------------------------- phase 1: real time
     (tmp / "rt").mkdir()
-    srv = _Server(tmp / "rt", "--new-run", "--mode", "intervention")
+    srv = Server(tmp / "rt", "--new-run", "--mode", "intervention").start(90)
     try:
         rtts: list[float] = []
         stop = threading.Event()
@@ -158,7 +109,7 @@ def run(seconds: float = 60.0, hour_seconds: float = 180.0, pace: float = 20.0, 
     # ---------------------------------------------------------------- phase 2: an hour of flying
     if hour_seconds > 0:
         (tmp / "hour").mkdir()
-        srv = _Server(tmp / "hour", "--new-run", "--mode", "autonomous", "--pace", str(pace))
+        srv = Server(tmp / "hour", "--new-run", "--mode", "autonomous", "--pace", str(pace)).start(90)
         try:
             size0, t0, ticks0 = _db_size(tmp / "hour"), time.time(), srv.get("/api/stats")["ticks"]
             stop = threading.Event()

@@ -27,7 +27,7 @@ from app.cli import main
 from app.main import Settings, create_app
 from app.routes import labels as label_routes
 from app.store import Store, default_url
-from serverproc import Server
+from app.serverproc import Server
 
 # Routes that answer without a sign-in: the API's own description, sign-in itself, the browser code.
 DOCS = {"/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc"}

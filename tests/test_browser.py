@@ -11,7 +11,7 @@ import time
 import pytest
 
 from app.store import Store
-from serverproc import Server
+from app.serverproc import Server
 
 CHROMIUM = "/usr/bin/chromium"  # Debian's package (apt-get install -y chromium); .ci/run installs it
 

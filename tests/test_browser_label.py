@@ -9,7 +9,7 @@ The store must then hold both labels with the labeler's user id, source "replay"
 import time
 
 import pytest
-from serverproc import Server
+from app.serverproc import Server
 from test_browser import CHROMIUM, not_blank, wait_for
 from test_label_routes import fly_episode
 

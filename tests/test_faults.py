@@ -10,7 +10,7 @@ import pytest
 from websockets.sync.client import connect
 
 from app.store import Store
-from serverproc import Server
+from app.serverproc import Server
 
 
 def pump_input(url: str, seconds: float, takeover=False):

@@ -1,4 +1,4 @@
-"""Start a real ``col serve`` in a subprocess for the end-to-end and fault tests."""
+"""A real ``col serve`` in a subprocess: used by the end-to-end and fault tests and by the benchmarks."""
 
 from __future__ import annotations
 
