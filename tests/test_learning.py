@@ -129,7 +129,11 @@ def test_ablation_registry_matches_the_seed_method_table():
     bd = algo_config("bc+ddpg")
     assert bd.pretrain_loss == "bc" and bd.weights.bc == 0.0 and bd.expert_fraction == 0.0
     assert algo_config("col+qnorm").q_scale == "mean_abs"
-    assert set(ALGORITHMS) == {"col", "col-pt", "col+per", "col-bc", "bc+ddpg", "ddpg", "bc", "col+qnorm"}
+    cons = algo_config("col+cons")
+    assert cons.q_scale == "mean_abs" and cons.weights.actor == 0.01 and cons.actor_lr == 1e-5
+    assert algo_config("col+qnorm").noise == "gaussian" and cons.noise == "gaussian"
+    assert set(ALGORITHMS) == {"col", "col-pt", "col+per", "col-bc", "bc+ddpg", "ddpg", "bc", "col+qnorm",
+                               "col+cons"}
     with pytest.raises(ValueError):
         algo_config("nonsense")
 
