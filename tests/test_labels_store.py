@@ -238,3 +238,9 @@ def test_agreement_is_the_majority_share(store):
     assert store.agreement(12345) == {"good": 0, "bad": 0, "agreement": None}
     assert [lab["episode_id"] for lab in store.labels_for_run(run)] == [e[1]] * 4 + [e[2]] * 2 + [e[3]] * 2
     assert store.labels_for_run(run + 1) == []
+
+
+def test_tokens_never_start_with_a_dash_so_their_prefix_works_on_a_command_line():
+    from app.store.repo import _new_token
+
+    assert not any(_new_token()[0].startswith("-") for _ in range(2000))  # ~1 in 64 would without the rule

@@ -788,8 +788,12 @@ def _csv_rows(chunk: Sequence[Any]) -> list[list[Any]]:
 
 
 def _new_token() -> tuple[str, str]:
-    """A fresh token (43 URL-safe characters) and its hash."""
+    """A fresh token (43 URL-safe characters) and its hash. It never starts with "-": its prefix
+    is typed on command lines (``col users revoke-token PREFIX``), where argparse would read a
+    leading "-" as an option."""
     token = secrets.token_urlsafe(TOKEN_BYTES)
+    while token.startswith("-"):
+        token = secrets.token_urlsafe(TOKEN_BYTES)
     return token, hash_token(token)
 
 
