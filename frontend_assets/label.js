@@ -6,6 +6,7 @@
 
 import * as THREE from "three";
 import { OrbitControls } from "/static/vendor/three/OrbitControls.js";
+import { api } from "./http.js";
 
 const $ = (id) => document.getElementById(id);
 const COLORS = { human: "#2fbf71", agent: "#3d8bfd", good: "#2fbf71", bad: "#e5534b", range: "#d4a72c" };
@@ -33,24 +34,6 @@ let posting = false;
 // ---------------------------------------------------------------------------------------------
 // HTTP.
 
-async function api(method, path, body) {
-  const opts = { method, headers: {} };
-  if (body !== undefined) {
-    opts.headers["Content-Type"] = "application/json";
-    opts.body = JSON.stringify(body);
-  }
-  const r = await fetch(path, opts);
-  const text = await r.text();
-  let data = null;
-  try { data = text ? JSON.parse(text) : null; } catch (_) { data = text; }
-  if (!r.ok) {
-    const detail = data && typeof data === "object" ? data.detail || JSON.stringify(data) : data;
-    const err = new Error(`${method} ${path}: ${r.status} ${typeof detail === "string" ? detail : JSON.stringify(detail)}`);
-    err.status = r.status;
-    throw err;
-  }
-  return data;
-}
 
 let errorTimer = 0;
 function showError(msg) {

@@ -2,6 +2,8 @@
 // controls (POST /api/sim/...), and the input sampler. The websocket lives in input_worker.js;
 // this thread only reads the gamepad / keyboard and posts each reading there (see docs/api.md).
 
+import { api } from "./http.js";
+
 const $ = (id) => document.getElementById(id);
 
 /** For tests: the last state, how many input frames the worker sent, whether its socket is open. */
@@ -208,22 +210,6 @@ async function pollWhileClosed() {
 // ---------------------------------------------------------------------------------------------
 // HTTP.
 
-async function api(method, path, body) {
-  const opts = { method, headers: {} };
-  if (body !== undefined) {
-    opts.headers["Content-Type"] = "application/json";
-    opts.body = JSON.stringify(body);
-  }
-  const r = await fetch(path, opts);
-  const text = await r.text();
-  let data = null;
-  try { data = text ? JSON.parse(text) : null; } catch (_) { data = text; }
-  if (!r.ok) {
-    const detail = data && typeof data === "object" ? data.detail || data.error || JSON.stringify(data) : data;
-    throw new Error(`${method} ${path}: ${r.status} ${typeof detail === "string" ? detail : JSON.stringify(detail)}`);
-  }
-  return data;
-}
 
 async function post(path, body) {
   try {
