@@ -79,10 +79,7 @@ def _td3_job(args) -> dict:
 
     from col_core.evaluate import evaluate
 
-    try:
-        from stable_baselines3 import TD3
-    except ImportError as exc:  # a dev extra: pip install -e ".[bench]"
-        raise RuntimeError("TD3 reference needs stable-baselines3 (pip install -e '.[bench]')") from exc
+    from stable_baselines3 import TD3
     torch.set_num_threads(1)
     t0 = time.perf_counter()
     model = TD3("MlpPolicy", gym.make(env_id), seed=seed, verbose=0, device="cpu")
@@ -115,7 +112,11 @@ def _map(fn, jobs, workers: int) -> list[dict]:
         return [f.result() for f in futures]
 
 
-PRETRAINED = ("col", "col+qnorm", "col+cons", "col+per", "col-bc", "bc+ddpg")
+def _pretrained(algo: str) -> bool:
+    """Whether ``algo`` has a pre-training phase (``--pretrain-steps`` applies to it)."""
+    from col_core.learn.registry import ALGORITHMS, algo_config
+
+    return ALGORITHMS[algo].config is not None and algo_config(algo).pretrain_steps > 0
 
 
 def lunar_jobs(cfg: LearnBenchConfig, reward: str, methods, demonstrators):
@@ -124,7 +125,7 @@ def lunar_jobs(cfg: LearnBenchConfig, reward: str, methods, demonstrators):
     for algo in methods:
         for dem in (demonstrators if algo != "ddpg" else ("-",)):
             for seed in range(cfg.seeds):
-                overrides = {"pretrain_steps": cfg.pretrain_steps} if algo in PRETRAINED else {}
+                overrides = {"pretrain_steps": cfg.pretrain_steps} if _pretrained(algo) else {}
                 jobs.append((env_id, algo, dem if dem != "-" else "clean", seed, cfg, overrides))
     return env_id, jobs
 
@@ -132,11 +133,6 @@ def lunar_jobs(cfg: LearnBenchConfig, reward: str, methods, demonstrators):
 def run_lunar(cfg: LearnBenchConfig, reward: str = "dense", methods=LUNAR_METHODS,
               demonstrators=("clean", "human"), td3: bool = True) -> list[dict]:
     env_id, jobs = lunar_jobs(cfg, reward, methods, demonstrators)
-    if td3:
-        import importlib.util
-
-        if importlib.util.find_spec("stable_baselines3") is None:  # fail before hours of runs, not after
-            raise ValueError("the TD3 reference needs stable-baselines3: pip install -e '.[bench]', or pass --no-td3")
     results = _map(_job, jobs, cfg.workers)
     for r in results:
         if r["algo"] == "ddpg":
@@ -149,7 +145,7 @@ def run_lunar(cfg: LearnBenchConfig, reward: str = "dense", methods=LUNAR_METHOD
 def run_quadrotor(cfg: LearnBenchConfig, methods=("bc", "ddpg", "col", "col+qnorm")) -> list[dict]:
     qcfg = replace(cfg, demos=5)
     jobs = [("col/QuadrotorLanding-v0", algo, "clean", seed, qcfg,
-             {"pretrain_steps": cfg.pretrain_steps} if algo in PRETRAINED else {})
+             {"pretrain_steps": cfg.pretrain_steps} if _pretrained(algo) else {})
             for algo in methods for seed in range(cfg.seeds)]
     return _map(_job, jobs, cfg.workers)
 
@@ -176,7 +172,7 @@ def table(results: list[dict], command: str, title: str, final_episodes: int = 1
         succ = f"{100 * np.mean([r['final_success'] for r in rs]):7.1f}%" if success else " " * 8
         lines.append(f"  {algo:<10} {dem:<6} {len(rs):>2} {_ms(r['start'] for r in rs):>17} "
                      f"{_ms(r['during'] for r in rs):>17} {_ms(r['final'] for r in rs):>17} {succ}  "
-                     f"{reference.get(algo, '')}")
+                     f"{reference.get(algo, reference.get(algo.removesuffix('+qnorm'), ''))}")
     return "\n".join(lines)
 
 

@@ -11,11 +11,14 @@
 | bc        | L_BC (3x128 ELU)         | none                     | none          |
 | col+qnorm | as col, L_A / mean|Q|    | as col, L_A / mean|Q|    | fixed 25/75   |
 | col+cons  | as col+qnorm, l_A 0.01   | as col+qnorm, l_A 0.01, actor lr 1e-5 | fixed 25/75 |
+| X+qnorm   | the ablation X (col-pt, col+per, col-bc, bc+ddpg) with col+qnorm's remedies  |  |
 
 ``col+qnorm`` is not in the seed: it is CoL with the documented remedies ``q_scale="mean_abs"``
 (the actor's Q term normalised by its mean magnitude) and Gaussian exploration noise (sigma 0.2)
 instead of the seed's OU process, whose stationary std (~0.37) made one of three human-demo
-seeds collapse late in training (docs/learning.md). ``col+cons`` ("conservative") adds the settings
+seeds collapse late in training (docs/learning.md). The ablations of ``col+qnorm`` are the seed's
+ablations with the same two remedies (``col-pt+qnorm`` and so on), so each differs from
+``col+qnorm`` in the ablated component only. ``col+cons`` ("conservative") adds the settings
 that kept the BC policy in the full offline cycle (cycle.py): the actor's Q term at weight 0.01
 and an actor learning rate of 1e-5, for small-data tasks whose critic has seen little.
 
@@ -54,6 +57,12 @@ ALGORITHMS: dict[str, AlgoSpec] = {
     "ddpg": AlgoSpec(DDPG, DDPGConfig, False),
     "bc": AlgoSpec(None, None, True, off_policy=False),
 }
+
+#: col+qnorm's remedies, applied to each of the seed's ablations of CoL.
+REMEDIES = {"q_scale": "mean_abs", "noise": "gaussian"}
+for _name in ("col-pt", "col+per", "col-bc", "bc+ddpg"):
+    ALGORITHMS[f"{_name}+qnorm"] = AlgoSpec(
+        CoL, (lambda base: lambda: replace(base(), **REMEDIES))(ALGORITHMS[_name].config), True)
 
 
 def algo_config(name: str, **overrides):
