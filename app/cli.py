@@ -182,6 +182,14 @@ def _bench_learn(args: argparse.Namespace) -> int:
     return 0
 
 
+def _budget(values) -> tuple[int, int, int] | None:
+    if values is None:
+        return None
+    if min(values) < 0:
+        raise ValueError("--budget episode counts must be >= 0")
+    return tuple(values)
+
+
 def _serve(args: argparse.Namespace) -> int:
     import logging
     from pathlib import Path
@@ -207,7 +215,8 @@ def _serve(args: argparse.Namespace) -> int:
     settings = Settings(db=args.db or "", data_dir=Path(args.data_dir), host=args.host,
                         viser_port=args.viser_port, viewer=not args.no_viewer, worker=not args.no_worker,
                         new_run=args.new_run, run_name=args.run_name, gusts=not args.no_gusts,
-                        seed=args.seed, mode=args.mode, switching=args.switching, pace=args.pace, auth=auth)
+                        seed=args.seed, mode=args.mode, switching=args.switching, pace=args.pace, auth=auth,
+                        budget=_budget(args.budget))
     from sqlalchemy.engine import make_url
 
     store = make_url(settings.db_url()).render_as_string(hide_password=True)
@@ -303,8 +312,11 @@ def build_parser() -> argparse.ArgumentParser:
     srv.add_argument("--data-dir", default="data", help="where the store, checkpoints and logs go")
     srv.add_argument("--new-run", action="store_true", help="start a new run instead of resuming the latest")
     srv.add_argument("--run-name", default=None)
-    srv.add_argument("--mode", choices=("demonstration", "intervention", "autonomous"), default="demonstration")
+    srv.add_argument("--mode", choices=("demonstration", "intervention", "autonomous", "evaluation", "rl"),
+                     default="demonstration")
     srv.add_argument("--switching", choices=("manual", "budget", "performance"), default="manual")
+    srv.add_argument("--budget", type=int, nargs=3, metavar=("DEMOS", "INTERVENTIONS", "EVALUATIONS"), default=None,
+                     help="episodes per stage for --switching budget (default 4 4 10); RL follows")
     srv.add_argument("--no-gusts", action="store_true", help="calm air")
     srv.add_argument("--seed", type=int, default=0)
     srv.add_argument("--no-worker", action="store_true", help="do not start the training worker")

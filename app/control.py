@@ -87,10 +87,15 @@ def parse_message(raw: str | bytes) -> dict:
         return _parse_input(msg)
     if kind == "label":
         return _parse_label(msg)
+    if kind == "subscribe":
+        steps = msg.get("steps", True)
+        if not isinstance(steps, bool):
+            raise InputError("steps must be true or false")
+        return {"type": "subscribe", "steps": steps}
     if kind == "ping":
         t = msg.get("t", 0.0)
         return {"type": "ping", "t": _finite_number(t, "t", -1e15, 1e15)}
-    raise InputError('unknown message type; expected "input", "label" or "ping"')
+    raise InputError('unknown message type; expected "input", "label", "subscribe" or "ping"')
 
 
 LABELS = ("good", "bad")

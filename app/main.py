@@ -53,6 +53,9 @@ class Settings:
     seed: int = 0
     mode: str = "demonstration"
     switching: str = "manual"
+    budget: tuple[int, int, int] | None = None
+    """Episodes of demonstration, intervention and evaluation before the budget switching function
+    moves on (None: its defaults)."""
     pace: float = 1.0
     """Wall-clock speed-up of the sim (benchmarks only; 1 = real time)."""
     auth: str = "auto"
@@ -67,7 +70,7 @@ class Settings:
 
 
 class ModeBody(BaseModel):
-    mode: Literal["demonstration", "intervention", "autonomous", "evaluation"]
+    mode: Literal["demonstration", "intervention", "autonomous", "evaluation", "rl"]
 
 
 class LabelBody(BaseModel):
@@ -109,7 +112,8 @@ class Services:
         self.supervisor = None
         self.sim = SimLoop(self.store, self.control,
                            SimConfig(gusts=settings.gusts, seed=settings.seed, mode=settings.mode,
-                                     switching=settings.switching, pace=settings.pace),
+                                     switching=settings.switching, pace=settings.pace,
+                                     switching_params=_switching_params(settings)),
                            viewer=self.viewer, on_new_run=self._on_new_run)
         run_id = None
         if not settings.new_run:
@@ -143,6 +147,13 @@ class Services:
         if self.viewer is not None:
             self.viewer.stop()
         self.store.close()
+
+
+def _switching_params(settings: Settings) -> dict:
+    if settings.switching != "budget" or settings.budget is None:
+        return {}
+    d, i, e = settings.budget
+    return {"demonstration_episodes": d, "intervention_episodes": i, "evaluation_episodes": e}
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -269,6 +280,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         _run_or_404(run_id)
         return svc().store.metrics(run_id, after_id=after)
 
+    @app.get("/api/runs/{run_id}/switches", summary="A run's modality switches (stages), in order",
+             dependencies=viewer)
+    def switches(run_id: int) -> list[dict]:
+        _run_or_404(run_id)
+        return svc().store.switches(run_id)
+
     @app.get("/api/runs/{run_id}/checkpoints", summary="A run's policy versions", dependencies=viewer)
     def checkpoints(run_id: int) -> list[dict]:
         _run_or_404(run_id)
@@ -302,6 +319,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         s = svc()
         guard = FloodGuard()
         sender = asyncio.create_task(_send_state(ws, s))
+        stream: StepStream | None = None
         try:
             while True:
                 frame = await ws.receive()
@@ -322,6 +340,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                     continue
                 if msg["type"] == "input":
                     s.control.submit(msg, received)
+                elif msg["type"] == "subscribe":
+                    if msg["steps"] and stream is None:
+                        stream = StepStream(ws, s.sim, asyncio.get_running_loop())
+                    elif not msg["steps"] and stream is not None:
+                        stream.close()
+                        stream = None
                 elif msg["type"] == "label":
                     await asyncio.to_thread(s.sim.label, msg["label"], msg["client_id"], user.user_id)
                     await ws.send_text(json.dumps({"type": "label_ack", "client_id": msg["client_id"]}))
@@ -331,8 +355,49 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             pass
         finally:
             sender.cancel()
+            if stream is not None:
+                stream.close()
 
     return app
+
+
+class StepStream:
+    """Forwards the sim's step events (``SimLoop.add_listener``) to one websocket client.
+
+    For clients that act on every state, not on the 10 Hz HUD state: the simulated people of
+    ``app/bench_cycle.py``, or a researcher's own agent. The sim thread only puts each event on
+    a bounded asyncio queue (``call_soon_threadsafe``); a task sends them. A client that falls
+    behind by ``MAX_PENDING`` events loses the oldest, never the sim's time.
+    """
+
+    MAX_PENDING = 256
+
+    def __init__(self, ws: WebSocket, sim: SimLoop, loop: asyncio.AbstractEventLoop):
+        self.sim, self.loop = sim, loop
+        self.queue: asyncio.Queue = asyncio.Queue()
+        self.dropped = 0
+        self.task = loop.create_task(self._send(ws))
+        sim.add_listener(self._on_event)
+
+    def _on_event(self, event: dict) -> None:  # the sim thread
+        self.loop.call_soon_threadsafe(self._put, json.dumps(event))
+
+    def _put(self, text: str) -> None:
+        if self.queue.qsize() >= self.MAX_PENDING:
+            self.queue.get_nowait()
+            self.dropped += 1
+        self.queue.put_nowait(text)
+
+    async def _send(self, ws: WebSocket) -> None:
+        try:
+            while True:
+                await ws.send_text(await self.queue.get())
+        except (asyncio.CancelledError, WebSocketDisconnect, RuntimeError):
+            pass
+
+    def close(self) -> None:
+        self.sim.remove_listener(self._on_event)
+        self.task.cancel()
 
 
 async def _send_state(ws: WebSocket, s: Services) -> None:

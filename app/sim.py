@@ -15,6 +15,18 @@ Who flies, by modality (SPEC §1):
   Evaluation mode is recorded as an intervention, as in Intervention mode.
 - Evaluation: the person judges with good / bad presses (``label()``); a press at step k is
   stored as a label over the steps ``LIVE_WINDOW_S`` before it, with its window.
+- RL: the agent flies alone and learns from R_H (the worker's actor-critic phase); a take-over
+  is still possible and recorded as an intervention. In Evaluation and RL the agent's action
+  carries exploration noise (``EXPLORATION_SIGMA``).
+
+Every change of modality, by hand or by the switching function, is logged in the store
+(``Store.add_switch``) with its reason, and the next episode starts at once (its first
+observation is announced to step listeners before anyone acts on it).
+
+Step listeners (``add_listener``) get, on the loop thread, an ``obs`` event for every state
+someone is about to act on (the episode's first, then after every step, with the agent's
+proposal for it) and an ``episode_end`` event: the websocket streams them to clients that ask
+(simulated people, ``app/bench_cycle.py``).
 
 Writes never block the loop: a ``StoreWriter`` thread commits them in order. Steps are committed
 at every hand-over, at the end of every episode and at the latest every ``flush_every_s``, so a
@@ -56,7 +68,12 @@ from col_core.learn.reward import CreditConfig
 log = logging.getLogger("col.sim")
 
 ENV_ID = "col/QuadrotorLanding-v0"
-MODES = (Modality.DEMONSTRATION, Modality.INTERVENTION, Modality.AUTONOMOUS, Modality.EVALUATION)
+MODES = (Modality.DEMONSTRATION, Modality.INTERVENTION, Modality.AUTONOMOUS, Modality.EVALUATION, Modality.RL)
+#: Modalities in which the agent explores: its proposal carries Gaussian noise of this std (the
+#: offline cycle's evaluation and RL stages, ``col_core.cycle.cycle_col``), so the critic sees
+#: actions beside the policy's. The noisy action is the proposal stored and flown.
+EXPLORING = (Modality.EVALUATION, Modality.RL)
+EXPLORATION_SIGMA = 0.1
 LABELS = ("good", "bad")
 #: A live good/bad press covers the steps flown between these delays before it: the learning
 #: core's credit window (TAMER's reasoning, ``col_core.learn.reward.CreditConfig``), so stored
@@ -94,6 +111,8 @@ class SimConfig:
     seed: int = 0
     mode: str = "demonstration"
     switching: str = "manual"
+    switching_params: dict = field(default_factory=dict)
+    """Parameters of the switching function (e.g. the budget's episode counts)."""
     pace: float = 1.0
     """Wall-clock speed-up (1 = real time; tests fly faster than real time)."""
 
@@ -270,7 +289,7 @@ class SimLoop:
         self.mode = Modality(self.config.mode)
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {[m.value for m in MODES]}")
-        self.switching = make_switching(self.config.switching)
+        self.switching = make_switching(self.config.switching, **self.config.switching_params)
         self._commands: queue.Queue = queue.Queue()
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -297,6 +316,10 @@ class SimLoop:
         self._snapshot: dict = {}
         self.labels_live = 0
         self.labels_dropped = 0
+        self._listeners: list[Callable[[dict], None]] = []
+        self._noise_rng = np.random.default_rng(self.config.seed)
+        self._next_proposal: tuple[int | None, np.ndarray] | None = None
+        self.switch_count = 0
 
     # ------------------------------------------------------------------ lifecycle
     def start(self, run_id: int | None = None, run_name: str | None = None) -> None:
@@ -317,6 +340,34 @@ class SimLoop:
         self.watcher.stop()
         self.writer.flush()
         self.writer.close()
+
+    def add_listener(self, fn: Callable[[dict], None]) -> None:
+        """Call ``fn(event)`` on the loop thread for each ``obs`` / ``episode_end`` event; it must
+        not block (hand the event to another thread)."""
+        with self._lock:
+            self._listeners = [*self._listeners, fn]
+
+    def remove_listener(self, fn: Callable[[dict], None]) -> None:
+        with self._lock:
+            self._listeners = [f for f in self._listeners if f is not fn]
+
+    def _emit(self, event: dict) -> None:
+        for fn in self._listeners:
+            try:
+                fn(event)
+            except Exception:
+                log.exception("step listener failed")
+
+    def _set_mode(self, new: Modality, reason: str) -> None:
+        """Change the modality and log the switch (no-op if unchanged)."""
+        if new is self.mode:
+            return
+        old, self.mode = self.mode, new
+        self.switch_count += 1
+        store, run_id, index = self.store, self.run_id, self.episode_count
+        self.writer.call(lambda: store.add_switch(run_id, episode_index=index, from_mode=old.value,
+                                                  to_mode=new.value, reason=reason))
+        log.info("run %s: %s -> %s at episode %d (%s)", run_id, old.value, new.value, index, reason)
 
     # ------------------------------------------------------------------ commands (any thread)
     def command(self, name: str, value=None, wait: float = 2.0) -> dict:
@@ -355,9 +406,10 @@ class SimLoop:
                 elif name == "mode":
                     if self.episode is not None and value is not self.mode:
                         self._end_episode("aborted", success=None)
-                    self.mode = value
+                    self._set_mode(value, "manual")
                 elif name == "switching":
-                    self.switching = make_switching(value)
+                    params = self.config.switching_params if value == self.config.switching else {}
+                    self.switching = make_switching(value, **params)
                 elif name == "label":
                     self._label(**value)
                 elif name == "new_run":
@@ -431,6 +483,8 @@ class SimLoop:
         self.episode = _Episode(ref=ref, index=index, mode=self.mode, seed=seed, obs=obs,
                                 last_flush=self.clock())
         self.episode_count += 1
+        self._noise_rng = np.random.default_rng([self.config.seed, index])
+        self._announce(obs, new_episode=True)
         if self.viewer is not None:
             try:
                 self.viewer.update_many(self.env.frames, new_episode=True)
@@ -451,10 +505,15 @@ class SimLoop:
                                 human_steps=ep.human_steps, interventions=ep.interventions)
         self.episode = None
         self.last_outcome = outcome
+        self._emit({"type": "episode_end", "episode": ep.index, "mode": ep.mode.value, "outcome": outcome,
+                    "success": success, "steps": ep.steps, "episode_id": ep.ref.id})
         if outcome != "aborted":
             self.recent.append(bool(success))
             self.history.append(EpisodeOutcome(ep.mode, bool(success), ep.human_steps))
-            self.mode = self.switching.next_modality(self.mode, self.history)
+            new = self.switching.next_modality(self.mode, self.history)
+            if new is not self.mode:
+                reason = getattr(self.switching, "reason", None)
+                self._set_mode(new, reason(self.mode, self.history) if reason else self.switching.kind)
 
     # ------------------------------------------------------------------ the loop
     def _loop(self) -> None:
@@ -509,14 +568,35 @@ class SimLoop:
                 self.policy_latency_s = max(0.0, time.time() - committed)
                 self.latencies.append(self.policy_latency_s)
 
+    def _proposal(self, obs: np.ndarray) -> np.ndarray:
+        """The agent's action for ``obs`` (with exploration noise in Evaluation and RL)."""
+        with torch.no_grad():
+            a = self._actor.act(obs).astype(np.float32)
+        if self.mode in EXPLORING:
+            a = np.clip(a + EXPLORATION_SIGMA * self._noise_rng.standard_normal(len(a)), -1.0, 1.0)
+        return a.astype(np.float32)
+
+    def _announce(self, obs: np.ndarray, new_episode: bool = False) -> None:
+        """Compute the proposal for the state about to be acted on and tell the listeners."""
+        ep = self.episode
+        proposal = self._proposal(obs)
+        self._next_proposal = (self.policy_version, proposal)
+        if self._listeners:
+            self._emit({"type": "obs", "episode": ep.index, "seed": ep.seed, "t": ep.steps, "mode": ep.mode.value,
+                        "new_episode": new_episode, "obs": [float(x) for x in obs],
+                        "proposal": [float(x) for x in proposal], "policy_version": self.policy_version})
+
     def _tick(self, now: float) -> None:
         self._swap_policy()
         if self.episode is None:
             self._start_episode()
         ep = self.episode
         obs = ep.obs
-        with torch.no_grad():
-            proposal = self._actor.act(obs).astype(np.float32)
+        cached, self._next_proposal = self._next_proposal, None
+        if cached is not None and cached[0] == self.policy_version:
+            proposal = cached[1]  # the one announced (a newer policy recomputes it)
+        else:
+            proposal = self._proposal(obs)
         sample, fresh = self.control.current()
         human = fresh and (self.mode is Modality.DEMONSTRATION or sample.takeover)
         if human:
@@ -553,8 +633,12 @@ class SimLoop:
         self._publish(obs2, controller, sample, fresh)
         if terminated or truncated:
             self._end_episode(outcome_of(info, terminated), success=bool(info["success"]))
-        elif self.clock() - ep.last_flush >= self.config.flush_every_s:
-            self._flush()
+            if not self._stop.is_set():
+                self._start_episode()  # its first state is shown (and announced) before anyone acts
+        else:
+            if self.clock() - ep.last_flush >= self.config.flush_every_s:
+                self._flush()
+            self._announce(obs2)
 
     # ------------------------------------------------------------------ state for the HUD
     def _publish(self, obs, controller, sample, fresh) -> None:

@@ -54,13 +54,14 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Self
 
 import numpy as np
 import torch
 
+from app.actor_critic import AC_MODES, ActorCriticPhase, ActorCriticSettings, episode_data, wants_actor_critic
 from col_core.learn.bc import BC, BCConfig
 from col_core.learn.networks import Actor
 from col_core.learn.run import save_checkpoint
@@ -85,7 +86,7 @@ _VERSION_FILE = re.compile(r"^v(\d+)\.pt$")
 
 
 class CheckpointError(ValueError):
-    """A checkpoint file that cannot be used (unreadable, not a BC policy, wrong sizes)."""
+    """A checkpoint file that cannot be used (unreadable, not a BC or CoL policy, wrong sizes)."""
 
 
 # ---------------------------------------------------------------------------- checkpoints
@@ -98,8 +99,8 @@ def read_checkpoint(path: str | os.PathLike) -> dict:
     except Exception as e:  # pickle, zip and EOF errors all mean the same thing here
         raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file: {type(e).__name__}: {e}") from e
     need = ("algo", "config", "obs_dim", "act_dim", "actor", "version")
-    if not isinstance(state, dict) or any(k not in state for k in need) or state["algo"] != "BC":
-        raise CheckpointError(f"checkpoint {path} is not a BC policy written by the worker")
+    if not isinstance(state, dict) or any(k not in state for k in need) or state["algo"] not in ("BC", "CoL"):
+        raise CheckpointError(f"checkpoint {path} is not a BC or CoL policy written by the worker")
     return state
 
 
@@ -117,21 +118,29 @@ def load_checkpoint(path: str | os.PathLike, obs_dim: int | None = OBS_DIM,
         optimiser state (version, run_id, n_samples, last_step_id, data_time, time, ...).
 
     Raises:
-        CheckpointError (a ValueError): unreadable file, not a BC policy, or other sizes.
+        CheckpointError (a ValueError): unreadable file, not a BC or CoL policy, or other sizes.
     """
     state = read_checkpoint(path)
     sizes = (int(state["obs_dim"]), int(state["act_dim"]))
     for want, got, what in ((obs_dim, sizes[0], "observation"), (act_dim, sizes[1], "action")):
         if want is not None and want != got:
             raise CheckpointError(f"checkpoint {path} is for {what} size {got}, not {want}")
-    cfg = _bc_config(state["config"])
-    actor = Actor(*sizes, cfg.hidden, cfg.activation)
+    try:
+        hidden, activation = tuple(int(h) for h in state["config"]["hidden"]), str(state["config"]["activation"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise CheckpointError(f"checkpoint {path}: no network sizes in its config ({e!r})") from e
+    actor = Actor(*sizes, hidden, activation)
     try:
         actor.load_state_dict(state["actor"])
     except RuntimeError as e:
         raise CheckpointError(f"checkpoint {path}: weights do not match its config: {e}") from e
     actor.eval()
-    return actor, {k: v for k, v in state.items() if k not in ("actor", "opt")}
+    return actor, {k: v for k, v in state.items() if k in _META}
+
+
+#: What ``load_checkpoint`` hands back besides the actor (never weights or optimiser states).
+_META = ("algo", "version", "run_id", "n_samples", "last_step_id", "data_time", "time", "phase", "loss_bc",
+         "train_seconds", "scaled_on", "stage", "obs_dim", "act_dim", "config", "updates")
 
 
 def _bc_config(d: dict) -> BCConfig:
@@ -186,6 +195,8 @@ class WorkerConfig:
     seed: int = 0
     parent_pid: int | None = None
     """Exit when this process is no longer our parent (the server died without stopping us)."""
+    actor_critic: ActorCriticSettings = field(default_factory=ActorCriticSettings)
+    """The evaluation / RL stages' learner (``actor_critic.py``)."""
 
     def __post_init__(self) -> None:
         if self.poll <= 0 or self.publish_every <= 0:
@@ -215,6 +226,9 @@ class LiveTrainer:
         self._last_publish = -math.inf
         self._since_publish = 0
         self._beat = (-math.inf, None)
+        self.ac_resume: dict | None = None
+        self.phase: ActorCriticPhase | None = None
+        self._ac_checked = -math.inf
 
     # ---------------------------------------------------------------- start-up
     def resume(self) -> None:
@@ -223,6 +237,10 @@ class LiveTrainer:
             f.unlink(missing_ok=True)
         self.version = self._largest_version()
         state = self._latest_state()
+        if state is not None and state["algo"] == "CoL":
+            self.ac_resume = state  # the run is in its actor-critic phase: resume that
+            log.info("run %d: resuming the actor-critic phase from v%d", self.cfg.run_id, state["version"])
+            state = None
         if state is not None:
             self.bc = BC(int(state["obs_dim"]), int(state["act_dim"]), _bc_config(state["config"]),
                          seed=self.cfg.seed + self.version)
@@ -252,7 +270,7 @@ class LiveTrainer:
             except CheckpointError as e:
                 log.warning("skipping checkpoint: %s", e)
                 continue
-            if int(state.get("run_id", -1)) == self.cfg.run_id and "opt" in state:
+            if int(state.get("run_id", -1)) == self.cfg.run_id and ("opt" in state or "actor_opt" in state):
                 return state
             log.warning("skipping %s: not a checkpoint of run %d", _field(row, "path"), self.cfg.run_id)
         return None
@@ -379,16 +397,116 @@ class LiveTrainer:
 
     # ---------------------------------------------------------------- the loop
     def run(self) -> None:
-        """Resume, then poll / train until stopped."""
+        """Resume, then poll / train until stopped (BC, then the actor-critic phase for good)."""
         self._heartbeat("starting", force=True)
         self.resume()
         while not self.stop.is_set() and self._parent_alive():
+            if self.ac_resume is not None or self._actor_critic_due():
+                self.run_actor_critic()
+                break
             if self.pending() or self.poll_store():
                 self.train()
                 continue
             self._heartbeat("idle")
             self.stop.wait(self.cfg.poll)
         self._heartbeat("stopped", force=True)
+
+    # ---------------------------------------------------------------- the actor-critic phase
+    def _actor_critic_due(self) -> bool:
+        """The run has an Evaluation or RL episode (checked at most once a second)."""
+        now = time.monotonic()
+        if now - self._ac_checked < 1.0:
+            return False
+        self._ac_checked = now
+        return wants_actor_critic(self.store.episodes(self.cfg.run_id))
+
+    def run_actor_critic(self) -> None:
+        """CoL from the BC policy (or the newest actor-critic checkpoint) on the store's data;
+        after each ended episode, its updates, then a "final" version (``actor_critic.py``)."""
+        settings = self.cfg.actor_critic
+        if self.ac_resume is not None:
+            self.phase = ActorCriticPhase(settings, self.cfg.seed, resume=self.ac_resume)
+            self.train_seconds = float(self.ac_resume.get("train_seconds", 0.0))
+        else:
+            if self.bc is None:  # an evaluation before any demonstration: start from the untrained net
+                self.bc = BC(OBS_DIM, ACT_DIM, BCConfig.realtime(), seed=self.cfg.seed)
+            self.phase = ActorCriticPhase(settings, self.cfg.seed, bc_actor=self.bc.actor.state_dict())
+        self._heartbeat("actor-critic: loading", force=True)
+        loaded = self._ac_poll()
+        if not self.phase.pretrained:
+            t0 = time.perf_counter()
+            self._heartbeat("actor-critic: pre-training", force=True)
+            self.phase.pretrain(lambda: self.stop.is_set() or not self._parent_alive())
+            self.train_seconds += time.perf_counter() - t0
+            if not self.phase.pretrained:
+                return
+            self._publish_ac("pretrained")
+            # evaluation / RL episodes that ended before the phase began get their updates now
+            n = sum(self.phase.updates_for(ep) for ep in loaded if ep.mode in AC_MODES)
+            if n:
+                self._ac_updates(n)
+                self._publish_ac("final")
+        while not self.stop.is_set() and self._parent_alive():
+            new = self._ac_poll()
+            if not new:
+                self._heartbeat("actor-critic: idle")
+                self.stop.wait(self.cfg.poll)
+                continue
+            n = sum(self.phase.updates_for(ep) for ep in new)
+            self._ac_updates(n)
+            self._publish_ac("final")
+
+    def _ac_poll(self) -> list:
+        """New ended episodes and labels into the phase (R_H refitted on new labels); returns the
+        new episodes."""
+        ph, new = self.phase, []
+        for e in self.store.episodes(self.cfg.run_id):
+            if e["ended_at"] is not None and e["id"] not in ph.episodes and e["n_steps"] > 0:
+                ep = episode_data(e, self.store.steps(e["id"]))
+                ph.add_episode(ep)
+                new.append(ep)
+                self.data_time = max(float(e["ended_at"]), self.data_time or -math.inf)
+        if ph.add_labels(self.store.labels_for_run(self.cfg.run_id)) and ph.pretrained:
+            ph.fit_reward(ph.settings.refit_steps)
+        return new
+
+    def _ac_updates(self, n: int) -> None:
+        t0, last = time.perf_counter(), time.monotonic()
+        self._heartbeat("actor-critic: training", force=True)
+        for i in range(n):
+            if self.stop.is_set():
+                break
+            self.phase.update()
+            if time.monotonic() - last >= self.cfg.publish_every:
+                self._publish_ac("intermediate")
+                last = time.monotonic()
+        self.train_seconds += time.perf_counter() - t0
+
+    def _publish_ac(self, phase: str) -> None:
+        self.version += 1
+        v, now, ph = self.version, time.time(), self.phase
+        path = (self.dir / f"v{v}.pt").resolve()
+        n = len(ph.expert)
+        meta = {"version": v, "run_id": self.cfg.run_id, "n_samples": n, "last_step_id": self.last_id,
+                "data_time": self.data_time, "time": now, "phase": phase, "stage": "actor-critic",
+                "train_seconds": self.train_seconds}
+        save_checkpoint(path, {**ph.state_dict(), **meta})
+        metrics = {**ph.metrics(), "train_seconds": self.train_seconds, "n_samples": float(n)}
+        self.store.add_checkpoint(self.cfg.run_id, v, str(path), n, self.data_time or now,
+                                  {**metrics, "final": float(phase in ("final", "pretrained"))})
+        self.store.add_metrics(self.cfg.run_id, [{"time": now, "version": v, "name": k, "value": val}
+                                                 for k, val in metrics.items()])
+        self._last_publish = time.monotonic()
+        if phase == "intermediate":
+            self._intermediate.append(path)
+            while len(self._intermediate) > KEEP_INTERMEDIATE:
+                try:
+                    self._intermediate.pop(0).unlink()
+                except OSError:
+                    pass
+        (log.info if phase != "intermediate" else log.debug)(
+            "v%d actor-critic %s: %d updates, %d expert / %d agent samples, %d labels", v, phase,
+            ph.algo.updates, n, len(ph.agent), len(ph.label_ids))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -400,6 +518,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--publish-every", type=float, default=0.25, help="seconds between intermediate versions")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--parent-pid", type=int, default=None, help="exit when this process is gone")
+    p.add_argument("--ac-pretrain-steps", type=int, default=None,
+                   help="critic pre-training updates when the actor-critic phase starts (default: the cycle's 2000)")
+    p.add_argument("--ac-updates-per-step", type=float, default=None,
+                   help="actor-critic updates per step of each ended episode (default 1)")
     a = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s worker[%(process)d] %(levelname)s %(message)s")
     logging.getLogger("alembic").setLevel(logging.WARNING)
@@ -413,7 +535,12 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     from app.store import Store
 
-    cfg = WorkerConfig(a.db, a.run_id, a.ckpt_dir, a.poll, a.publish_every, a.seed, a.parent_pid)
+    ac = ActorCriticSettings()
+    if a.ac_pretrain_steps is not None:
+        ac = replace(ac, col=replace(ac.col, pretrain_steps=a.ac_pretrain_steps))
+    if a.ac_updates_per_step is not None:
+        ac = replace(ac, updates_per_step=a.ac_updates_per_step)
+    cfg = WorkerConfig(a.db, a.run_id, a.ckpt_dir, a.poll, a.publish_every, a.seed, a.parent_pid, ac)
     LiveTrainer(Store(a.db), cfg, stop).run()
     log.info("stopped")
     return 0

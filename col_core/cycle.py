@@ -456,9 +456,10 @@ def _run_jobs(configs: dict, eval_episodes: int, workers: int) -> dict:
 
 
 # ---------------------------------------------------------------------------- switching functions
-#: The order in which the interactive modalities hand over to one another (SPEC §1). Evaluation
-#: and RL follow once the later CoL stages exist.
-PROGRESSION = (Modality.DEMONSTRATION, Modality.INTERVENTION, Modality.AUTONOMOUS)
+#: The whole cycle's order (SPEC §1): demonstrations, interventions, evaluations, then RL. The
+#: switching functions move a run along it; Autonomous (the agent flies, no labels) is a modality
+#: a person picks by hand and no function leaves.
+PROGRESSION = (Modality.DEMONSTRATION, Modality.INTERVENTION, Modality.EVALUATION, Modality.RL)
 
 
 @dataclass(frozen=True)
@@ -505,21 +506,26 @@ class ManualSwitching:
 class BudgetSwitching:
     """SPEC §1 (b): each modality has an episode budget; when it is spent, move on.
 
-    The defaults follow the seed's CoL condition at 8 episodes: 4 demonstrations, then 4
-    interventions, then the agent flies alone.
+    The defaults follow the seed's CoL condition at 8 episodes (4 demonstrations, then 4
+    interventions), then 10 evaluated episodes, then RL for good.
     """
 
     demonstration_episodes: int = 4
     intervention_episodes: int = 4
+    evaluation_episodes: int = 10
     kind: str = "budget"
 
     def __post_init__(self) -> None:
-        if self.demonstration_episodes < 0 or self.intervention_episodes < 0:
+        if min(self.demonstration_episodes, self.intervention_episodes, self.evaluation_episodes) < 0:
             raise ValueError("episode budgets must be >= 0")
+
+    def reason(self, current: Modality, history) -> str:
+        return f"budget: {len(_streak(history, current))} {current.value} episodes"
 
     def next_modality(self, current: Modality, history) -> Modality:
         budget = {Modality.DEMONSTRATION: self.demonstration_episodes,
-                  Modality.INTERVENTION: self.intervention_episodes}.get(current)
+                  Modality.INTERVENTION: self.intervention_episodes,
+                  Modality.EVALUATION: self.evaluation_episodes}.get(current)
         if budget is None:
             return current
         return _next(current) if len(_streak(history, current)) >= budget else current
@@ -545,6 +551,11 @@ class PerformanceSwitching:
         rate = sum(ep.success for ep in streak) / len(streak)
         return _next(current) if rate >= self.threshold else current
 
+    def reason(self, current: Modality, history) -> str:
+        streak = _streak(history, current)[-self.window:]
+        wins = sum(ep.success for ep in streak)
+        return f"performance: {wins} of the last {len(streak)} {current.value} episodes succeeded"
+
 
 SWITCHING = {"manual": ManualSwitching, "budget": BudgetSwitching, "performance": PerformanceSwitching}
 
@@ -557,8 +568,7 @@ def make_switching(kind: str, **params):
 
 
 # ---------------------------------------------------------------------------- advantage switching
-#: The whole cycle's order (SPEC §1): demonstrations, interventions, evaluations, then RL.
-FULL_PROGRESSION = (Modality.DEMONSTRATION, Modality.INTERVENTION, Modality.EVALUATION, Modality.RL)
+FULL_PROGRESSION = PROGRESSION
 
 
 def critic_advantage(algo: CoL) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
@@ -626,7 +636,7 @@ class AdvantageSwitching:
 
 
 # ---------------------------------------------------------------------------- the full cycle
-def _cycle_col() -> CoLConfig:
+def cycle_col() -> CoLConfig:
     """The actor-critic of the last stages: the seed's CoL loss with the documented remedies.
 
     Actor and critic take the session's BC architecture (130-72-40 ReLU) so the actor starts
@@ -666,7 +676,7 @@ class FullCycleConfig:
     """Gusts in training and evaluation (calm air: the seed's demonstrations study)."""
     bc: BCConfig = field(default_factory=BCConfig.realtime)
     """The policy of stages 1-2 (``run_session``)."""
-    col: CoLConfig = field(default_factory=_cycle_col)
+    col: CoLConfig = field(default_factory=cycle_col)
     """The actor-critic of stages 3-4; ``hidden`` and ``activation`` are taken from ``bc``."""
     updates_per_step: float = 1.0
     """Actor-critic updates after each evaluation / RL episode, per step flown."""

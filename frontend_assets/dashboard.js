@@ -47,6 +47,17 @@ function resetRunData() {
     delete plots[id];
   }
   $("episodes-table").tBodies[0].replaceChildren();
+  $("switches-table").tBodies[0].replaceChildren();
+}
+
+/** The run's stage changes (demonstration -> intervention -> evaluation -> RL), oldest first. */
+function renderSwitches(switches) {
+  const rows = switches.map((s) => {
+    const tr = document.createElement("tr");
+    tr.append(cell(clock(s.time)), cell(String(s.episode_index)), cell(s.from_mode), cell(s.to_mode), cell(s.reason));
+    return tr;
+  });
+  $("switches-table").tBodies[0].replaceChildren(...rows);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -263,13 +274,15 @@ async function refresh() {
   round += 1;
   if (runId === null) return;
   const id = runId;
-  const [metrics, episodes, checkpoints] = await Promise.all([
+  const [metrics, episodes, checkpoints, switches] = await Promise.all([
     getJSON(`/api/runs/${id}/metrics?after=${metricsAfter}`),
     getJSON(`/api/runs/${id}/episodes`),
     getJSON(`/api/runs/${id}/checkpoints`),
+    getJSON(`/api/runs/${id}/switches`),
   ]);
   if (id !== runId) return;  // the user switched runs meanwhile
   addMetrics(metrics);
+  renderSwitches(switches);
   const ep = renderEpisodes(episodes);
   const version = renderCheckpoints(checkpoints);
   const m = latestMetric;

@@ -102,7 +102,7 @@ def tiny_config(**kw) -> FullCycleConfig:
     base = FullCycleConfig(
         demo_episodes=1, intervention_episodes=1, evaluation_episodes=1, rl_episodes=1, eval_episodes=2,
         bc=replace(BCConfig.realtime(), max_updates=20),
-        col=replace(cycle._cycle_col(), pretrain_steps=20, batch_size=64, buffer_size=5000),
+        col=replace(cycle.cycle_col(), pretrain_steps=20, batch_size=64, buffer_size=5000),
         updates_per_step=0.1, reward=RewardModelConfig(fit_steps=20, batch_size=64), refit_steps=10)
     return replace(base, **kw)
 

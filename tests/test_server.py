@@ -74,6 +74,26 @@ def test_input_over_the_websocket_takes_control(client):
     wait_state(client, lambda s: s["controller"] == "agent")
 
 
+def test_step_stream_announces_each_state_with_the_proposal(client):
+    assert client.post("/api/sim/mode", json={"mode": "rl"}).json()["mode"] == "rl"
+    with client.websocket_connect("/ws/control") as ws:
+        ws.send_text(json.dumps({"type": "subscribe", "steps": True}))
+        obs = []
+        while len(obs) < 12:
+            m = json.loads(ws.receive_text())
+            if m["type"] == "obs":
+                obs.append(m)
+        assert all(len(m["obs"]) == 15 and len(m["proposal"]) == 4 and m["mode"] == "rl" for m in obs)
+        ts = [(m["episode"], m["t"]) for m in obs]
+        assert all(b == (a[0], a[1] + 1) or b[1] == 0 for a, b in zip(ts, ts[1:]))  # one per step, in order
+        ws.send_text(json.dumps({"type": "subscribe", "steps": "yes"}))
+        while (m := json.loads(ws.receive_text()))["type"] != "error":
+            pass
+        assert "steps" in m["error"]
+    switches = client.get(f"/api/runs/{client.get('/api/state').json()['run_id']}/switches").json()
+    assert [(s["from_mode"], s["to_mode"], s["reason"]) for s in switches] == [("demonstration", "rl", "manual")]
+
+
 @pytest.mark.parametrize("bad", [
     "not json", inp(axes=[0, 0, 0]), inp(axes=["a", 0, 0, 0]), inp(takeover="yes"),
     '{"type": "input", "seq": 1, "axes": [NaN, 0, 0, 0], "takeover": false}', "x" * (1 << 20),

@@ -111,7 +111,50 @@ def test_mode_change_and_reset_abort_the_episode_keeping_its_steps(store):
     assert eps[0]["n_steps"] == 5 and len(store.steps(eps[0]["id"])) == 5
     assert eps[1]["mode"] == "autonomous"
     with pytest.raises(ValueError):
-        sim.command("mode", "rl")
+        sim.command("mode", "nonsense")
+    assert [(s["from_mode"], s["to_mode"], s["reason"], s["episode_index"]) for s in store.switches(sim.run_id)] == [
+        ("demonstration", "autonomous", "manual", 1)]
+
+
+def test_budget_switching_runs_the_whole_cycle_and_logs_each_switch(store):
+    sim, control = make_sim(store, mode="demonstration", switching="budget")
+    sim.switching = type(sim.switching)(demonstration_episodes=1, intervention_episodes=1, evaluation_episodes=1)
+    events = []
+    sim.add_listener(events.append)
+    fly_with_pilot(sim, control, 1600, takeover=lambda t: False)  # the pilot demonstrates, then lets go
+    sim.stop()
+    modes = [e["mode"] for e in store.episodes(sim.run_id)]  # the last (RL) one is cut by stop()
+    assert modes[:4] == ["demonstration", "intervention", "evaluation", "rl"], modes
+    log = store.switches(sim.run_id)
+    assert [(s["from_mode"], s["to_mode"], s["episode_index"]) for s in log] == [
+        ("demonstration", "intervention", 1), ("intervention", "evaluation", 2), ("evaluation", "rl", 3)]
+    assert all(s["reason"].startswith("budget: 1 ") for s in log)
+    # listeners saw every state someone acted on: per episode, its first obs then one per step
+    obs_events = [e for e in events if e["type"] == "obs"]
+    ends = [e for e in events if e["type"] == "episode_end"]
+    assert [e["mode"] for e in ends][:3] == modes[:3]
+    first = [e for e in obs_events if e["episode"] == 0]
+    assert first[0]["new_episode"] and first[0]["t"] == 0 and [e["t"] for e in first] == list(range(len(first)))
+    assert len(first) == ends[0]["steps"]  # the terminal state is not announced (nobody acts on it)
+    assert all(len(e["obs"]) == 15 and len(e["proposal"]) == 4 for e in obs_events)
+
+
+def test_agent_explores_in_evaluation_and_rl_only(store):
+    sim, control = make_sim(store, mode="rl")
+    for _ in range(20):
+        sim.tick()
+    sim.command("mode", "autonomous")  # aborts (and commits) the RL episode
+    for _ in range(20):
+        sim.tick()
+    sim.command("reset")
+    assert sim.writer.flush()
+    actor = sim._actor
+    by_mode = {e["mode"]: store.steps(e["id"]) for e in store.episodes(sim.run_id)}
+    gap = {m: [np.abs(s["action"] - actor.act(s["obs"])).max() for s in steps] for m, steps in by_mode.items()}
+    assert len(gap["rl"]) == 20 and np.mean(gap["rl"]) > 0.02  # sigma 0.1 on four axes
+    assert all(s["action"].tolist() == s["agent_action"].tolist() for s in by_mode["rl"])  # flown = proposal
+    assert len(gap["autonomous"]) == 20 and max(gap["autonomous"]) < 1e-6
+    sim.stop()
 
 
 def test_budget_switching_moves_from_demonstrations_to_interventions(store):

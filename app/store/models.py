@@ -120,6 +120,23 @@ class Metric(Base):
     value: Mapped[float]
 
 
+class Switch(Base):
+    """A change of modality in a run (SPEC §1: the cycle's stages), by hand or by a switching
+    function; ``reason`` says which and why ("manual", "budget: 4 of 4 demonstration episodes")."""
+
+    __tablename__ = "switches"
+    __table_args__ = (Index("ix_switches_run_id_id", "run_id", "id"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"))
+    time: Mapped[float]
+    episode_index: Mapped[int]
+    """The first episode flown in the new modality."""
+    from_mode: Mapped[str] = mapped_column(String)
+    to_mode: Mapped[str] = mapped_column(String)
+    reason: Mapped[str] = mapped_column(String)
+
+
 class User(Base):
     """A person who may sign in when auth is on; ``role`` is "trainer", "labeler" or "viewer"."""
 

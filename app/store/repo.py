@@ -48,7 +48,7 @@ from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 from sqlalchemy.pool import StaticPool
 
-from app.store.models import Base, Checkpoint, Episode, Label, Metric, Run, Step, Token, User
+from app.store.models import Base, Checkpoint, Episode, Label, Metric, Run, Step, Switch, Token, User
 
 log = logging.getLogger("col.store")
 
@@ -555,6 +555,27 @@ class Store:
         with self._read() as s:
             q = select(Metric).where(Metric.run_id == run_id, Metric.id > after_id).order_by(Metric.id)
             return [_as_dict(m) for m in s.scalars(q)]
+
+    # ------------------------------------------------------------------------- modality switches
+
+    def add_switch(self, run_id: int, *, episode_index: int, from_mode: str, to_mode: str, reason: str,
+                   at: float | None = None) -> int:
+        """Log a change of modality; ``episode_index`` is the first episode in ``to_mode``."""
+        if from_mode == to_mode:
+            raise StoreError(f"a switch needs two different modalities, got {from_mode!r} twice")
+        with self._write("add_switch") as s:
+            row = Switch(run_id=run_id, time=time.time() if at is None else float(at),
+                         episode_index=int(episode_index), from_mode=str(from_mode), to_mode=str(to_mode),
+                         reason=str(reason)[:200])
+            s.add(row)
+            s.flush()
+            return row.id
+
+    def switches(self, run_id: int) -> list[dict[str, Any]]:
+        """A run's modality switches in order."""
+        with self._read() as s:
+            q = select(Switch).where(Switch.run_id == run_id).order_by(Switch.id)
+            return [_as_dict(r) for r in s.scalars(q)]
 
     # ------------------------------------------------------------------------- users and tokens
 

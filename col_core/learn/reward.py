@@ -125,6 +125,30 @@ def label_credit(labels, n_steps: int, config: CreditConfig | None = None) -> tu
     return target, weight
 
 
+def stored_label_credit(labels, n_steps: int, replay_weight: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """Per-step training targets from labels as the store holds them (a range of steps each).
+
+    ``labels`` is ``[(t_start, t_end, label, source), ...]`` with the range inclusive and label
+    +1 / -1. A "live" press's range is already its credit window (the sim stores the steps
+    0.3-1.5 s before it), so its credit is spread uniformly and sums to 1, as one press does in
+    ``credit_weights``; any other source (a range or a whole episode marked on a replay, a
+    deliberate judgement of each step) gives ``replay_weight`` to every step of its range.
+    Ranges are clipped to the episode. Returns ``(target, weight)`` like ``label_credit``.
+    """
+    if n_steps < 0 or replay_weight < 0:
+        raise ValueError("n_steps and replay_weight must be >= 0")
+    weight, weighted = np.zeros(n_steps), np.zeros(n_steps)
+    for t_start, t_end, label, source in labels:
+        lo, hi = max(0, int(t_start)), min(n_steps - 1, int(t_end))
+        if hi < lo:
+            continue
+        w = 1.0 / (int(t_end) - int(t_start) + 1) if source == "live" else replay_weight
+        weight[lo:hi + 1] += w
+        weighted[lo:hi + 1] += w * float(label)
+    target = np.divide(weighted, weight, out=np.zeros(n_steps), where=weight > 0)
+    return target, weight
+
+
 def episode_credit(n_steps: int, last_s: float | None = 2.0, weight: float = 0.5,
                    control_hz: float = CONTROL_HZ) -> np.ndarray:
     """Per-step weight of the whole-episode label: ``weight`` on each of the last ``last_s``

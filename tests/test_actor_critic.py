@@ -1,0 +1,141 @@
+"""The worker's actor-critic phase (evaluation and RL stages, live): data from the store, the
+phase switch, publishing, labels into R_H, resume after a restart."""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from app.actor_critic import ActorCriticPhase, ActorCriticSettings, episode_data, stored_rewards
+from app.control import ControlState
+from app.sim import SimConfig, SimLoop
+from app.store import Store
+from app.worker import LiveTrainer, WorkerConfig, load_checkpoint
+from col_core.learn.reward import stored_label_credit
+from col_core.pilots import QuadrotorPilot
+from tests.test_sim import human_msg
+
+pytestmark = pytest.mark.timeout(180)
+TINY = ActorCriticSettings(refit_steps=20, updates_per_step=0.2,
+                           reward=replace(ActorCriticSettings().reward, fit_steps=30))
+TINY = replace(TINY, col=replace(TINY.col, pretrain_steps=30, batch_size=32))
+
+
+def test_stored_label_credit_spreads_a_press_and_weighs_replay_ranges():
+    target, weight = stored_label_credit([(2, 5, 1.0, "live"), (4, 9, -1.0, "replay")], 8, replay_weight=0.5)
+    np.testing.assert_allclose(weight, [0, 0, 0.25, 0.25, 0.75, 0.75, 0.5, 0.5])
+    np.testing.assert_allclose(target, [0, 0, 1, 1, (0.25 - 0.5) / 0.75, (0.25 - 0.5) / 0.75, -1, -1])
+    assert stored_label_credit([(9, 12, 1.0, "live")], 8)[1].sum() == 0  # past the end: nothing
+    with pytest.raises(ValueError):
+        stored_label_credit([], 3, replay_weight=-1)
+
+
+def _steps(controllers, terminated_last=True):
+    n = len(controllers)
+    return [{"obs": np.full(15, i, np.float32), "action": np.full(4, 0.5, np.float32),
+             "agent_action": np.full(4, -0.5, np.float32), "controller": c,
+             "terminated": terminated_last and i == n - 1} for i, c in enumerate(controllers)]
+
+
+def test_episode_data_links_steps_and_drops_a_cut_last_step():
+    ep = episode_data({"id": 1, "mode": "intervention"}, _steps(["agent", "human", "human", "agent"]))
+    np.testing.assert_array_equal(ep.next_obs[:3, 0], [1, 2, 3])
+    assert ep.valid.all() and ep.done.tolist() == [0, 0, 0, 1]
+    cut = episode_data({"id": 2, "mode": "rl"}, _steps(["agent"] * 3, terminated_last=False))
+    assert cut.valid.tolist() == [True, True, False]
+    # R_I: the overridden proposals (d = |0.5 - -0.5| * 2 / 4 = 0.5) and the agent step before them
+    r_exec, r_prop = stored_rewards(ep, window_s=1.0)
+    np.testing.assert_allclose(r_prop, [-0.5, -0.5, -0.5, 0.0])
+    np.testing.assert_allclose(r_exec, [-0.5, 0.0, 0.0, 0.0])
+    assert not stored_rewards(episode_data({"id": 3, "mode": "demonstration"}, _steps(["human"] * 3)))[1].any()
+
+
+def test_phase_buffers_and_labels():
+    from col_core.learn.bc import BC, BCConfig
+
+    bc = BC(15, 4, BCConfig.realtime(), seed=0)
+    ph = ActorCriticPhase(TINY, seed=0, bc_actor=bc.actor.state_dict())
+    ph.add_episode(episode_data({"id": 1, "mode": "intervention"}, _steps(["agent", "human", "human", "agent"])))
+    ph.add_episode(episode_data({"id": 1, "mode": "intervention"}, _steps(["agent"] * 2)))  # same id: ignored
+    assert len(ph.expert) == 2 and len(ph.agent) == 4 + 2  # executed steps + the two overridden proposals
+    labels = [{"id": 7, "episode_id": 1, "t_start": 0, "t_end": 1, "label": "bad", "source": "live"},
+              {"id": 8, "episode_id": 99, "t_start": 0, "t_end": 1, "label": "good", "source": "live"}]
+    assert ph.add_labels(labels) == 1  # episode 99 is not known yet: its label waits
+    assert ph.add_labels(labels) == 0  # each label once
+    assert ph.data.count("evaluation") == 2
+    # the actor starts as the BC policy
+    obs = np.zeros(15, np.float32)
+    np.testing.assert_allclose(ph.algo.act(obs), bc.actor.act(obs), atol=1e-6)
+
+
+def _fly(sim, control, mode, steps, pilot=None, label_every=None):
+    sim.command("mode", mode)
+    pilot = pilot or QuadrotorPilot()
+    start = sim.episode_count
+    for i in range(steps):
+        obs = sim.episode.obs if sim.episode is not None else None
+        if mode == "demonstration" and obs is not None:
+            control.submit(human_msg(np.clip(pilot.act(obs), -1, 1), seq=i))
+        sim.tick()
+        if label_every and i % label_every == label_every - 1:
+            sim.label("good" if i % 2 else "bad", client_id=f"p{i}")
+        if sim.episode is not None and sim.episode.index > start and sim.episode.steps == 0:
+            break  # one episode flown
+    sim.command("reset")
+    sim.writer.flush()
+
+
+def _wait(cond, timeout=120.0):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        out = cond()
+        if out:
+            return out
+        time.sleep(0.05)
+    raise AssertionError("timed out")
+
+
+def test_worker_enters_the_actor_critic_phase_learns_labels_and_resumes(tmp_path):
+    url = f"sqlite:///{tmp_path / 'col.db'}"
+    store = Store(url)
+    sim = SimLoop(store, ControlState(), SimConfig(gusts=False))
+    sim.tick()  # creates the run
+    run = sim.run_id
+    _fly(sim, sim.control, "demonstration", 600)
+    cfg = WorkerConfig(url, run, tmp_path / "ckpt", poll=0.05, publish_every=0.2, actor_critic=TINY)
+    stop = threading.Event()
+    worker = LiveTrainer(Store(url), cfg, stop)
+    t = threading.Thread(target=worker.run, daemon=True)
+    t.start()
+    _wait(lambda: store.latest_checkpoint(run))  # BC on the demonstration
+    assert worker.phase is None
+    _fly(sim, sim.control, "evaluation", 600, label_every=15)
+    pre = _wait(lambda: next((c for c in store.checkpoints(run) if "ac_updates" in c["metrics"]), None))
+    final = _wait(lambda: next((c for c in store.checkpoints(run) if c["version"] > pre["version"]
+                                and c["metrics"].get("labels_learned", 0) > 0 and c["metrics"]["final"]), None))
+    assert pre["version"] < final["version"]
+    actor, meta = load_checkpoint(final["path"])  # the sim can fly it
+    assert meta["algo"] == "CoL" and meta["stage"] == "actor-critic"
+    n_labels = len(store.labels_for_run(run))
+    assert n_labels >= 2 and final["metrics"]["labels_learned"] == n_labels
+    updates = final["metrics"]["ac_updates"]
+    assert updates >= TINY.col.pretrain_steps
+    stop.set()
+    t.join(10)
+    # a restarted worker resumes the phase: no new pre-training, updates continue
+    stop2 = threading.Event()
+    worker2 = LiveTrainer(Store(url), cfg, stop2)
+    t2 = threading.Thread(target=worker2.run, daemon=True)
+    t2.start()
+    _fly(sim, sim.control, "rl", 600)
+    later = _wait(lambda: next((c for c in store.checkpoints(run) if c["version"] > final["version"]
+                                and c["metrics"].get("final") and c["metrics"]["ac_updates"] > updates), None))
+    assert worker2.phase is not None and worker2.phase.pretrained
+    assert later["metrics"]["expert_samples"] == final["metrics"]["expert_samples"]  # RL adds no human data
+    stop2.set()
+    t2.join(10)
+    sim.stop()
