@@ -182,6 +182,14 @@ def _bench_learn(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Benches with their own argument parser: ``col bench NAME ARGS`` calls ``main(ARGS)`` of the module.
+FORWARDED = {
+    "cycle-live": ("app.bench_cycle", "the whole cycle through a real server, flown by simulated people"),
+    "cybersteer": ("col_core.bench.cybersteer", "CyberSteer #1 / #2 vs DDPG on the avoidance task"),
+    "onpolicy": ("col_core.bench.onpolicy", "DAPG, PPO, TRPO, GAIL and GCL tables"),
+}
+
+
 def _budget(values) -> tuple[int, int, int] | None:
     if values is None:
         return None
@@ -216,7 +224,7 @@ def _serve(args: argparse.Namespace) -> int:
                         viser_port=args.viser_port, viewer=not args.no_viewer, worker=not args.no_worker,
                         new_run=args.new_run, run_name=args.run_name, gusts=not args.no_gusts,
                         seed=args.seed, mode=args.mode, switching=args.switching, pace=args.pace, auth=auth,
-                        budget=_budget(args.budget))
+                        budget=_budget(args.budget), worker_args=tuple(shlex.split(args.worker_args)))
     from sqlalchemy.engine import make_url
 
     store = make_url(settings.db_url()).render_as_string(hide_password=True)
@@ -325,6 +333,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="sign-in with tokens (default auto: on unless --host is loopback; off is refused "
                           "on a non-loopback host)")  # fmt: skip
     srv.add_argument("--pace", type=float, default=1.0, help=argparse.SUPPRESS)  # benchmarks: x real time
+    srv.add_argument("--worker-args", default="", help=argparse.SUPPRESS)  # tests: e.g. "--ac-pretrain-steps 50"
     srv.set_defaults(func=_serve)
 
     usr = sub.add_parser("users", help="who may sign in when auth is on: add, list, revoke")
@@ -393,6 +402,9 @@ def build_parser() -> argparse.ArgumentParser:
     cyc.add_argument("--workers", type=int, default=2)
     cyc.set_defaults(func=_bench_cycle)
 
+    for name, (_, text) in FORWARDED.items():  # listed here; main() hands their arguments over
+        bench_sub.add_parser(name, help=text + " (--help: its options)")
+
     lrn = bench_sub.add_parser("learn", help="the seed's learning comparisons at a budget that runs here")
     lrn.add_argument("table", choices=("lunar", "quadrotor", "protocol", "throughput", "all"))
     lrn.add_argument("--env-steps", type=int, default=20_000, help="env steps per run after pre-training")
@@ -440,6 +452,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if len(argv) >= 2 and argv[0] == "bench" and argv[1] in FORWARDED:
+        import importlib
+
+        return int(importlib.import_module(FORWARDED[argv[1]][0]).main(argv[2:]) or 0)
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "episodes", 1) < 1:

@@ -58,6 +58,8 @@ class Settings:
     moves on (None: its defaults)."""
     pace: float = 1.0
     """Wall-clock speed-up of the sim (benchmarks only; 1 = real time)."""
+    worker_args: tuple[str, ...] = ()
+    """Extra command-line arguments of the training worker (``python -m app.worker --help``)."""
     auth: str = "auto"
     """Sign-in: "on" (tokens), "off" (one local trainer; loopback hosts only) or "auto" (on unless
     ``host`` is loopback); resolved to "on" or "off" at construction."""
@@ -123,7 +125,8 @@ class Services:
         if settings.worker:
             from app.worker import WorkerSupervisor
 
-            self.supervisor = WorkerSupervisor(settings.db_url(), self.sim.run_id, self.ckpt_dir(self.sim.run_id))
+            self.supervisor = WorkerSupervisor(settings.db_url(), self.sim.run_id, self.ckpt_dir(self.sim.run_id),
+                                               extra_args=settings.worker_args)
             self.supervisor.start()
 
     def ckpt_dir(self, run_id: int) -> Path:

@@ -10,6 +10,8 @@ One thread (``SimLoop``) owns the env. Each tick it
 Who flies, by modality (SPEC §1):
 - Demonstration: the human, whenever their input is fresh (dead-man, ``control.py``); with no
   fresh input the agent holds the drone (recorded as agent steps, never as human samples).
+  In the other modalities, input read before an episode began never takes it over (a trigger
+  held through a reset or a switch of modality does not carry over into the next episode).
 - Intervention, Autonomous and Evaluation: the agent, unless the human holds the take-over
   trigger (fresh input with ``takeover``); releasing hands back. A take-over in Autonomous or
   Evaluation mode is recorded as an intervention, as in Intervention mode.
@@ -263,6 +265,8 @@ class _Episode:
     interventions: int = 0
     controller: str | None = None
     last_flush: float = 0.0
+    input_since: float = -float("inf")
+    """A take-over sampled before this (``ControlState`` clock) does not control the episode."""
 
 
 class SimLoop:
@@ -481,7 +485,7 @@ class SimLoop:
         self.writer.start_episode(ref, run_id=self.run_id, index=index, mode=self.mode.value, seed=seed,
                                   model_hash=self.model_hash, policy_version=self.policy_version)
         self.episode = _Episode(ref=ref, index=index, mode=self.mode, seed=seed, obs=obs,
-                                last_flush=self.clock())
+                                last_flush=self.clock(), input_since=self.control.clock())
         self.episode_count += 1
         self._noise_rng = np.random.default_rng([self.config.seed, index])
         self._announce(obs, new_episode=True)
@@ -598,6 +602,8 @@ class SimLoop:
         else:
             proposal = self._proposal(obs)
         sample, fresh = self.control.current()
+        if fresh and sample.sampled < ep.input_since and self.mode is not Modality.DEMONSTRATION:
+            fresh = False  # a take-over read before this episode began: the person has not seen it yet
         human = fresh and (self.mode is Modality.DEMONSTRATION or sample.takeover)
         if human:
             action = np.asarray(sample.axes, dtype=np.float32)

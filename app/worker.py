@@ -402,6 +402,9 @@ class LiveTrainer:
         self.resume()
         while not self.stop.is_set() and self._parent_alive():
             if self.ac_resume is not None or self._actor_critic_due():
+                if self.ac_resume is None and (self.pending() or self.poll_store()):
+                    self.train()  # the actor starts from a BC policy that has learnt all of D_H
+                    continue
                 self.run_actor_critic()
                 break
             if self.pending() or self.poll_store():

@@ -1,0 +1,44 @@
+"""The whole cycle through a real server (``app/bench_cycle.py``) at toy sizes: simulated people
+fly, take over, label; the budget switching function moves the run through the four stages;
+the worker's policy after each stage is kept. No claim of improvement at these sizes."""
+
+from __future__ import annotations
+
+import pytest
+
+from app.bench_cycle import STAGES, LiveCycleConfig, evaluate_stages, report, run_participant
+from app.store import Store
+from app.worker import read_checkpoint
+
+pytestmark = pytest.mark.timeout(420)
+
+
+def test_a_live_cycle_with_simulated_people(tmp_path):
+    cfg = LiveCycleConfig(demo_episodes=1, intervention_episodes=1, evaluation_episodes=2, rl_episodes=1,
+                          participants=1, pace=5.0, eval_episodes=3, worker_args="--ac-pretrain-steps 50",
+                          timeout_s=300)
+    res = run_participant(cfg, 0, tmp_path, log=lambda *_: None)
+    by = {s.stage: s for s in res.stages}
+    assert [s.stage for s in res.stages] == list(STAGES)
+    assert all(by[s].episodes == cfg.budget()[s] for s in STAGES)
+    # every switch logged, in the cycle's order, by the budget function
+    assert [(w["from_mode"], w["to_mode"]) for w in res.switches] == list(zip(STAGES, STAGES[1:]))
+    assert all(w["reason"].startswith("budget") for w in res.switches)
+    # a BC policy after the human stages, the actor-critic's after evaluation and RL
+    algos = {s: read_checkpoint(by[s].checkpoint)["algo"] for s in STAGES}
+    assert algos == {"demonstration": "BC", "intervention": "BC", "evaluation": "CoL", "rl": "CoL"}
+    assert by["demonstration"].human_samples > 50 and by["intervention"].human_samples >= by["demonstration"].human_samples
+    # the evaluator's presses (live) and episode labels (replay) are in the store, and were learnt
+    store = Store(f"sqlite:///{tmp_path / 'p0' / 'col.db'}")
+    run_id = store.list_runs()[-1]["id"]
+    labels = store.labels_for_run(run_id)
+    assert {lab["source"] for lab in labels} == {"live", "replay"}
+    assert sum(lab["source"] == "replay" for lab in labels) == cfg.evaluation_episodes
+    final = store.checkpoints(run_id)[-1]
+    assert final["metrics"]["labels_learned"] == len(labels)
+    # nobody flew in the evaluation and RL stages: D_H did not grow
+    assert final["metrics"]["expert_samples"] == by["intervention"].human_samples
+    store.close()
+    evaluate_stages(res, cfg)
+    assert all(0 <= s.success_rate <= 100 for s in res.stages)
+    assert "| p0 |" in report([res], cfg, "test", res.wall_s)
