@@ -112,6 +112,7 @@ class Services:
                                  port=settings.viser_port)
             self.viewer.start()
         self.supervisor = None
+        self._beat_read: tuple[float, str | None] = (-1e9, None)
         self.sim = SimLoop(self.store, self.control,
                            SimConfig(gusts=settings.gusts, seed=settings.seed, mode=settings.mode,
                                      switching=settings.switching, pace=settings.pace,
@@ -140,8 +141,22 @@ class Services:
         s = self.sim.state()
         sup = self.supervisor
         s["worker"] = {"alive": bool(sup and sup.alive), "restarts": sup.restarts if sup else 0,
-                       "enabled": sup is not None, "pid": sup.pid if sup else None}
+                       "enabled": sup is not None, "pid": sup.pid if sup else None,
+                       "status": self._worker_status()}
         return s
+
+    def _worker_status(self) -> str | None:
+        """The worker's own word on what it does (its heartbeat file; re-read at most twice a second):
+        "idle", "training" (BC), "actor-critic: pre-training", "actor-critic: training", ..."""
+        now = time.monotonic()
+        if now - self._beat_read[0] >= 0.5 and self.supervisor is not None:
+            try:
+                beat = json.loads((self.supervisor.ckpt_dir / "worker.json").read_text())
+                status = beat.get("status") if beat.get("run_id") == self.sim.run_id else None
+            except (OSError, ValueError, AttributeError):
+                status = None
+            self._beat_read = (now, status if isinstance(status, str) else None)
+        return self._beat_read[1]
 
     def close(self) -> None:
         if self.supervisor is not None:

@@ -325,7 +325,8 @@ function renderState(s) {
   setText("hud-outcome", s.last_outcome ?? "–");
   const w = s.worker || {};
   const off = w.enabled === false;  // the server was started without a training worker
-  setText("hud-worker", off ? "off" : `${w.alive ? "training" : "down"} · ${w.restarts ?? 0} restarts`);
+  const doing = w.status ? w.status : "training";  // "idle", "training" (BC), "actor-critic: ..."
+  setText("hud-worker", off ? "off" : `${w.alive ? doing : "down"} · ${w.restarts ?? 0} restarts`);
   $("hud-worker").classList.toggle("bad", !off && !w.alive);
   const seen = s.input_fresh ? `fresh (${s.input_source ?? "?"}, ${fmt(s.input_rate_hz, 0)} Hz)` : "none / stale";
   setText("hud-server-input", `${seen}${s.takeover ? " · take-over held" : ""}`);
