@@ -579,3 +579,20 @@ def test_committed_steps_survive_a_killed_writer(url):
         assert store.counts(1)["steps"] == 11
         last, _, obs, _ = store.human_samples(1)
         assert len(obs) == 11 and last == store.steps(ep2)[0]["id"]  # the feed skips the lost rows' ids
+
+
+def test_switches_are_logged_in_order_and_refuse_a_non_change(store):
+    run = store.create_run("r", "env", {})
+    other = store.create_run("o", "env", {})
+    store.add_switch(run, episode_index=4, from_mode="demonstration", to_mode="intervention",
+                     reason="budget: 4 demonstration episodes", at=10.0)
+    store.add_switch(run, episode_index=8, from_mode="intervention", to_mode="evaluation", reason="manual")
+    store.add_switch(other, episode_index=1, from_mode="demonstration", to_mode="rl", reason="manual")
+    rows = store.switches(run)
+    assert [(r["episode_index"], r["from_mode"], r["to_mode"], r["reason"]) for r in rows] == [
+        (4, "demonstration", "intervention", "budget: 4 demonstration episodes"),
+        (8, "intervention", "evaluation", "manual")]
+    assert rows[0]["time"] == 10.0 and rows[1]["time"] > 10.0
+    with pytest.raises(StoreError):
+        store.add_switch(run, episode_index=9, from_mode="rl", to_mode="rl", reason="manual")
+    assert len(store.switches(run)) == 2
