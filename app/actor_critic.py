@@ -220,6 +220,18 @@ class ActorCriticPhase:
             self.loss = self.algo.update(self.sampler.sample(self.algo.config.batch_size), pretraining=True)
         self.pretrained = True
 
+    def sync_actor(self, actor_state: dict) -> None:
+        """Set actor and target actor to a (BC) policy: the critic then values that policy."""
+        self.algo.actor.load_state_dict(actor_state)
+        self.algo.actor_target.load_state_dict(actor_state)
+
+    def critic_update(self) -> dict[str, float]:
+        """One TD update of the critic (the actor also takes a BC step; callers re-sync it)."""
+        if len(self.expert) == 0 and len(self.agent) == 0:
+            return {}
+        self.loss = self.algo.update(self.sampler.sample(self.algo.config.batch_size), pretraining=True)
+        return self.loss
+
     def updates_for(self, ep: EpisodeData) -> int:
         return round(self.settings.updates_per_step * int(ep.valid.sum()))
 

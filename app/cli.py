@@ -322,7 +322,9 @@ def build_parser() -> argparse.ArgumentParser:
     srv.add_argument("--run-name", default=None)
     srv.add_argument("--mode", choices=("demonstration", "intervention", "autonomous", "evaluation", "rl"),
                      default="demonstration")
-    srv.add_argument("--switching", choices=("manual", "budget", "performance"), default="manual")
+    srv.add_argument("--switching", choices=("manual", "budget", "performance", "advantage"), default="manual",
+                     help="who moves the run through demonstration -> intervention -> evaluation -> RL "
+                          "(advantage: the worker trains a critic beside BC from the start)")
     srv.add_argument("--budget", type=int, nargs=3, metavar=("DEMOS", "INTERVENTIONS", "EVALUATIONS"), default=None,
                      help="episodes per stage for --switching budget (default 4 4 10); RL follows")
     srv.add_argument("--no-gusts", action="store_true", help="calm air")

@@ -81,7 +81,7 @@ class LabelBody(BaseModel):
 
 
 class SwitchingBody(BaseModel):
-    kind: Literal["manual", "budget", "performance"]
+    kind: Literal["manual", "budget", "performance", "advantage"]
 
 
 class NewRunBody(BaseModel):
@@ -127,8 +127,12 @@ class Services:
             from app.worker import WorkerSupervisor
 
             self.supervisor = WorkerSupervisor(settings.db_url(), self.sim.run_id, self.ckpt_dir(self.sim.run_id),
-                                               extra_args=settings.worker_args)
+                                               extra_args=self._worker_args())
             self.supervisor.start()
+
+    def _worker_args(self) -> tuple[str, ...]:
+        advantage = ("--advantage",) if self.settings.switching == "advantage" else ()
+        return (*self.settings.worker_args, *advantage)
 
     def ckpt_dir(self, run_id: int) -> Path:
         return Path(self.settings.data_dir) / "checkpoints" / f"run-{run_id}"
@@ -215,7 +219,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         s = svc()
         return {"viser_port": s.viewer.port if s.viewer else None, "control_hz": s.sim.config.control_hz,
                 "input_hz": 30, "deadman_ms": int(s.control.deadman_s * 1000),
-                "modes": [m.value for m in MODES], "switching": ["manual", "budget", "performance"]}
+                "modes": [m.value for m in MODES], "switching": ["manual", "budget", "performance", "advantage"]}
 
     @app.get("/api/state", summary="The HUD state (as the websocket's state message)", dependencies=viewer)
     def state() -> dict:

@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import math
 import queue
 import threading
 import time
@@ -62,7 +63,7 @@ import torch
 
 from app.control import ControlState
 from app.store import StepRecord, Store
-from col_core.cycle import EpisodeOutcome, Modality, make_switching
+from col_core.cycle import PROGRESSION, BudgetSwitching, EpisodeOutcome, Modality, make_switching
 from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
 from col_core.learn.bc import BC, BCConfig
 from col_core.learn.reward import CreditConfig
@@ -219,6 +220,11 @@ class CheckpointWatcher:
     def watch(self, run_id: int, version: int = -1) -> None:
         with self._lock:
             self._run_id, self._version, self._pending = run_id, version, None
+            self.advantage = None
+
+    advantage: dict | None = None
+    """The newest ``human_advantage`` metric of the run (read when ``read_advantage`` is set)."""
+    read_advantage = False
 
     def take(self):
         """The newest loaded ``(actor, meta)`` not yet taken, or None."""
@@ -236,6 +242,15 @@ class CheckpointWatcher:
                 run_id, have = self._run_id, self._version
             if run_id is None:
                 continue
+            if self.read_advantage:
+                try:
+                    row = self.store.latest_metric(run_id, "human_advantage")
+                    with self._lock:
+                        if self._run_id == run_id:
+                            self.advantage = row
+                except Exception:
+                    self.errors += 1
+                    log.exception("could not read the advantage estimate")
             try:
                 ck = self.store.latest_checkpoint(run_id)
                 if ck is None or ck["version"] <= have:
@@ -249,6 +264,44 @@ class CheckpointWatcher:
                 if self._run_id == run_id and ck["version"] > self._version:
                     self._version = ck["version"]
                     self._pending = (actor, dict(meta, version=ck["version"], loaded_at=time.time()))
+
+
+@dataclass(frozen=True)
+class LiveAdvantageSwitching:
+    """SPEC §1 (c) live: leave demonstrations, then interventions, once the critic values the
+    agent's actions above the human's on recent human states (``col_core.cycle.AdvantageSwitching``'s
+    rule), with the estimate computed by the worker (``--advantage``: it trains a critic beside
+    BC from the first demonstration and publishes ``human_advantage`` = mean A_H over the last
+    500 human states after each pass of the BC rule). Evaluation moves on to RL after
+    ``evaluation_episodes`` (A_H needs the human's own actions, which evaluations do not have).
+    An estimate older than the episode that just ended is not used.
+    """
+
+    read: Callable[[], dict | None]
+    margin: float = 0.0
+    evaluation_episodes: int = 10
+    kind: str = "advantage"
+
+    def _estimate(self, history) -> dict | None:
+        row = self.read()
+        return row if row is not None and math.isfinite(row["value"]) else None
+
+    def next_modality(self, current: Modality, history) -> Modality:
+        if current is Modality.EVALUATION:
+            return BudgetSwitching(0, 0, self.evaluation_episodes).next_modality(current, history)
+        if current not in (Modality.DEMONSTRATION, Modality.INTERVENTION):
+            return current
+        row = self._estimate(history)
+        if row is None or not row["value"] < -self.margin:
+            return current
+        return PROGRESSION[PROGRESSION.index(current) + 1]
+
+    def reason(self, current: Modality, history) -> str:
+        if current is Modality.EVALUATION:
+            return f"advantage: budget of {self.evaluation_episodes} evaluation episodes"
+        row = self._estimate(history)
+        value = "none" if row is None else f"{row['value']:.3f}"
+        return f"advantage: mean A_H = {value} < -{self.margin:g} (critic prefers the agent)"
 
 
 @dataclass
@@ -293,7 +346,7 @@ class SimLoop:
         self.mode = Modality(self.config.mode)
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {[m.value for m in MODES]}")
-        self.switching = make_switching(self.config.switching, **self.config.switching_params)
+        self.switching = self._make_switching(self.config.switching)
         self._commands: queue.Queue = queue.Queue()
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -345,6 +398,18 @@ class SimLoop:
         self.writer.flush()
         self.writer.close()
 
+    def _make_switching(self, kind: str):
+        """A switching function by name; "advantage" only if the server started with it (its
+        worker trains the critic from the first demonstration on)."""
+        params = self.config.switching_params if kind == self.config.switching else {}
+        if kind == "advantage":
+            if self.config.switching != "advantage":
+                raise ValueError("advantage switching needs a critic from the first demonstration: start the "
+                                 "server with --switching advantage")
+            self.watcher.read_advantage = True
+            return LiveAdvantageSwitching(lambda: self.watcher.advantage, **params)
+        return make_switching(kind, **params)
+
     def add_listener(self, fn: Callable[[dict], None]) -> None:
         """Call ``fn(event)`` on the loop thread for each ``obs`` / ``episode_end`` event; it must
         not block (hand the event to another thread)."""
@@ -384,7 +449,7 @@ class SimLoop:
                 raise ValueError(f"mode must be one of {[x.value for x in MODES]}")
             value = m
         if name == "switching":
-            make_switching(value)  # validates
+            self._make_switching(value)  # validates
         done = threading.Event()
         self._commands.put((name, value, done))
         if self._thread is None or not self._thread.is_alive():
@@ -412,8 +477,7 @@ class SimLoop:
                         self._end_episode("aborted", success=None)
                     self._set_mode(value, "manual")
                 elif name == "switching":
-                    params = self.config.switching_params if value == self.config.switching else {}
-                    self.switching = make_switching(value, **params)
+                    self.switching = self._make_switching(value)
                 elif name == "label":
                     self._label(**value)
                 elif name == "new_run":

@@ -76,6 +76,10 @@ MIN_PUBLISH_GAP = 0.1
 """Seconds between two "new data" publishes (bounds the file rate when data streams in)."""
 SCALE_REFRESH_UNTIL = 2000
 """Observation scales are refreshed until they come from at least this many samples."""
+ADVANTAGE_UPDATES = 300
+"""Critic updates after each pass of the BC rule when the worker estimates the human's advantage."""
+ADVANTAGE_WINDOW = 500
+"""Recent human states the advantage is averaged over (``AdvantageSwitching``'s window)."""
 KEEP_INTERMEDIATE = 10
 """Intermediate checkpoint files kept on disk (final versions are all kept)."""
 HEARTBEAT_EVERY = 1.0
@@ -197,6 +201,8 @@ class WorkerConfig:
     """Exit when this process is no longer our parent (the server died without stopping us)."""
     actor_critic: ActorCriticSettings = field(default_factory=ActorCriticSettings)
     """The evaluation / RL stages' learner (``actor_critic.py``)."""
+    advantage: bool = False
+    """Train a critic beside BC and publish the human's advantage (advantage switching)."""
 
     def __post_init__(self) -> None:
         if self.poll <= 0 or self.publish_every <= 0:
@@ -409,10 +415,45 @@ class LiveTrainer:
                 break
             if self.pending() or self.poll_store():
                 self.train()
+                if self.cfg.advantage and not self.stop.is_set():
+                    self.estimate_advantage()
                 continue
             self._heartbeat("idle")
             self.stop.wait(self.cfg.poll)
         self._heartbeat("stopped", force=True)
+
+    # ---------------------------------------------------------------- advantage switching
+    def estimate_advantage(self) -> float:
+        """A critic beside BC (``--advantage``): after each pass of the BC rule, the ended episodes
+        join it, the actor is set to the BC policy, R_H is refitted briefly and the critic does
+        ``ADVANTAGE_UPDATES`` TD updates; then ``human_advantage`` = mean ``Q(s, a_H) - Q(s, pi(s))``
+        over the last ``ADVANTAGE_WINDOW`` human states is published for the sim's switching
+        function (``sim.LiveAdvantageSwitching``). The same learner later becomes the
+        actor-critic phase, so its critic is not learnt twice."""
+        from col_core.cycle import critic_advantage
+
+        if self.phase is None:
+            self.phase = ActorCriticPhase(self.cfg.actor_critic, self.cfg.seed, bc_actor=self.bc.actor.state_dict())
+        ph = self.phase
+        self._heartbeat("training a critic (advantage)", force=True)
+        self._ac_poll()
+        ph.sync_actor(self.bc.actor.state_dict())
+        ph.fit_reward(ph.settings.refit_steps)
+        t0 = time.perf_counter()
+        for _ in range(ADVANTAGE_UPDATES):
+            if self.stop.is_set():
+                break
+            ph.critic_update()
+        ph.sync_actor(self.bc.actor.state_dict())
+        self.train_seconds += time.perf_counter() - t0
+        obs, act = self.obs[-ADVANTAGE_WINDOW:], self.act[-ADVANTAGE_WINDOW:]
+        value = float(np.mean(critic_advantage(ph.algo)(obs, act))) if len(obs) else math.nan
+        if math.isfinite(value):
+            self.store.add_metrics(self.cfg.run_id, [
+                {"time": time.time(), "version": self.version, "name": "human_advantage", "value": value},
+                {"time": time.time(), "version": self.version, "name": "advantage_states", "value": float(len(obs))}])
+        log.info("run %d: mean A_H %.4f over %d human states", self.cfg.run_id, value, len(obs))
+        return value
 
     # ---------------------------------------------------------------- the actor-critic phase
     def _actor_critic_due(self) -> bool:
@@ -427,7 +468,9 @@ class LiveTrainer:
         """CoL from the BC policy (or the newest actor-critic checkpoint) on the store's data;
         after each ended episode, its updates, then a "final" version (``actor_critic.py``)."""
         settings = self.cfg.actor_critic
-        if self.ac_resume is not None:
+        if self.phase is not None:  # the advantage critic: it already holds the data and a critic
+            self.phase.sync_actor(self.bc.actor.state_dict())
+        elif self.ac_resume is not None:
             self.phase = ActorCriticPhase(settings, self.cfg.seed, resume=self.ac_resume)
             self.train_seconds = float(self.ac_resume.get("train_seconds", 0.0))
         else:
@@ -523,6 +566,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--parent-pid", type=int, default=None, help="exit when this process is gone")
     p.add_argument("--ac-pretrain-steps", type=int, default=None,
                    help="critic pre-training updates when the actor-critic phase starts (default: the cycle's 2000)")
+    p.add_argument("--advantage", action="store_true",
+                   help="train a critic beside BC and publish human_advantage (for --switching advantage)")
     p.add_argument("--ac-updates-per-step", type=float, default=None,
                    help="actor-critic updates per step of each ended episode (default 1)")
     a = p.parse_args(argv)
@@ -543,7 +588,7 @@ def main(argv: list[str] | None = None) -> int:
         ac = replace(ac, col=replace(ac.col, pretrain_steps=a.ac_pretrain_steps))
     if a.ac_updates_per_step is not None:
         ac = replace(ac, updates_per_step=a.ac_updates_per_step)
-    cfg = WorkerConfig(a.db, a.run_id, a.ckpt_dir, a.poll, a.publish_every, a.seed, a.parent_pid, ac)
+    cfg = WorkerConfig(a.db, a.run_id, a.ckpt_dir, a.poll, a.publish_every, a.seed, a.parent_pid, ac, a.advantage)
     LiveTrainer(Store(a.db), cfg, stop).run()
     log.info("stopped")
     return 0

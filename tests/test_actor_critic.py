@@ -9,6 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import torch
 
 from app.actor_critic import ActorCriticPhase, ActorCriticSettings, episode_data, stored_rewards
 from app.control import ControlState
@@ -20,6 +21,7 @@ from col_core.pilots import QuadrotorPilot
 from tests.test_sim import human_msg
 
 pytestmark = pytest.mark.timeout(180)
+torch.set_num_threads(1)  # as the worker process does: its updates share the cores with the sim
 TINY = ActorCriticSettings(refit_steps=20, updates_per_step=0.2,
                            reward=replace(ActorCriticSettings().reward, fit_steps=30))
 TINY = replace(TINY, col=replace(TINY.col, pretrain_steps=30, batch_size=32))
@@ -138,4 +140,60 @@ def test_worker_enters_the_actor_critic_phase_learns_labels_and_resumes(tmp_path
     assert later["metrics"]["expert_samples"] == final["metrics"]["expert_samples"]  # RL adds no human data
     stop2.set()
     t2.join(10)
+    sim.stop()
+
+
+def test_live_advantage_switching_reads_the_workers_estimate():
+    from app.sim import LiveAdvantageSwitching
+    from col_core.cycle import EpisodeOutcome, Modality
+
+    D, I, E, RL = Modality.DEMONSTRATION, Modality.INTERVENTION, Modality.EVALUATION, Modality.RL
+    estimate = {"row": None}
+    f = LiveAdvantageSwitching(lambda: estimate["row"], margin=0.05, evaluation_episodes=2)
+    h = [EpisodeOutcome(D, True)]
+    assert f.next_modality(D, h) is D  # no estimate yet
+    estimate["row"] = {"value": -0.01}
+    assert f.next_modality(D, h) is D  # within the margin
+    estimate["row"] = {"value": -0.2}
+    assert f.next_modality(D, h) is I and f.next_modality(I, h) is E
+    assert "-0.200" in f.reason(D, h)
+    assert f.next_modality(E, [EpisodeOutcome(E, True)]) is E
+    assert f.next_modality(E, [EpisodeOutcome(E, True)] * 2) is RL
+    assert f.next_modality(RL, h) is RL
+    estimate["row"] = {"value": float("nan")}
+    assert f.next_modality(D, h) is D
+
+
+def test_advantage_switching_needs_the_server_started_with_it(tmp_path):
+    store = Store(f"sqlite:///{tmp_path / 'col.db'}")
+    sim = SimLoop(store, ControlState(), SimConfig(switching="manual"))
+    with pytest.raises(ValueError, match="--switching advantage"):
+        sim.command("switching", "advantage")
+    sim.stop()
+    sim = SimLoop(store, ControlState(), SimConfig(switching="advantage"))
+    assert sim.switching.kind == "advantage" and sim.watcher.read_advantage
+    sim.stop()
+
+
+def test_worker_estimates_the_human_advantage_beside_bc(tmp_path):
+    url = f"sqlite:///{tmp_path / 'col.db'}"
+    store = Store(url)
+    sim = SimLoop(store, ControlState(), SimConfig(gusts=False))
+    sim.tick()
+    run = sim.run_id
+    _fly(sim, sim.control, "demonstration", 600)
+    cfg = WorkerConfig(url, run, tmp_path / "ckpt", poll=0.05, publish_every=0.2, actor_critic=TINY, advantage=True)
+    stop = threading.Event()
+    worker = LiveTrainer(Store(url), cfg, stop)
+    t = threading.Thread(target=worker.run, daemon=True)
+    t.start()
+    row = _wait(lambda: store.latest_metric(run, "human_advantage"))
+    assert np.isfinite(row["value"]) and store.latest_metric(run, "advantage_states")["value"] > 50
+    critic = worker.phase
+    assert critic is not None and len(critic.expert) > 50 and not critic.pretrained
+    _fly(sim, sim.control, "evaluation", 300)
+    _wait(lambda: next((c for c in store.checkpoints(run) if "ac_updates" in c["metrics"]), None))
+    assert worker.phase is critic  # the advantage critic became the actor-critic phase
+    stop.set()
+    t.join(10)
     sim.stop()

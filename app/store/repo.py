@@ -556,6 +556,14 @@ class Store:
             q = select(Metric).where(Metric.run_id == run_id, Metric.id > after_id).order_by(Metric.id)
             return [_as_dict(m) for m in s.scalars(q)]
 
+    def latest_metric(self, run_id: int, name: str) -> dict[str, Any] | None:
+        """The newest row of one metric of a run (highest id), or None."""
+        with self._read() as s:
+            q = (select(Metric).where(Metric.run_id == run_id, Metric.name == name)
+                 .order_by(Metric.id.desc()).limit(1))
+            row = s.scalars(q).first()
+            return None if row is None else _as_dict(row)
+
     # ------------------------------------------------------------------------- modality switches
 
     def add_switch(self, run_id: int, *, episode_index: int, from_mode: str, to_mode: str, reason: str,
