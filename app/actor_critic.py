@@ -35,7 +35,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-import torch
 
 from col_core.cycle import cycle_col
 from col_core.learn.bc import BCConfig

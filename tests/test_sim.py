@@ -1,7 +1,6 @@
 """The real-time loop: arbitration, recording, hand-overs, replay, pacing, policy swaps."""
 
 import json
-import threading
 import time
 
 import numpy as np

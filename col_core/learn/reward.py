@@ -242,8 +242,52 @@ class _Classifier(_Scaled):
         return self.net(torch.cat([self.scale(obs), action], dim=-1)).squeeze(-1)
 
 
-class RewardModel:
+class LearnedRewardBase:
+    """What the cycle needs of a learned reward R(s, a) around ``self.net`` (a scaled network):
+    ``reward_tensor`` (subclasses), ``__call__``, ``set_obs_scaling`` and checkpoints. Shared by
+    ``RewardModel`` and the inverse-RL rewards (``irl.py``: GAIL's discriminator, GCL's cost)."""
+
+    config_cls: type
+    obs_dim: int
+    act_dim: int
+
+    def set_obs_scaling(self, mean, std) -> None:
+        self.net.set_obs_scaling(mean, std)
+
+    def reward_tensor(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def __call__(self, obs, actions) -> np.ndarray:
+        """The reward for one (s, a) or a batch; numpy in, numpy float32 out."""
+        o = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        a = torch.as_tensor(np.asarray(actions, dtype=np.float32))
+        single = o.ndim == 1
+        r = self.reward_tensor(o.reshape(-1, self.obs_dim), a.reshape(-1, self.act_dim)).numpy()
+        return r[0] if single else r
+
+    def state_dict(self) -> dict:
+        return {"algo": type(self).__name__, "config": asdict(self.config), "obs_dim": self.obs_dim,
+                "act_dim": self.act_dim, "updates": self.updates,
+                "net": self.net.state_dict(), "opt": self.opt.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        if (state["obs_dim"], state["act_dim"]) != (self.obs_dim, self.act_dim):
+            raise ValueError("checkpoint was made for other observation/action sizes")
+        self.net.load_state_dict(state["net"])
+        self.opt.load_state_dict(state["opt"])
+        self.updates = int(state["updates"])
+
+    @classmethod
+    def from_state_dict(cls, state: dict):
+        model = cls(state["obs_dim"], state["act_dim"], cls.config_cls(**_tuples(state["config"])))
+        model.load_state_dict(state)
+        return model
+
+
+class RewardModel(LearnedRewardBase):
     """R_H(s, a) = r_max (2 sigmoid(f(s, a)) - 1), f an MLP; ``fit``, ``__call__``, checkpoints."""
+
+    config_cls = RewardModelConfig
 
     def __init__(self, obs_dim: int, act_dim: int, config: RewardModelConfig | None = None, seed: int = 0):
         self.config = config or RewardModelConfig()
@@ -254,9 +298,6 @@ class RewardModel:
         self.net = _Classifier(obs_dim, act_dim, c.hidden, c.activation)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=c.lr, weight_decay=c.weight_decay)
         self.updates = 0
-
-    def set_obs_scaling(self, mean, std) -> None:
-        self.net.set_obs_scaling(mean, std)
 
     def fit(self, obs, actions, labels, weights, steps: int | None = None) -> dict[str, float]:
         """Weighted cross-entropy on labels in [-1, 1] (target p = (label + 1) / 2).
@@ -287,32 +328,6 @@ class RewardModel:
     def reward_tensor(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """R_H on tensors [B, obs_dim], [B, act_dim] -> [B] (no gradient)."""
         return self.config.r_max * torch.tanh(0.5 * self.net(obs, action))  # = r_max (2 sigmoid - 1)
-
-    def __call__(self, obs, actions) -> np.ndarray:
-        """R_H for one (s, a) or a batch; numpy in, numpy float32 out."""
-        o = torch.as_tensor(np.asarray(obs, dtype=np.float32))
-        a = torch.as_tensor(np.asarray(actions, dtype=np.float32))
-        single = o.ndim == 1
-        r = self.reward_tensor(o.reshape(-1, self.obs_dim), a.reshape(-1, self.act_dim)).numpy()
-        return r[0] if single else r
-
-    def state_dict(self) -> dict:
-        return {"algo": "RewardModel", "config": asdict(self.config), "obs_dim": self.obs_dim,
-                "act_dim": self.act_dim, "updates": self.updates,
-                "net": self.net.state_dict(), "opt": self.opt.state_dict()}
-
-    def load_state_dict(self, state: dict) -> None:
-        if (state["obs_dim"], state["act_dim"]) != (self.obs_dim, self.act_dim):
-            raise ValueError("checkpoint was made for other observation/action sizes")
-        self.net.load_state_dict(state["net"])
-        self.opt.load_state_dict(state["opt"])
-        self.updates = int(state["updates"])
-
-    @classmethod
-    def from_state_dict(cls, state: dict) -> RewardModel:
-        model = cls(state["obs_dim"], state["act_dim"], RewardModelConfig(**_tuples(state["config"])))
-        model.load_state_dict(state)
-        return model
 
 
 def _tuples(config: dict) -> dict:

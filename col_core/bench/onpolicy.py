@@ -1,0 +1,266 @@
+"""``python -m col_core.bench.onpolicy TABLE``: the seed's on-policy and inverse-RL comparisons.
+
+Tables (each printed with its command, in ``col_core.bench.learn.table``'s row format, and
+saved as JSON under ``data/bench``):
+- ``dapg``: DAPG on LunarLanderContinuous dense from 20 demonstrations of the clean heuristic
+  and of the simulated human (the same demonstrations as ``col bench learn lunar``), so its
+  rows sit in the Lunar table (seed: DAPG 127.99 +- 37.28).
+- ``ppo-quad``: SB3's PPO on the 2-, 3- and 4-action landing task with binary task-completion
+  reward (the seed's PPO baseline); success %.
+- ``gcl``: Guided Cost Learning on Pendulum-v1 from 5/10/15/20 near-optimal demonstrations
+  (energy-shaping swing-up + PD catch, ``irl.PendulumSwingUp``), with PPO on the true reward at
+  the same budget as a reference.
+- ``gail``: GAIL on Lunar (clean heuristic, 25 demos, the seed's best count) and on the landing
+  task (simulated human, 25 demos) against sb3-contrib's TRPO on the env's reward, same budget.
+
+Every run is one process with one torch thread; ``--workers`` > 1 uses a spawn pool.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+TABLES = ("dapg", "ppo-quad", "gcl", "gail")
+QUAD_IDS = {2: "col/QuadrotorLanding2Action-v0", 3: "col/QuadrotorLanding3Action-v0", 4: "col/QuadrotorLanding-v0"}
+SEED = {
+    "dapg": "127.99 +- 37.28",
+    "ppo-2a": "100% after ~500 ep", "ppo-3a": "<5% after 1000 ep", "ppo-4a": "0% after 1000 ep",
+    "gcl": "10 demos best (fig.)", "ppo-env-r": "-",
+    "gail": "beats TRPO (iters)", "trpo": "slower than GAIL",
+}
+EVAL_SEED = 10_000  # TrainConfig.eval_seed: the same start states as col bench learn
+
+
+@dataclass(frozen=True)
+class OnPolicyBenchConfig:
+    """Budget of one table (env steps per run; evaluations of the deterministic policy)."""
+
+    env_steps: int = 30_000
+    seeds: int = 2
+    evals: int = 3
+    """Evaluations during training (every env_steps / evals steps)."""
+    eval_episodes: int = 10
+    final_eval_episodes: int = 100
+    workers: int = 1
+    demos: int | None = None
+    """Demonstrations (default per table: dapg 20, gail 25)."""
+    actions: tuple[int, ...] = (2, 3, 4)
+    """ppo-quad: which action variants."""
+
+    def __post_init__(self) -> None:
+        if min(self.env_steps, self.seeds, self.evals, self.eval_episodes, self.final_eval_episodes, self.workers) < 1:
+            raise ValueError("budgets must be >= 1")
+
+
+def _setup() -> None:
+    import torch
+
+    import col_core  # noqa: F401
+
+    torch.set_num_threads(1)
+
+
+def _demos(env_id: str, kind: str, n: int, seed: int):
+    """The demonstrations ``col_core.learn.run.run`` records for the same env, kind and seed."""
+    import gymnasium as gym
+
+    from col_core.learn.demos import collect
+    from col_core.learn.registry import demonstrator
+
+    env = gym.make(env_id)
+    pilot = demonstrator(env_id, kind, env.action_space.shape[0], seed=seed)
+    return collect(gym.make(env_id), pilot, n, seed=50_000 + seed)
+
+
+def _evaluator(env_id: str, episodes: int):
+    import gymnasium as gym
+
+    from col_core.evaluate import evaluate
+
+    env = gym.make(env_id)
+    return lambda policy: evaluate(env, policy, episodes, seed=EVAL_SEED)
+
+
+def _row(env_id, algo, dem, seed, start, curve, final, t0, **extra) -> dict:
+    during = [c["mean_return"] for _, c in curve]
+    return {"env": env_id, "algo": algo, "demonstrator": dem, "seed": seed, "start": start,
+            "during": float(np.mean(during)) if during else final["mean_return"], "final": final["mean_return"],
+            "final_success": final["success_rate"],
+            "during_success": float(np.mean([c["success_rate"] for _, c in curve])) if curve else math.nan,
+            "curve": [(s, c["mean_return"]) for s, c in curve], "wall_s": round(time.perf_counter() - t0, 1), **extra}
+
+
+def _strip(res: dict) -> dict:
+    return {k: v for k, v in res.items() if k != "returns"}
+
+
+# ----------------------------------------------------------------------------- jobs (one process each)
+def _dapg_job(args) -> dict:
+    dem, seed, cfg = args
+    _setup()
+    from col_core.learn.dapg import DAPGConfig, train_dapg
+
+    t0 = time.perf_counter()
+    env_id = "LunarLanderContinuous-v3"
+    demos, summary = _demos(env_id, dem, cfg.demos or 20, seed)
+    ev = _evaluator(env_id, cfg.eval_episodes)
+    algo, hist = train_dapg(env_id, demos, DAPGConfig(), seed, cfg.env_steps, eval_fn=ev,
+                            eval_every=max(1, cfg.env_steps // cfg.evals))
+    start = next(h["eval_return"] for h in hist if h["phase"] == "after_pretraining")
+    curve = [(h["env_steps"], {"mean_return": h["eval_return"], "success_rate": h["eval_success"]})
+             for h in hist if h["phase"] == "training"]
+    final = _evaluator(env_id, cfg.final_eval_episodes)(algo)
+    iters = [h for h in hist if h["phase"] == "iteration"]
+    return _row(env_id, "dapg", dem, seed, start, curve, final, t0,
+                demo_return=float(np.mean([s["return"] for s in summary])),
+                mean_kl=float(np.mean([h["kl"] for h in iters])), iterations=len(iters))
+
+
+def _ppo_quad_job(args) -> dict:
+    n_actions, seed, cfg = args
+    _setup()
+    from col_core.learn.onpolicy import quadrotor_ppo_config, train_ppo
+
+    t0 = time.perf_counter()
+    env_id = QUAD_IDS[n_actions]
+    pcfg = quadrotor_ppo_config(total_timesteps=cfg.env_steps, n_steps=min(2048, cfg.env_steps))
+    res = train_ppo(env_id, pcfg, seed, eval_fn=_evaluator(env_id, cfg.eval_episodes),
+                    eval_every=max(1, cfg.env_steps // cfg.evals))
+    final = _evaluator(env_id, cfg.final_eval_episodes)(res.policy)
+    return _row(env_id, f"ppo-{n_actions}a", "-", seed, math.nan, res.curve, final, t0)
+
+
+PENDULUM_PPO = dict(n_steps=1000, batch_size=250, gamma=0.9, gae_lambda=0.95, learning_rate=1e-3, normalize_obs=False)
+"""PPO on Pendulum-v1 (close to rl-zoo's tuned settings, one env, no gSDE); 1000-step roll-outs
+hold five whole 200-step episodes."""
+
+
+def _gcl_job(args) -> dict:
+    n_demos, seed, cfg = args
+    _setup()
+    import gymnasium as gym
+
+    from col_core.learn.demos import collect
+    from col_core.learn.irl import PendulumSwingUp, train_gcl
+    from col_core.learn.onpolicy import OnPolicyConfig, train_ppo
+
+    t0 = time.perf_counter()
+    env_id = "Pendulum-v1"
+    pcfg = OnPolicyConfig(total_timesteps=cfg.env_steps, **PENDULUM_PPO)
+    ev, every = _evaluator(env_id, cfg.eval_episodes), max(1, cfg.env_steps // cfg.evals)
+    if n_demos == 0:  # the reference: PPO on the true reward
+        res = train_ppo(env_id, pcfg, seed, eval_fn=ev, eval_every=every)
+        final = _evaluator(env_id, cfg.final_eval_episodes)(res.policy)
+        return _row(env_id, "ppo-env-r", "-", seed, math.nan, res.curve, final, t0)
+    expert, summary = collect(gym.make(env_id), PendulumSwingUp(), n_demos, seed=50_000 + seed)
+    cost, res, fits = train_gcl(env_id, expert, None, pcfg, seed, eval_fn=ev, eval_every=every)
+    final = _evaluator(env_id, cfg.final_eval_episodes)(res.policy)
+    return _row(env_id, "gcl", str(n_demos), seed, math.nan, res.curve, final, t0,
+                demo_return=float(np.mean([s["return"] for s in summary])),
+                final_ess=fits[-1]["ess"] if fits else math.nan)
+
+
+def _gail_job(args) -> dict:
+    env_id, method, seed, cfg = args
+    _setup()
+    from col_core.learn.irl import train_gail
+    from col_core.learn.onpolicy import OnPolicyConfig, train_trpo
+
+    t0 = time.perf_counter()
+    pcfg = OnPolicyConfig(total_timesteps=cfg.env_steps, n_steps=min(2048, cfg.env_steps))
+    ev, every = _evaluator(env_id, cfg.eval_episodes), max(1, cfg.env_steps // cfg.evals)
+    dem = "clean" if "Lunar" in env_id else "human"
+    if method == "trpo":
+        res = train_trpo(env_id, pcfg, seed, eval_fn=ev, eval_every=every)
+        final = _evaluator(env_id, cfg.final_eval_episodes)(res.policy)
+        return _row(env_id, "trpo", "-", seed, math.nan, res.curve, final, t0)
+    expert, summary = _demos(env_id, dem, cfg.demos or 25, seed)
+    disc, res, fits = train_gail(env_id, expert, None, pcfg, seed, eval_fn=ev, eval_every=every)
+    final = _evaluator(env_id, cfg.final_eval_episodes)(res.policy)
+    return _row(env_id, "gail", dem, seed, math.nan, res.curve, final, t0,
+                demo_return=float(np.mean([s["return"] for s in summary])),
+                demo_success=float(np.mean([s["success"] for s in summary])),
+                disc_acc=(fits[-1]["acc_expert"], fits[-1]["acc_policy"]) if fits else None)
+
+
+# ----------------------------------------------------------------------------- tables
+def jobs(name: str, cfg: OnPolicyBenchConfig):
+    seeds = range(cfg.seeds)
+    if name == "dapg":
+        return _dapg_job, [(d, s, cfg) for d in ("clean", "human") for s in seeds]
+    if name == "ppo-quad":
+        return _ppo_quad_job, [(n, s, cfg) for n in cfg.actions for s in seeds]
+    if name == "gcl":
+        return _gcl_job, [(n, s, cfg) for n in (5, 10, 15, 20, 0) for s in seeds]
+    if name == "gail":
+        return _gail_job, [(e, m, s, cfg) for e in ("LunarLanderContinuous-v3", QUAD_IDS[4])
+                           for m in ("gail", "trpo") for s in seeds]
+    raise ValueError(f"unknown table {name!r}; choose from {', '.join(TABLES)}")
+
+
+def run_table(name: str, cfg: OnPolicyBenchConfig) -> list[dict]:
+    from col_core.bench.learn import _map
+
+    fn, js = jobs(name, cfg)
+    return _map(fn, js, cfg.workers)
+
+
+def render(name: str, results: list[dict], command: str, cfg: OnPolicyBenchConfig) -> str:
+    from col_core.bench.learn import table
+
+    budget = (f"{cfg.env_steps} env steps per run, {cfg.seeds} seeds, {cfg.evals} evaluations x "
+              f"{cfg.eval_episodes} episodes during training")
+    titles = {"dapg": "DAPG, LunarLanderContinuous-v3 dense, 20 demonstrations",
+              "ppo-quad": "PPO (SB3), quadrotor landing, binary task-completion reward",
+              "gcl": "GCL, Pendulum-v1, near-optimal demonstrations (demos column: how many)",
+              "gail": "GAIL vs TRPO (sb3-contrib) on the env reward"}
+    if name == "gail":
+        parts = []
+        for env_id in dict.fromkeys(r["env"] for r in results):
+            rs = [r for r in results if r["env"] == env_id]
+            parts.append(table(rs, command, f"{titles[name]}: {env_id} ({budget})", cfg.final_eval_episodes,
+                               success="Quadrotor" in env_id, reference=SEED))
+        return "\n\n".join(parts)
+    return table(results, command, f"{titles[name]} ({budget})", cfg.final_eval_episodes,
+                 success=name == "ppo-quad", reference=SEED)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m col_core.bench.onpolicy", description=__doc__.splitlines()[0])
+    p.add_argument("table", choices=TABLES)
+    d = OnPolicyBenchConfig()
+    p.add_argument("--env-steps", type=int, default=None, help="env steps per run (default per table)")
+    p.add_argument("--seeds", type=int, default=d.seeds)
+    p.add_argument("--evals", type=int, default=d.evals)
+    p.add_argument("--eval-episodes", type=int, default=d.eval_episodes)
+    p.add_argument("--final-episodes", type=int, default=d.final_eval_episodes)
+    p.add_argument("--workers", type=int, default=d.workers)
+    p.add_argument("--demos", type=int, default=None, help="demonstrations (dapg: 20, gail: 25)")
+    p.add_argument("--actions", type=int, nargs="+", choices=(2, 3, 4), default=[2, 3, 4],
+                   help="ppo-quad: action variants")
+    p.add_argument("--no-save", action="store_true")
+    a = p.parse_args(argv)
+    steps = a.env_steps or {"dapg": 30_000, "ppo-quad": 50_000, "gcl": 30_000, "gail": 30_000}[a.table]
+    cfg = OnPolicyBenchConfig(env_steps=steps, seeds=a.seeds, evals=a.evals, eval_episodes=a.eval_episodes,
+                              final_eval_episodes=a.final_episodes, workers=a.workers, demos=a.demos,
+                              actions=tuple(a.actions))
+    command = "python -m col_core.bench.onpolicy " + " ".join(argv if argv is not None else sys.argv[1:])
+    t0 = time.perf_counter()
+    results = run_table(a.table, cfg)
+    print(render(a.table, results, command, cfg))
+    print(f"  ({time.perf_counter() - t0:.0f} s)")
+    if not a.no_save:
+        from col_core.bench.learn import save
+
+        print(f"  saved {save(results, f'onpolicy-{a.table}')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,146 @@
+"""GAIL's discriminator and GCL's importance-sampled cost: hand values, toy separations, smoke runs."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from col_core.learn.demos import collect
+from col_core.learn.irl import (GAILConfig, GAILDiscriminator, GCLConfig, GCLCost, PendulumSwingUp, Trajectory,
+                                discriminator_loss, gail_reward, gcl_loss, importance_weights,
+                                mixture_log_density, train_gail, train_gcl)
+from col_core.learn.onpolicy import OnPolicyConfig
+from col_core.learn.reward import RelabelledSampler, human_reward
+from col_core.learn.types import Batch
+
+
+def _sig(x):
+    return 1 / (1 + math.exp(-x))
+
+
+def test_discriminator_loss_hand_bce_batch_of_4():
+    le = torch.tensor([2.0, -1.0, 0.5, 0.0])   # expert logits
+    lp = torch.tensor([-3.0, 1.0, 0.2, -0.5])  # policy logits
+    hand_e = -sum(math.log(_sig(x)) for x in le.tolist()) / 4
+    hand_p = -sum(math.log(1 - _sig(x)) for x in lp.tolist()) / 4
+    loss, m = discriminator_loss(le, lp)
+    assert float(loss) == pytest.approx(hand_e + hand_p, rel=1e-6)
+    assert m["acc_expert"] == pytest.approx(0.5)   # 2.0 and 0.5 are > 0
+    assert m["acc_policy"] == pytest.approx(0.5)   # -3.0 and -0.5 are < 0
+
+
+def test_reward_forms_hand_values():
+    x = torch.tensor([0.0, 1.0])
+    d = [_sig(0.0), _sig(1.0)]
+    np.testing.assert_allclose(gail_reward(x, "logit"), [0.0, 1.0])
+    np.testing.assert_allclose(gail_reward(x, "gail"), [-math.log(1 - v) for v in d], rtol=1e-6)
+    np.testing.assert_allclose(gail_reward(x, "log_d"), [math.log(v) for v in d], rtol=1e-6)
+    np.testing.assert_allclose(gail_reward(x, "bounded", 2.0), [2 * (2 * v - 1) for v in d], rtol=1e-6)
+    with pytest.raises(ValueError):
+        gail_reward(x, "nope")
+
+
+def _toy_expert_policy(n=512, seed=0):
+    rng = np.random.default_rng(seed)
+    obs = rng.normal(size=(n, 2)).astype(np.float32)
+    expert_act = (0.5 * obs[:, :1]).astype(np.float32)               # a = s0 / 2
+    policy_act = rng.uniform(-1, 1, size=(n, 1)).astype(np.float32)  # random
+    return obs, expert_act, policy_act
+
+
+def test_discriminator_separates_expert_from_policy():
+    obs, ea, pa = _toy_expert_policy()
+    disc = GAILDiscriminator(2, 1, GAILConfig(lr=3e-3, batch_size=128), seed=0)
+    m = disc.fit_pairs(obs, ea, obs, pa, steps=300)
+    assert m["acc_expert"] > 0.8 and m["acc_policy"] > 0.7
+    assert disc(obs, ea).mean() > disc(obs, pa).mean() + 1.0  # logit reward
+
+
+def test_discriminator_has_reward_model_interface():
+    obs, ea, pa = _toy_expert_policy(64)
+    disc = GAILDiscriminator(2, 1, GAILConfig(batch_size=16, reward_form="bounded"), seed=0)
+    labels = np.r_[np.ones(64), -np.ones(64)]
+    disc.fit(np.r_[obs, obs], np.r_[ea, pa], labels, np.ones(128), steps=5)  # RewardModel.fit's signature
+    assert disc.updates == 5 and isinstance(disc(obs[0], ea[0]), np.floating)
+    batch = Batch(*(torch.as_tensor(x) for x in (obs[:4], ea[:4], np.zeros(4, np.float32), obs[:4],
+                                                 np.zeros(4, np.float32), np.ones(4, bool), np.ones(4, np.float32),
+                                                 np.arange(4))))
+    sampler = type("S", (), {"sample": lambda self, n: batch})()
+    relabelled = RelabelledSampler(sampler, human_reward(disc, 0.0)).sample(4)
+    np.testing.assert_allclose(relabelled.reward.numpy(), disc(obs[:4], ea[:4]), rtol=1e-6)
+    assert np.all(np.abs(relabelled.reward.numpy()) <= 1.0)
+    clone = GAILDiscriminator.from_state_dict(disc.state_dict())
+    np.testing.assert_allclose(clone(obs, ea), disc(obs, ea))
+
+
+def test_importance_weights_hand_values_with_demos_in_background():
+    # background = 2 policy samples + 1 demo; costs c, log q (sampler) and log p~ (demo density)
+    costs = torch.tensor([1.0, 2.0, 0.5], dtype=torch.float64)
+    log_q = np.array([-1.0, -2.0, -6.0])      # the demo is unlikely under the sampler...
+    log_p = np.array([-8.0, -9.0, -0.5])      # ...and likely under the demo density
+    dens = [0.5 * math.exp(p) + 0.5 * math.exp(q) for p, q in zip(log_p, log_q)]
+    np.testing.assert_allclose(mixture_log_density(log_p, log_q).numpy(), np.log(dens), rtol=1e-12)
+    z = [math.exp(-c) / d for c, d in zip(costs.tolist(), dens)]
+    w = importance_weights(costs, mixture_log_density(log_p, log_q))
+    np.testing.assert_allclose(w.numpy(), np.array(z) / sum(z), rtol=1e-10)
+    assert float(w.sum()) == pytest.approx(1.0)
+    demo_costs = torch.tensor([0.5], dtype=torch.float64)
+    loss, m = gcl_loss(demo_costs, costs, mixture_log_density(log_p, log_q))
+    assert float(loss) == pytest.approx(0.5 + math.log(sum(z) / 3), rel=1e-10)
+    assert m["ess"] == pytest.approx(1 / sum((v / sum(z)) ** 2 for v in z), rel=1e-8)
+
+
+def test_gcl_cost_ranks_expert_below_random():
+    # 1-step "trajectories": expert a = s0 / 2, sampler uniform on [-1, 1] (density 1/2)
+    obs, ea, pa = _toy_expert_policy(128)
+    demos = [Trajectory(obs[i : i + 1], ea[i : i + 1], 0.0) for i in range(64)]
+    samples = [Trajectory(obs[i : i + 1], pa[i : i + 1], math.log(0.5)) for i in range(64, 128)]
+    std = 0.05
+    log_p = [float(-0.5 * ((t.act[0, 0] - 0.5 * t.obs[0, 0]) / std) ** 2 - math.log(std * math.sqrt(2 * math.pi)))
+             for t in samples + demos]
+    for d in demos:  # the demos under the (uniform) sampler
+        d.log_q = math.log(0.5)
+    cost = GCLCost(2, 1, GCLConfig(lr=3e-3), seed=0)
+    cost.fit_trajectories(demos, samples + demos, np.array(log_p), steps=200)
+    test_obs, test_ea, test_pa = _toy_expert_policy(256, seed=1)
+    with torch.no_grad():
+        c_expert = -cost(test_obs, test_ea).mean()
+        c_random = -cost(test_obs, test_pa).mean()
+    assert c_expert < c_random - 0.5
+    # R_H = -c through the cycle's relabelling hook, and a checkpoint round trip
+    o, a = torch.as_tensor(test_obs[:4]), torch.as_tensor(test_ea[:4])
+    np.testing.assert_allclose(human_reward(cost, 0.0)(Batch(o, a, torch.zeros(4), o, torch.zeros(4),
+                                                             torch.ones(4, dtype=torch.bool), torch.ones(4),
+                                                             torch.arange(4))).numpy(), cost(test_obs[:4], test_ea[:4]))
+    np.testing.assert_allclose(GCLCost.from_state_dict(cost.state_dict())(test_obs, test_ea), cost(test_obs, test_ea))
+
+
+def test_pendulum_expert_is_near_optimal():
+    from col_core.evaluate import evaluate
+
+    res = evaluate(gym.make("Pendulum-v1"), PendulumSwingUp(), episodes=5, seed=0)
+    assert res["mean_return"] > -250
+
+
+def test_smoke_gail_on_lunar():
+    env_id = "LunarLanderContinuous-v3"
+    from col_core.learn.registry import demonstrator
+
+    expert, _ = collect(gym.make(env_id), demonstrator(env_id, "clean"), 1, seed=0)
+    cfg = OnPolicyConfig(total_timesteps=256, n_steps=128, batch_size=64)
+    disc, res, fits = train_gail(env_id, expert, GAILConfig(disc_steps=3, batch_size=32), cfg, seed=0)
+    assert len(fits) == 2 and disc.updates == 6 and np.isfinite(fits[-1]["loss"])
+    assert res.policy.act(expert.obs[0]).shape == (2,)
+
+
+def test_smoke_gcl_on_pendulum():
+    expert, _ = collect(gym.make("Pendulum-v1"), PendulumSwingUp(), 2, seed=0)
+    cfg = OnPolicyConfig(total_timesteps=400, n_steps=200, batch_size=100, n_epochs=1, normalize_obs=False)
+    cost, res, fits = train_gcl("Pendulum-v1", expert, GCLConfig(cost_steps=2), cfg, seed=0)
+    assert len(fits) == 2 and cost.updates == 4
+    assert all(np.isfinite(f["loss"]) for f in fits) and fits[-1]["ess"] >= 1.0
+    assert res.policy.act(expert.obs[0]).shape == (1,)
