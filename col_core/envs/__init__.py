@@ -9,6 +9,7 @@ ENV_IDS = (
     "col/QuadrotorLanding3Action-v0",
     "col/QuadrotorLanding2Action-v0",
     "col/LunarLanderContinuousSparse-v0",
+    "col/QuadrotorAvoidance-v0",
 )
 
 
@@ -21,6 +22,8 @@ def _register() -> None:
     gym.register(ENV_IDS[1], entry_point=_QUAD, kwargs={"n_actions": 3})
     gym.register(ENV_IDS[2], entry_point=_QUAD, kwargs={"n_actions": 2})
     gym.register(ENV_IDS[3], entry_point="col_core.envs.lunar:make_sparse_lunar")
+    # CyberSteer's task (SPEC §6); its time limit is part of the env, like the landing task's.
+    gym.register(ENV_IDS[4], entry_point="col_core.envs.quadrotor.avoidance:QuadrotorAvoidanceEnv")
 
 
 _register()
