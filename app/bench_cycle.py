@@ -221,8 +221,18 @@ def _end_stage(server, run_id: int, st: StageRecord, work: Path) -> None:
     """Pause, wait until the worker has learned the whole stage, keep a copy of its policy."""
     t0 = time.time()
     server.post("/api/sim/pause")
-    episodes = server.get(f"/api/runs/{run_id}/episodes")
-    st.human_samples = sum(e["human_steps"] or 0 for e in episodes if e["ended_at"] is not None)
+    # The end of the stage's last episode reaches the store a moment after its event: wait for it,
+    # or the human samples (and the BC version waited for) would miss that episode.
+    deadline = time.time() + 60
+    while True:
+        episodes = server.get(f"/api/runs/{run_id}/episodes")
+        ended = [e for e in episodes if e["ended_at"] is not None]
+        if sum(e["mode"] == st.stage and e["outcome"] != "aborted" for e in ended) >= st.episodes:
+            break
+        if time.time() > deadline:
+            raise TimeoutError(f"the {st.stage} stage's episodes never all ended in the store")
+        time.sleep(0.1)
+    st.human_samples = sum(e["human_steps"] or 0 for e in ended)
     beat = Path(server.data_dir) / "checkpoints" / f"run-{run_id}" / "worker.json"
 
     def learned():
