@@ -33,7 +33,7 @@ import torch
 from torch import nn
 
 from col_core.learn.bc import mse
-from col_core.learn.networks import _Scaled, mlp
+from col_core.learn.networks import Actor, _Scaled, mlp
 from col_core.learn.onpolicy import gae
 
 
@@ -99,7 +99,7 @@ def conjugate_gradient(avp: Callable[[torch.Tensor], torch.Tensor], b: torch.Ten
     return x
 
 
-class GaussianMean(_Scaled):
+class GaussianMean(Actor):
     """``mu(s)``: an MLP with a linear output on scaled observations (mjrl's Gaussian MLP).
 
     Not the project's tanh-bounded Actor: behaviour cloning the heuristic's many +-1 actions
@@ -108,16 +108,7 @@ class GaussianMean(_Scaled):
     """
 
     def __init__(self, obs_dim: int, act_dim: int, hidden=(128, 128, 128), activation: str = "elu"):
-        super().__init__(obs_dim)
-        self.net = mlp([obs_dim, *hidden, act_dim], activation)
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(self.scale(obs))
-
-    @torch.no_grad()
-    def act(self, obs) -> np.ndarray:
-        o = torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(1, -1)
-        return self(o)[0].numpy()
+        super().__init__(obs_dim, act_dim, hidden, activation, bounded=False)
 
 
 class GaussianPolicy(nn.Module):

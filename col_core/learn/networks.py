@@ -50,12 +50,13 @@ class _Scaled(nn.Module):
 
 
 class Actor(_Scaled):
-    """Deterministic policy ``pi(s)`` with outputs in [-1, 1] (tanh)."""
+    """Deterministic policy ``pi(s)`` with outputs in [-1, 1] (tanh), or unbounded (``bounded=False``:
+    a linear output, e.g. the mean of DAPG's Gaussian policy)."""
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (128, 128, 128),
-                 activation: str = "elu", init_std: float | None = None):
+                 activation: str = "elu", init_std: float | None = None, bounded: bool = True):
         super().__init__(obs_dim)
-        self.net = mlp([obs_dim, *hidden, act_dim], activation, nn.Tanh())
+        self.net = mlp([obs_dim, *hidden, act_dim], activation, nn.Tanh() if bounded else None)
         if init_std is not None:
             _normal_init(self.net, init_std)
 
@@ -64,7 +65,7 @@ class Actor(_Scaled):
 
     @torch.no_grad()
     def act(self, obs) -> np.ndarray:
-        """Deterministic action for one observation (float32 numpy, in [-1, 1])."""
+        """Deterministic action for one observation (float32 numpy; in [-1, 1] when bounded)."""
         o = torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(1, -1)
         return self(o)[0].numpy()
 
