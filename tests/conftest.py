@@ -5,7 +5,7 @@
 ``store_url``: a URL of an empty store database, once on SQLite (a file in the test's tmp folder,
 in a folder that does not exist yet) and once on PostgreSQL (a fresh database per test; see
 ``tests/pg.py`` for where the server comes from). Without any PostgreSQL server the PostgreSQL
-cases fail with what to do; ``COL_TEST_PG=off`` skips them (``-m "not postgresql"`` deselects them).
+cases fail with what to do; ``-m "not postgresql"`` deselects them explicitly (never a silent skip).
 """
 
 from __future__ import annotations
@@ -20,14 +20,12 @@ BACKENDS = [
 
 
 def pytest_configure(config):
-    config.addinivalue_line("markers", "postgresql: needs a PostgreSQL server (tests/pg.py; COL_TEST_PG=off skips)")
+    config.addinivalue_line("markers", "postgresql: needs a PostgreSQL server (tests/pg.py; -m 'not postgresql' deselects)")
 
 
 @pytest.fixture(scope="session")
 def pg_server():
     """The PostgreSQL server of this session (started on first use, stopped at the end)."""
-    if pg.switched_off():
-        pytest.skip(f"{pg.ENV_SWITCH}=off: PostgreSQL tests switched off")
     try:
         server = pg.PgServer.from_environment()
     except pg.PgUnavailable as e:

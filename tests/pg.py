@@ -2,11 +2,10 @@
 
 ``PgServer.from_environment()`` decides, in this order:
 
-1. ``COL_TEST_PG=off``: PostgreSQL is switched off; the PostgreSQL tests are skipped (say so).
-2. ``COL_TEST_PG_URL=postgresql+psycopg://user:pw@host:port/db``: that server is used. If its user
+1. ``COL_TEST_PG_URL=postgresql+psycopg://user:pw@host:port/db``: that server is used. If its user
    may create databases, every test gets a database of its own (``col_test_<pid>_<n>``, dropped
    afterwards); otherwise every test starts from an emptied ``db`` (all its tables dropped).
-3. PostgreSQL's server programs on this machine (Debian's ``/usr/lib/postgresql/<version>/bin``,
+2. PostgreSQL's server programs on this machine (Debian's ``/usr/lib/postgresql/<version>/bin``,
    the newest version, else ``initdb`` on PATH): a cluster is created in a temporary folder,
    listening on 127.0.0.1 and a free port only, started with ``pg_ctl`` and removed at the end.
    As root the cluster runs as the ``postgres`` user (PostgreSQL refuses to run as root).
@@ -39,21 +38,17 @@ from sqlalchemy import MetaData, create_engine, text
 from sqlalchemy.engine import URL, make_url
 from sqlalchemy.pool import NullPool
 
-ENV_URL, ENV_SWITCH = "COL_TEST_PG_URL", "COL_TEST_PG"
+ENV_URL = "COL_TEST_PG_URL"
 PREFIX = "col-pg-"  # temporary folders of the clusters: col-pg-<pid of the process that made it>-<random>
 HOW_TO = (
     f"set {ENV_URL}=postgresql+psycopg://user:password@host:port/db (a user that may CREATE DATABASE), "
     "or install PostgreSQL's server programs (Debian: apt-get install postgresql; .ci/run does) so that "
-    f"the tests start a throwaway cluster; or set {ENV_SWITCH}=off to skip the PostgreSQL tests"
+    "the tests start a throwaway cluster; or leave the PostgreSQL cases out explicitly with -m 'not postgresql'"
 )
 
 
 class PgUnavailable(RuntimeError):
     """No PostgreSQL server could be found or started."""
-
-
-def switched_off() -> bool:
-    return os.environ.get(ENV_SWITCH, "").strip().lower() in ("off", "0", "no", "false")
 
 
 def find_bindir() -> Path | None:
@@ -182,8 +177,6 @@ class PgServer:
 
     @classmethod
     def from_environment(cls) -> PgServer:
-        if switched_off():
-            raise PgUnavailable(f"{ENV_SWITCH}=off")
         given = os.environ.get(ENV_URL, "").strip()
         if given:
             if make_url(given).get_backend_name() != "postgresql":
