@@ -282,7 +282,7 @@ class LiveAdvantageSwitching:
     evaluation_episodes: int = 10
     kind: str = "advantage"
 
-    def _estimate(self, history) -> dict | None:
+    def _estimate(self) -> dict | None:
         row = self.read()
         return row if row is not None and math.isfinite(row["value"]) else None
 
@@ -291,7 +291,7 @@ class LiveAdvantageSwitching:
             return BudgetSwitching(0, 0, self.evaluation_episodes).next_modality(current, history)
         if current not in (Modality.DEMONSTRATION, Modality.INTERVENTION):
             return current
-        row = self._estimate(history)
+        row = self._estimate()
         if row is None or not row["value"] < -self.margin:
             return current
         return PROGRESSION[PROGRESSION.index(current) + 1]
@@ -299,7 +299,7 @@ class LiveAdvantageSwitching:
     def reason(self, current: Modality, history) -> str:
         if current is Modality.EVALUATION:
             return f"advantage: budget of {self.evaluation_episodes} evaluation episodes"
-        row = self._estimate(history)
+        row = self._estimate()
         value = "none" if row is None else f"{row['value']:.3f}"
         return f"advantage: mean A_H = {value} < -{self.margin:g} (critic prefers the agent)"
 

@@ -358,33 +358,38 @@ class LiveTrainer:
 
     # ---------------------------------------------------------------- publishing
     def _publish(self, phase: str) -> None:
+        metrics = {"loss_bc": self.loss, "updates": float(self.bc.updates),
+                   "n_samples": float(len(self.obs)), "train_seconds": self.train_seconds}
+        v = self._write_version({**self.bc.state_dict(), "loss_bc": self.loss, "scaled_on": self.scaled_on},
+                                phase, len(self.obs), self.data_time, metrics, final=phase == "final")
+        self.trained_id, self._since_publish = self.last_id, 0
+        (log.info if phase != "intermediate" else log.debug)(
+            "v%d %s: loss %.4g, %d samples, %d updates", v, phase, self.loss, len(self.obs), self.bc.updates)
+
+    def _write_version(self, state: dict, phase: str, n_samples: int, data_time: float | None,
+                       metrics: dict[str, float], final: bool) -> int:
+        """Write the next version's file (tmp + rename), announce it in the store with its metrics,
+        and apply the retention of intermediate files; returns the version."""
         self.version += 1
         v, now = self.version, time.time()
         path = (self.dir / f"v{v}.pt").resolve()
-        meta = {"version": v, "run_id": self.cfg.run_id, "n_samples": len(self.obs),
-                "last_step_id": self.last_id, "data_time": self.data_time, "time": now,
-                "phase": phase, "loss_bc": self.loss, "train_seconds": self.train_seconds,
-                "scaled_on": self.scaled_on}
-        save_checkpoint(path, {**self.bc.state_dict(), **meta})
-        metrics = {"loss_bc": self.loss, "updates": float(self.bc.updates),
-                   "n_samples": float(len(self.obs)), "train_seconds": self.train_seconds}
+        save_checkpoint(path, {**state, "version": v, "run_id": self.cfg.run_id, "n_samples": n_samples,
+                               "last_step_id": self.last_id, "data_time": self.data_time, "time": now,
+                               "phase": phase, "train_seconds": self.train_seconds})
         metrics = {k: val for k, val in metrics.items() if math.isfinite(val)}  # the store refuses NaN
-        self.store.add_checkpoint(self.cfg.run_id, v, str(path), len(self.obs), self.data_time,
-                                  {**metrics, "final": float(phase == "final")})
+        self.store.add_checkpoint(self.cfg.run_id, v, str(path), n_samples, data_time,
+                                  {**metrics, "final": float(final)})
         self.store.add_metrics(self.cfg.run_id, [{"time": now, "version": v, "name": k, "value": val}
                                                  for k, val in metrics.items()])
-        self.trained_id, self._since_publish = self.last_id, 0
         self._last_publish = time.monotonic()
         if phase == "intermediate":
             self._intermediate.append(path)
             while len(self._intermediate) > KEEP_INTERMEDIATE:
-                old = self._intermediate.pop(0)
                 try:
-                    old.unlink()
+                    self._intermediate.pop(0).unlink()
                 except OSError:
                     pass
-        (log.info if phase != "intermediate" else log.debug)(
-            "v%d %s: loss %.4g, %d samples, %d updates", v, phase, self.loss, len(self.obs), self.bc.updates)
+        return v
 
     def _heartbeat(self, status: str, force: bool = False) -> None:
         now = time.monotonic()
@@ -529,27 +534,10 @@ class LiveTrainer:
         self.train_seconds += time.perf_counter() - t0
 
     def _publish_ac(self, phase: str) -> None:
-        self.version += 1
-        v, now, ph = self.version, time.time(), self.phase
-        path = (self.dir / f"v{v}.pt").resolve()
-        n = len(ph.expert)
-        meta = {"version": v, "run_id": self.cfg.run_id, "n_samples": n, "last_step_id": self.last_id,
-                "data_time": self.data_time, "time": now, "phase": phase, "stage": "actor-critic",
-                "train_seconds": self.train_seconds}
-        save_checkpoint(path, {**ph.state_dict(), **meta})
+        ph, n = self.phase, len(self.phase.expert)
         metrics = {**ph.metrics(), "train_seconds": self.train_seconds, "n_samples": float(n)}
-        self.store.add_checkpoint(self.cfg.run_id, v, str(path), n, self.data_time or now,
-                                  {**metrics, "final": float(phase in ("final", "pretrained"))})
-        self.store.add_metrics(self.cfg.run_id, [{"time": now, "version": v, "name": k, "value": val}
-                                                 for k, val in metrics.items()])
-        self._last_publish = time.monotonic()
-        if phase == "intermediate":
-            self._intermediate.append(path)
-            while len(self._intermediate) > KEEP_INTERMEDIATE:
-                try:
-                    self._intermediate.pop(0).unlink()
-                except OSError:
-                    pass
+        v = self._write_version({**ph.state_dict(), "stage": "actor-critic"}, phase, n,
+                                self.data_time or time.time(), metrics, final=phase in ("final", "pretrained"))
         (log.info if phase != "intermediate" else log.debug)(
             "v%d actor-critic %s: %d updates, %d expert / %d agent samples, %d labels", v, phase,
             ph.algo.updates, n, len(ph.agent), len(ph.label_ids))

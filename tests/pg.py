@@ -11,7 +11,7 @@
    As root the cluster runs as the ``postgres`` user (PostgreSQL refuses to run as root).
    Durability is off there (``fsync=off``): the tests kill clients, never the server. A cluster
    left behind by a session that was killed is stopped and removed by the next one.
-4. Nothing: ``PgUnavailable`` with what to do; the fixtures turn it into a failure, never a skip.
+3. Nothing: ``PgUnavailable`` with what to do; the fixtures turn it into a failure, never a skip.
 
 ``python tests/pg.py [--fast]`` starts such a cluster by hand, prints its URL and removes it on
 Ctrl-C (durable unless ``--fast``), e.g. for ``COL_TEST_PG_URL`` or a measurement.
