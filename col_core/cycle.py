@@ -57,8 +57,10 @@ from col_core.envs.quadrotor import QuadrotorLandingEnv
 from col_core.evaluate import evaluate
 from col_core.learn.bc import BC, BCConfig
 from col_core.learn.buffers import ExpertBuffer, MixedSampler, ReplayBuffer
+from col_core.learn.checkpoint import checkpoint, history_of, learner_of
 from col_core.learn.col import CoL, CoLConfig
 from col_core.learn.demos import Transitions
+from col_core.learn.history import DEFAULT_HISTORY, CurrentObservation, History
 from col_core.learn.losses import LossWeights
 from col_core.learn.reward import (
     CreditConfig,
@@ -132,6 +134,9 @@ class SessionConfig:
     """The policy and its update rule (``train_until``)."""
     update_rule: str = "segment"
     """"segment": train on D_H at every hand-back and episode end; "episode": at episode ends."""
+    history: int = DEFAULT_HISTORY
+    """Observation history k of the policy (``learn/history.py``; 0: memoryless). The simulated
+    person sees the current observation only; D_H holds the features."""
     save_dir: str | None = None
     """If set, each episode's model is also written there (``episode_NNN.pt``) plus ``D_H``."""
 
@@ -141,6 +146,7 @@ class SessionConfig:
             raise ValueError("episodes must be >= 1")
         if self.update_rule not in UPDATE_RULES:
             raise ValueError(f"unknown update_rule {self.update_rule!r}; choose from {UPDATE_RULES}")
+        History(self.history, OBS_DIM, ACT_DIM)  # validates k
 
 
 @dataclass(frozen=True)
@@ -171,9 +177,10 @@ class SessionResult:
     config: SessionConfig
     records: list[EpisodeRecord]
     models: list[dict]
-    """``BC.state_dict()`` after each episode (the seed saves a model per episode)."""
+    """The BC checkpoint (``learn/checkpoint.py``: state and history) after each episode (the
+    seed saves a model per episode)."""
     obs: np.ndarray
-    """D_H observations, [human_samples, 15]."""
+    """D_H inputs (history features; the observations when k = 0), [human_samples, feature_dim]."""
     actions: np.ndarray
     """D_H actions, [human_samples, 4]."""
     trajectory: Transitions | None = None
@@ -196,8 +203,11 @@ class _Session:
     """Mutable state of a running session (the learner, D_H and what the sensors showed)."""
 
     config: SessionConfig
+    history: History
     env: QuadrotorLandingEnv
+    """The task with ``history``'s features as observations."""
     human: SimulatedHuman
+    """Sees the current observation of the features only."""
     bc: BC
     obs: list = field(default_factory=list)
     actions: list = field(default_factory=list)
@@ -235,11 +245,13 @@ def _seed(*parts: int) -> int:
 
 def _new_session(config: SessionConfig) -> _Session:
     policy_seed = _seed(config.participant, config.env_seed_offset, 0)
+    history = History(config.history, OBS_DIM, ACT_DIM)
     return _Session(
         config=config,
-        env=QuadrotorLandingEnv(gusts=config.gusts, n_actions=ACT_DIM),
-        human=quadrotor_human(n_actions=ACT_DIM, seed=config.participant),
-        bc=BC(OBS_DIM, ACT_DIM, config.bc, seed=policy_seed),
+        history=history,
+        env=history.wrap(QuadrotorLandingEnv(gusts=config.gusts, n_actions=ACT_DIM)),
+        human=CurrentObservation(quadrotor_human(n_actions=ACT_DIM, seed=config.participant), history),
+        bc=BC(history.feature_dim, ACT_DIM, config.bc, seed=policy_seed),
     )
 
 
@@ -291,7 +303,7 @@ def _episode(s: _Session, index: int, modality: Modality) -> EpisodeRecord:
 
 def _save(s: _Session, index: int, models: list[dict]) -> None:
     # state_dict() holds references to live tensors: copy, or every snapshot is the last model.
-    models.append(copy.deepcopy(s.bc.state_dict()))
+    models.append(copy.deepcopy(checkpoint(s.bc, s.history)))
     if s.config.save_dir is not None:
         out = Path(s.config.save_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -315,19 +327,19 @@ def run_session(config: SessionConfig, modalities: list[Modality] | None = None)
     for i, modality in enumerate(schedule(config.condition, config.episodes) if modalities is None else modalities):
         records.append(_episode(s, i, modality))
         _save(s, i, models)
-    obs = np.stack(s.obs) if s.obs else np.zeros((0, OBS_DIM), np.float32)
+    obs = np.stack(s.obs) if s.obs else np.zeros((0, s.history.feature_dim), np.float32)
     actions = np.stack(s.actions) if s.actions else np.zeros((0, ACT_DIM), np.float32)
     if config.save_dir is not None:
         np.savez(Path(config.save_dir) / "human_data.npz", obs=obs, actions=actions)
-    trajectory, proposals = _trajectory(s.trace)
+    trajectory, proposals = _trajectory(s.trace, s.history.feature_dim)
     return SessionResult(config, records, models, obs, actions, trajectory, proposals)
 
 
-def _trajectory(trace: list) -> tuple[Transitions, np.ndarray]:
+def _trajectory(trace: list, obs_dim: int = OBS_DIM) -> tuple[Transitions, np.ndarray]:
     """The session's steps as ``Transitions`` and the agent's proposals beside them."""
     cols = list(zip(*trace)) if trace else [[]] * 9
     o, a, r, nxt, done, trunc, ep, human, prop = cols
-    empty_obs, empty_act = np.zeros((0, OBS_DIM), np.float32), np.zeros((0, ACT_DIM), np.float32)
+    empty_obs, empty_act = np.zeros((0, obs_dim), np.float32), np.zeros((0, ACT_DIM), np.float32)
     t = Transitions(
         obs=np.asarray(o, np.float32) if trace else empty_obs,
         action=np.asarray(a, np.float32) if trace else empty_act,
@@ -338,17 +350,15 @@ def _trajectory(trace: list) -> tuple[Transitions, np.ndarray]:
 
 
 def load_policy(state_dict: dict) -> BC:
-    """A BC policy rebuilt from a saved ``BC.state_dict()``."""
-    bc = BC(state_dict["obs_dim"], state_dict["act_dim"], BCConfig(**state_dict["config"]))
-    bc.load_state_dict(state_dict)
-    return bc
+    """A BC policy rebuilt from a saved checkpoint; it acts on its history's features."""
+    return learner_of(state_dict, "session model")
 
 
 def evaluate_model(state_dict: dict, episodes: int = 100, seed: int = EVAL_SEED, gusts: bool = True) -> dict:
     """Task completion of a saved model: the seed's 100 evaluation runs, gusts on.
 
     Args:
-        state_dict: a model saved by ``run_session``.
+        state_dict: a model saved by ``run_session`` (flown with the history it was trained on).
         episodes: evaluation runs (the seed: 100).
         seed: run ``i`` is reset with ``seed + i`` (the same runs for every model).
         gusts: gusts during evaluation.
@@ -356,7 +366,7 @@ def evaluate_model(state_dict: dict, episodes: int = 100, seed: int = EVAL_SEED,
     Returns:
         ``evaluate``'s dict plus ``completion``, the percentage of successful landings.
     """
-    env = QuadrotorLandingEnv(gusts=gusts, n_actions=ACT_DIM)
+    env = history_of(state_dict).wrap(QuadrotorLandingEnv(gusts=gusts, n_actions=ACT_DIM))
     result = evaluate(env, load_policy(state_dict), episodes, seed)
     result["completion"] = 100.0 * result["success_rate"]
     return result
@@ -414,7 +424,8 @@ def _protocol_configs(participants, episode_counts, conditions, base: SessionCon
 
 def run_protocol(participants: int = 4, episode_counts=(4, 8, 12, 20), conditions=CONDITIONS,
                  eval_episodes: int = 100, workers: int = 1, bc: BCConfig | None = None,
-                 update_rule: str = "segment", gusts: bool = True) -> list[ProtocolRow]:
+                 update_rule: str = "segment", gusts: bool = True, history: int = DEFAULT_HISTORY
+                 ) -> list[ProtocolRow]:
     """The seed's experimental protocol with simulated participants (SPEC §2).
 
     Args:
@@ -428,13 +439,14 @@ def run_protocol(participants: int = 4, episode_counts=(4, 8, 12, 20), condition
         gusts: gusts in training and evaluation. The seed's demonstrations + interventions
             study ran in calm air; its gusts came with the later CoL chapter, whose task is "a
             modified version" of this one "in a simulated gusty environment".
+        history: the policies' observation history k (``SessionConfig.history``).
 
     Returns:
         One row per (condition, N), in the order of ``conditions`` then ``episode_counts``.
     """
     if participants < 1 or eval_episodes < 1 or workers < 1:
         raise ValueError("participants, eval_episodes and workers must be >= 1")
-    base = SessionConfig(bc=bc or BCConfig.realtime(), update_rule=update_rule, gusts=gusts)
+    base = SessionConfig(bc=bc or BCConfig.realtime(), update_rule=update_rule, gusts=gusts, history=history)
     out = _run_jobs(_protocol_configs(participants, episode_counts, conditions, base), eval_episodes, workers)
     rows = []
     for c in conditions:
@@ -674,6 +686,8 @@ class FullCycleConfig:
     """Training episode i (counted over all stages) is reset with env seed offset + i."""
     gusts: bool = False
     """Gusts in training and evaluation (calm air: the seed's demonstrations study)."""
+    history: int = DEFAULT_HISTORY
+    """Observation history k of every learner of the four stages (``learn/history.py``)."""
     bc: BCConfig = field(default_factory=BCConfig.realtime)
     """The policy of stages 1-2 (``run_session``)."""
     col: CoLConfig = field(default_factory=cycle_col)
@@ -709,6 +723,7 @@ class FullCycleConfig:
             raise ValueError("episode counts must be >= 0")
         if self.eval_episodes < 1 or self.updates_per_step < 0 or self.refit_steps < 0:
             raise ValueError("eval_episodes >= 1, updates_per_step >= 0 and refit_steps >= 0 required")
+        History(self.history, OBS_DIM, ACT_DIM)  # validates k
 
     def schedule(self) -> list[Modality]:
         return ([Modality.DEMONSTRATION] * self.demo_episodes + [Modality.INTERVENTION] * self.intervention_episodes
@@ -776,6 +791,7 @@ class _ActorCritic:
     """Mutable state of the evaluation and RL stages."""
 
     config: FullCycleConfig
+    history: History
     env: QuadrotorLandingEnv
     algo: CoL
     reward_model: RewardModel
@@ -797,20 +813,22 @@ def _actor_critic(config: FullCycleConfig, session: SessionResult) -> _ActorCrit
     col = replace(c.col, hidden=c.bc.hidden, activation=c.bc.activation)
     if c.expert_fraction_override is not None:
         col = replace(col, expert_fraction=c.expert_fraction_override)
-    algo = CoL(OBS_DIM, ACT_DIM, col, seed=seed)
+    h = History(c.history, OBS_DIM, ACT_DIM)
+    dim = h.feature_dim
+    algo = CoL(dim, ACT_DIM, col, seed=seed)
     bc_actor = session.final_model["actor"]
     algo.set_obs_scaling(bc_actor["obs_mean"].numpy(), bc_actor["obs_std"].numpy())
     algo.actor.load_state_dict(bc_actor)
     algo.actor_target.load_state_dict(bc_actor)
-    reward_model = RewardModel(OBS_DIM, ACT_DIM, c.reward, seed=seed + 1)
+    reward_model = RewardModel(dim, ACT_DIM, c.reward, seed=seed + 1)
     reward_model.set_obs_scaling(bc_actor["obs_mean"].numpy(), bc_actor["obs_std"].numpy())
-    expert = ExpertBuffer(OBS_DIM, ACT_DIM, seed=seed + 2)
-    agent = ReplayBuffer(col.buffer_size, OBS_DIM, ACT_DIM, seed=seed + 3)
+    expert = ExpertBuffer(dim, ACT_DIM, seed=seed + 2)
+    agent = ReplayBuffer(col.buffer_size, dim, ACT_DIM, seed=seed + 3)
     sampler = RelabelledSampler(MixedSampler(expert, agent, col.expert_fraction), human_reward(reward_model))
     rng = np.random.default_rng(seed + 4)
     noise_cls = {"ou": OUNoise, "gaussian": GaussianNoise, "none": ZeroNoise}[col.noise]
-    return _ActorCritic(c, QuadrotorLandingEnv(gusts=c.gusts, n_actions=ACT_DIM), algo, reward_model,
-                        RewardData(OBS_DIM, ACT_DIM), expert, agent, sampler,
+    return _ActorCritic(c, h, h.wrap(QuadrotorLandingEnv(gusts=c.gusts, n_actions=ACT_DIM)), algo, reward_model,
+                        RewardData(dim, ACT_DIM), expert, agent, sampler,
                         SimulatedEvaluator(c.evaluator), noise_cls(ACT_DIM, col.noise_sigma, rng), rng)
 
 
@@ -868,7 +886,7 @@ def _fly(ac: _ActorCritic, modality: Modality, env_seed: int) -> tuple[dict, boo
     rows = []
     while True:
         if evaluating:
-            ac.evaluator.watch(obs)
+            ac.evaluator.watch(ac.history.current(obs))  # the evaluator sees the screen
         action = np.clip(ac.algo.act(obs) + ac.noise(), -1.0, 1.0).astype(np.float32)
         nxt, reward, terminated, truncated, info = ac.env.step(action)
         rows.append((obs, action, reward, nxt, float(terminated)))
@@ -878,7 +896,7 @@ def _fly(ac: _ActorCritic, modality: Modality, env_seed: int) -> tuple[dict, boo
     o, a, r, n, d = (np.asarray(x, np.float32) for x in zip(*rows))
     ep = {"obs": o, "action": a, "reward": r, "next_obs": n, "done": d}
     if evaluating:
-        ep["labels"] = ac.evaluator.finish(obs, info)
+        ep["labels"] = ac.evaluator.finish(ac.history.current(obs), info)
     return ep, bool(info["success"])
 
 
@@ -898,7 +916,8 @@ def _learn_from_episode(ac: _ActorCritic, ep: dict, success: bool) -> None:
 
 
 def _success(policy, config: FullCycleConfig) -> dict:
-    env = QuadrotorLandingEnv(gusts=config.gusts, n_actions=ACT_DIM)
+    """``policy`` (acting on the config's history features) over the seeded evaluation landings."""
+    env = History(config.history, OBS_DIM, ACT_DIM).wrap(QuadrotorLandingEnv(gusts=config.gusts, n_actions=ACT_DIM))
     return evaluate(env, policy, config.eval_episodes, EVAL_SEED)
 
 
@@ -970,7 +989,7 @@ def _human_stages(c: FullCycleConfig, t0: float, log) -> tuple[SessionResult, li
     """Stages 1-2 (``run_session``) and the success of the policy after each."""
     n_human = c.demo_episodes + c.intervention_episodes
     session_cfg = SessionConfig(condition="col", episodes=n_human, participant=c.participant,
-                                env_seed_offset=c.env_seed_offset, gusts=c.gusts, bc=c.bc)
+                                env_seed_offset=c.env_seed_offset, gusts=c.gusts, bc=c.bc, history=c.history)
     session = run_session(session_cfg, c.schedule()[:n_human])
     stages = []
     spans = ((Modality.DEMONSTRATION, session.records[:c.demo_episodes], session.models[c.demo_episodes - 1]),
@@ -996,7 +1015,7 @@ def _label_stats(ac: _ActorCritic) -> dict:
 
 def full_cycle_summary(result: FullCycleResult) -> dict:
     """One line of a benchmark table: success per stage and what it cost."""
-    return {"participant": result.config.participant, "gusts": result.config.gusts,
+    return {"participant": result.config.participant, "gusts": result.config.gusts, "history": result.config.history,
             "success": result.success(), "pretrain_success": result.pretrain_success,
             "baseline": result.baseline, "human_samples": result.session.human_samples,
             "live_labels": result.label_stats["live_labels"], "good_rate": result.label_stats["good_rate"],

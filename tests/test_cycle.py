@@ -14,6 +14,8 @@ import pytest
 import torch
 
 import col_core.cycle as cycle
+from col_core.learn.checkpoint import history_of, read_checkpoint
+from col_core.learn.history import History
 from col_core.cycle import Modality, SessionConfig, evaluate_model, load_policy, run_protocol, run_session
 from col_core.learn.bc import BCConfig
 
@@ -69,9 +71,11 @@ def test_intervention_counts_only_human_controlled_steps(intervention):
     assert 0 < result.human_samples < total
     assert result.human_samples == sum(r.human_steps for r in result.records) == len(result.actions)
     assert sum(r.takeovers for r in result.records) >= 1
-    # D_H holds exactly the pairs of the steps the person controlled, in order.
+    # D_H holds exactly the pairs of the steps the person controlled, in order; its inputs are
+    # history features whose current part is what the person saw.
     assert len(taken) == result.human_samples
-    np.testing.assert_array_equal(result.obs, np.stack([o for o, _ in taken]))
+    assert result.obs.shape[1] == History(result.config.history, 15, 4).feature_dim
+    np.testing.assert_array_equal(result.obs[:, :15], np.stack([o for o, _ in taken]))
     np.testing.assert_array_equal(result.actions, np.stack([a for _, a in taken]))
 
 
@@ -88,10 +92,11 @@ def test_a_model_is_saved_per_episode(tmp_path):
     assert len(result.models) == 3
     files = sorted(p.name for p in tmp_path.glob("episode_*.pt"))
     assert files == ["episode_000.pt", "episode_001.pt", "episode_002.pt"]
-    loaded = torch.load(tmp_path / "episode_002.pt", weights_only=False)
+    loaded = read_checkpoint(tmp_path / "episode_002.pt")  # the one format, weights only
     torch.testing.assert_close(_weights(loaded), _weights(result.final_model))
+    assert history_of(loaded).k == result.config.history
     with np.load(tmp_path / "human_data.npz") as data:
-        assert data["obs"].shape == (result.human_samples, 15)
+        assert data["obs"].shape == (result.human_samples, History(result.config.history, 15, 4).feature_dim)
 
 
 def test_policy_changes_after_each_update():

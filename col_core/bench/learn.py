@@ -46,6 +46,8 @@ class LearnBenchConfig:
     final_eval_episodes: int = 100
     workers: int = 2
     demos: int = 20
+    history: int | None = None
+    """Observation history k of every learner (None: each env's default, ``run.default_history``)."""
 
     def __post_init__(self) -> None:
         if min(self.env_steps, self.seeds, self.eval_every, self.workers, self.demos) < 1:
@@ -59,7 +61,7 @@ def _job(args) -> dict:
     train = TrainConfig(env_steps=cfg.env_steps, eval_every=cfg.eval_every, eval_episodes=cfg.eval_episodes,
                         final_eval_episodes=cfg.final_eval_episodes, seed=seed)
     rc = RunConfig(env_id=env_id, algo=algo, demos=cfg.demos, demonstrator=demonstrator, train=train,
-                   algo_overrides=overrides)
+                   algo_overrides=overrides, history=cfg.history)
     history: list[dict] = []
     final = run(rc, progress=lambda row: history.append(row) if "eval_return" in row else None)
     start = next((h for h in history if h["phase"] == "after_pretraining"), final)
@@ -68,7 +70,8 @@ def _job(args) -> dict:
             "start": start["eval_return"], "during": float(np.mean(during)) if during else final["eval_return"],
             "final": final["eval_return"], "final_success": final["eval_success"],
             "curve": [(h["env_steps"], h["eval_return"]) for h in history],
-            "demo_return": final.get("demo_return"), "wall_s": round(time.perf_counter() - t0, 1)}
+            "demo_return": final.get("demo_return"), "history": final.get("history"),
+            "wall_s": round(time.perf_counter() - t0, 1)}
 
 
 def _td3_job(args) -> dict:

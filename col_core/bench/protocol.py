@@ -92,11 +92,12 @@ def _summary(rows: list[ProtocolRow]) -> list[str]:
     return lines
 
 
-def report(rows: list[ProtocolRow], command: str, seconds: float | None = None) -> str:
+def report(rows: list[ProtocolRow], command: str, seconds: float | None = None, history: int | None = None) -> str:
     """The table as text (the caller prints it): ours beside the seed's, then CoL vs Demo."""
     n = len(rows[0].completion) if rows else 0
     timing = "" if seconds is None else f", {seconds:.0f} s"
-    lines = [f"{command}  ({n} simulated participants{timing}; mean ± s.e. across participants)"]
+    k = "" if history is None else f", history k={history}"
+    lines = [f"{command}  ({n} simulated participants{k}{timing}; mean ± s.e. across participants)"]
     lines += _table(rows)
     if any(r.condition == "demo" and r.episodes == 20 for r in rows):
         lines.append("  (the seed's Demo 20 samples are implied by CoL's \"37.79% fewer\")")

@@ -93,3 +93,15 @@ def collect(env: gym.Env, pilot, episodes: int, seed: int = 0) -> tuple[Transiti
                 break
         summaries.append({"return": ret, "length": n, "success": bool(info.get("success", False))})
     return rec.result(), summaries
+
+
+def with_history(t: Transitions, history) -> Transitions:
+    """``t`` with ``history``'s features as ``obs`` and ``next_obs`` (``history.py``); each
+    episode's steps must be contiguous and complete from its start (as ``collect`` records
+    them). With k = 0, ``t`` itself."""
+    if history.k == 0:
+        return t
+    if t.obs.shape[1] != history.obs_dim:
+        raise ValueError(f"transitions of observation size {t.obs.shape[1]}, history is for {history.obs_dim}")
+    obs, next_obs = history.transitions(t.obs, t.action, t.next_obs, t.episode)
+    return Transitions(**{**vars(t), "obs": obs, "next_obs": next_obs})

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -20,10 +19,9 @@ import torch
 import col_core  # noqa: F401  (registers the envs)
 from col_core.evaluate import evaluate
 from col_core.learn.bc import BC, BCConfig
-from col_core.learn.col import CoL, CoLConfig
-from col_core.learn.ddpg import DDPG, DDPGConfig
-from col_core.learn.demos import collect
-from col_core.learn.losses import LossWeights
+from col_core.learn.checkpoint import checkpoint, history_of, learner_of, read_checkpoint, save_checkpoint
+from col_core.learn.demos import collect, with_history
+from col_core.learn.history import DEFAULT_HISTORY, History, HistoryPolicy
 from col_core.learn.registry import ALGORITHMS, algo_config, demonstrator
 from col_core.learn.trainer import OffPolicyTrainer, TrainConfig
 
@@ -43,12 +41,21 @@ class RunConfig:
     """Fields of the algorithm's config to change, e.g. {"pretrain_steps": 5000}."""
     checkpoint_every: int = 10_000
     """Environment steps between checkpoints (and one at the end)."""
+    history: int | None = None
+    """Observation history k of the learner (``history.py``); None: the env's default
+    (``default_history``: 1 on the quadrotor tasks, whose gusts are hidden state; 0 elsewhere)."""
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
             raise ValueError(f"unknown algorithm {self.algo!r}; choose from {', '.join(ALGORITHMS)}")
         if self.demos < 0 or self.checkpoint_every < 1:
             raise ValueError("demos >= 0 and checkpoint_every >= 1 required")
+        if self.history is not None:
+            History(self.history, 1, 1)  # validates k
+
+    @property
+    def k(self) -> int:
+        return default_history(self.env_id) if self.history is None else int(self.history)
 
 
 class RunLog:
@@ -86,12 +93,18 @@ class RunLog:
                     self._tb.add_scalar(f"{row.get('phase', 'train')}/{k}", v, step)
 
 
-def save_checkpoint(path: Path, state: dict) -> None:
-    """Write atomically: a reader never sees a half-written checkpoint."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+def default_history(env_id: str) -> int:
+    """The observation history k a run on ``env_id`` uses unless told: ``DEFAULT_HISTORY`` on the
+    quadrotor landing tasks (gusts are hidden state: docs/learning.md), 0 elsewhere (Lunar is fully
+    observed; the avoidance task stacks its own depth frames)."""
+    return DEFAULT_HISTORY if env_id.startswith("col/QuadrotorLanding") else 0
+
+
+def make_envs(env_id: str, k: int):
+    """Training and evaluation envs of a run, with history k's features as observations."""
+    base = gym.make(env_id)
+    history = History.of(base, k)
+    return history, history.wrap(base), history.wrap(gym.make(env_id))
 
 
 def run(config: RunConfig, out: Path | None = None, progress=None) -> dict:
@@ -100,18 +113,20 @@ def run(config: RunConfig, out: Path | None = None, progress=None) -> dict:
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "config.json").write_text(json.dumps(asdict(config), indent=2, default=str))
-    env, eval_env = gym.make(config.env_id), gym.make(config.env_id)
-    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    history, env, eval_env = make_envs(config.env_id, config.k)
+    obs_dim, act_dim = history.feature_dim, history.act_dim
     spec = ALGORITHMS[config.algo]
     expert = None
     if spec.needs_demos:
         pilot = demonstrator(config.env_id, config.demonstrator, act_dim, seed=config.train.seed)
+        # demonstrators see the bare env (what a person sees); the learner gets history features
         expert, summary = collect(gym.make(config.env_id), pilot, config.demos, seed=50_000 + config.train.seed)
+        expert = with_history(expert, history)
     log = RunLog(out)
     if spec.off_policy:
         algo = spec.cls(obs_dim, act_dim, algo_config(config.algo, **config.algo_overrides), seed=config.train.seed)
         trainer = OffPolicyTrainer(env, eval_env, algo, config.train, expert=expert,
-                                   log=_with_checkpoints(log, algo, out, config, progress))
+                                   log=_with_checkpoints(log, algo, out, config, progress, history))
         final = trainer.run()
     else:
         algo = BC(obs_dim, act_dim, BCConfig.baseline(), seed=config.train.seed)
@@ -124,11 +139,11 @@ def run(config: RunConfig, out: Path | None = None, progress=None) -> dict:
     if expert is not None:
         final = dict(final, demo_samples=len(expert), demo_return=sum(s["return"] for s in summary) / len(summary))
     if out is not None:
-        save_checkpoint(out / "checkpoints" / "final.pt", {**algo.state_dict(), "env_id": config.env_id})
-    return final
+        save_checkpoint(out / "checkpoints" / "final.pt", checkpoint(algo, history, env_id=config.env_id))
+    return dict(final, history=history.k)
 
 
-def _with_checkpoints(log: RunLog, algo, out: Path | None, config: RunConfig, progress):
+def _with_checkpoints(log: RunLog, algo, out: Path | None, config: RunConfig, progress, history: History):
     last = {"saved": 0}
 
     def hook(row: dict) -> None:
@@ -137,24 +152,16 @@ def _with_checkpoints(log: RunLog, algo, out: Path | None, config: RunConfig, pr
         if progress is not None:
             progress(row)
         if out is not None and steps - last["saved"] >= config.checkpoint_every:
-            save_checkpoint(out / "checkpoints" / f"step_{steps:08d}.pt", {**algo.state_dict(), "env_id": config.env_id})
+            save_checkpoint(out / "checkpoints" / f"step_{steps:08d}.pt",
+                            checkpoint(algo, history, env_id=config.env_id))
             last["saved"] = steps
 
     return hook
 
 
 def load_policy(path: Path):
-    """Rebuild the policy a checkpoint holds (any registered algorithm)."""
-    state = torch.load(path, map_location="cpu", weights_only=False)
-    obs_dim, act_dim = state["obs_dim"], state["act_dim"]
-    if state["algo"] == "BC":
-        cfg = state["config"]
-        algo = BC(obs_dim, act_dim, BCConfig(**{**cfg, "hidden": tuple(cfg["hidden"])}))
-    else:
-        cls, cfg_cls = (DDPG, DDPGConfig) if state["algo"] == "DDPG" else (CoL, CoLConfig)
-        cfg = dict(state["config"])
-        cfg["weights"] = LossWeights(**cfg["weights"])
-        cfg["hidden"] = tuple(cfg["hidden"])
-        algo = cls(obs_dim, act_dim, cfg_cls(**cfg))
-    algo.load_state_dict(state)
-    return algo, state.get("env_id")
+    """Rebuild the policy a checkpoint holds (any registered algorithm), ready to fly the bare
+    env: ``(policy, env_id)``; a history checkpoint comes as a ``HistoryPolicy``."""
+    state = read_checkpoint(path)
+    learner, history = learner_of(state, str(path)), history_of(state, str(path))
+    return (learner if history.k == 0 else HistoryPolicy(learner, history)), state.get("env_id")
