@@ -22,6 +22,12 @@ and RL"), learning from what the store holds:
   step flown (the combined loss with the cycle's documented weights, ``cycle_col``), with
   intermediate versions published while they run and a "final" one after.
 
+Every input is the run's observation-history features (``History``, the worker's k):
+``episode_data`` builds them per stored episode from all its steps (agent steps are the past of
+a take-over), so the expert and agent buffers, R_H's data (demonstrations, the overridden
+proposal at a take-over step with that step's features, credited labels) and the networks all
+take ``history.feature_dim`` inputs; checkpoints carry the history.
+
 A restarted worker rebuilds the buffers and R_H's data from the store and resumes the newest
 actor-critic checkpoint (networks, optimisers, reward model), so nothing is lost and no
 pre-training is repeated.
@@ -40,7 +46,9 @@ import torch
 from col_core.cycle import cycle_col
 from col_core.learn.bc import BCConfig
 from col_core.learn.buffers import ExpertBuffer, MixedSampler, ReplayBuffer
+from col_core.learn.checkpoint import checkpoint, history_of, require_history
 from col_core.learn.col import CoL, CoLConfig
+from col_core.learn.history import History
 from col_core.learn.reward import (
     RelabelledSampler,
     RewardData,
@@ -97,6 +105,8 @@ class EpisodeData:
     id: int
     mode: str
     obs: np.ndarray
+    """The learners' input at each step: the run's history features (``History``; with k = 0 the
+    bare observation)."""
     action: np.ndarray
     proposal: np.ndarray
     human: np.ndarray
@@ -109,18 +119,25 @@ class EpisodeData:
     ret: float | None = None
     """The environment's return (the quadrotor's: 1 / (1 + r^2) at the last step)."""
     outcome: str | None = None
+    raw_obs: np.ndarray | None = None
+    """The bare observations as stored (what a person saw)."""
 
     def __len__(self) -> int:
         return len(self.obs)
 
 
-def episode_data(episode: dict, steps: list[dict]) -> EpisodeData:
-    """Transitions of a stored episode: next_obs is the next step's obs; the last step bootstraps
-    nowhere when the episode terminated, and is dropped when it was cut (timeout, abort), since
-    the store keeps no state after it."""
+def episode_data(episode: dict, steps: list[dict], history: History | None = None) -> EpisodeData:
+    """Transitions of a stored episode, as ``history``'s features (None: k = 0, the bare
+    observation): the features of every step from the stored observations and executed actions
+    of all its steps, human and agent alike (``History.episode_features``: what the sim's buffer
+    gave the agent at each step); next_obs is the next step's features; the last step
+    bootstraps nowhere when the episode terminated, and is dropped when it was cut (timeout,
+    abort), since the store keeps no state after it."""
+    h = history or History(0, OBS_DIM, ACT_DIM)
     n = len(steps)
-    obs = np.stack([s["obs"] for s in steps]).astype(np.float32) if n else np.zeros((0, OBS_DIM), np.float32)
-    act = np.stack([s["action"] for s in steps]).astype(np.float32) if n else np.zeros((0, ACT_DIM), np.float32)
+    raw = np.stack([s["obs"] for s in steps]).astype(np.float32) if n else np.zeros((0, h.obs_dim), np.float32)
+    act = np.stack([s["action"] for s in steps]).astype(np.float32) if n else np.zeros((0, h.act_dim), np.float32)
+    obs = h.episode_features(raw, act) if n else np.zeros((0, h.feature_dim), np.float32)
     prop = np.stack([s["agent_action"] if s["agent_action"] is not None else np.full(ACT_DIM, np.nan, np.float32)
                      for s in steps]).astype(np.float32) if n else np.zeros((0, ACT_DIM), np.float32)
     human = np.array([s["controller"] == "human" for s in steps], dtype=bool)
@@ -132,7 +149,7 @@ def episode_data(episode: dict, steps: list[dict]) -> EpisodeData:
     version, ret = episode.get("policy_version"), episode.get("ret")
     return EpisodeData(int(episode["id"]), str(episode["mode"]), obs, act, prop, human, next_obs, done, valid,
                        None if version is None else int(version), None if ret is None else float(ret),
-                       episode.get("outcome"))
+                       episode.get("outcome"), raw)
 
 
 def episode_score(ep: EpisodeData) -> float | None:
@@ -260,14 +277,24 @@ class ActorCriticPhase:
     """CoL on the store's data, for one run (``start``, ``learn_episode``, ``learn_labels``)."""
 
     def __init__(self, settings: ActorCriticSettings | None = None, seed: int = 0,
-                 bc_actor: dict | None = None, resume: dict | None = None):
+                 bc_actor: dict | None = None, resume: dict | None = None, history: History | None = None):
         """Build from the worker's BC policy (``bc_actor``: its actor state dict) or resume an
-        actor-critic checkpoint (``resume``: a state written by ``state_dict``)."""
+        actor-critic checkpoint (``resume``: a state written by ``state_dict``).
+
+        ``history``: the run's observation history; every network, buffer and R_H's data take
+        its features (None: the resumed checkpoint's, else k = 0). A resumed checkpoint of
+        another history is refused (``HistoryMismatch``)."""
         s = self.settings = settings or ActorCriticSettings()
+        if history is None:
+            history = history_of(resume) if resume is not None else History(0, OBS_DIM, ACT_DIM)
+        elif resume is not None:
+            require_history(resume, history, "the actor-critic checkpoint")
+        self.history = history
+        dim = history.feature_dim
         bc = BCConfig.realtime()
         col = replace(s.col, hidden=bc.hidden, activation=bc.activation)
-        self.algo = CoL(OBS_DIM, ACT_DIM, col, seed=seed)
-        self.reward_model = RewardModel(OBS_DIM, ACT_DIM, s.reward, seed=seed + 1)
+        self.algo = CoL(dim, ACT_DIM, col, seed=seed)
+        self.reward_model = RewardModel(dim, ACT_DIM, s.reward, seed=seed + 1)
         self.rng = np.random.default_rng(seed + 4)
         self.pretrained = False
         self.selection = VersionSelection(s.select_block, s.select_tolerance) if s.select_block else None
@@ -285,11 +312,11 @@ class ActorCriticPhase:
             self.reward_model.set_obs_scaling(mean, std)
         else:
             raise ValueError("the actor-critic phase starts from a BC policy or a checkpoint")
-        self.expert = ExpertBuffer(OBS_DIM, ACT_DIM, seed=seed + 2)
-        self.agent = ReplayBuffer(col.buffer_size, OBS_DIM, ACT_DIM, seed=seed + 3)
+        self.expert = ExpertBuffer(dim, ACT_DIM, seed=seed + 2)
+        self.agent = ReplayBuffer(col.buffer_size, dim, ACT_DIM, seed=seed + 3)
         self.sampler = RelabelledSampler(MixedSampler(self.expert, self.agent, col.expert_fraction),
                                          human_reward(self.reward_model))
-        self.data = RewardData(OBS_DIM, ACT_DIM)
+        self.data = RewardData(dim, ACT_DIM)
         self.episodes: dict[int, EpisodeData] = {}
         self.label_ids: set[int] = set()
         self.loss: dict[str, float] = {}
@@ -300,6 +327,9 @@ class ActorCriticPhase:
         """An ended episode into the buffers and R_H's data (no updates)."""
         if ep.id in self.episodes or len(ep) == 0:
             return
+        if ep.obs.shape[1] != self.history.feature_dim:
+            raise ValueError(f"episode {ep.id}: inputs of size {ep.obs.shape[1]}, not history k={self.history.k}'s "
+                             f"{self.history.feature_dim} (build it with episode_data(..., history))")
         self.episodes[ep.id] = ep
         s, v, h = self.settings, ep.valid, ep.human
         r_exec, r_prop = stored_rewards(ep, s.intervention_window_s, s.intervention_reward_weight)
@@ -376,7 +406,8 @@ class ActorCriticPhase:
 
     # ---------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict:
-        out = {**self.algo.state_dict(), "reward_model": self.reward_model.state_dict()}
+        """The checkpoint's state: the CoL learner with its history (``checkpoint``), R_H, the selection."""
+        out = checkpoint(self.algo, self.history, reward_model=self.reward_model.state_dict())
         if self.selection is not None:
             out["selection"] = self.selection.state_dict()
         return out

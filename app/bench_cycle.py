@@ -40,6 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
+from col_core.learn.history import DEFAULT_HISTORY
+
 STAGES = ("demonstration", "intervention", "evaluation", "rl")
 
 
@@ -58,6 +60,9 @@ class LiveCycleConfig:
     worker_args: str = ""
     """Extra arguments of the training worker (tests shorten its critic pre-training)."""
     timeout_s: float = 1800.0
+    history: int = DEFAULT_HISTORY
+    """Observation history k of the server's run (``col serve --history``); the people see the bare
+    observation, the policies the features."""
 
     def budget(self) -> dict[str, int]:
         return {"demonstration": self.demo_episodes, "intervention": self.intervention_episodes,
@@ -144,7 +149,7 @@ def run_participant(cfg: LiveCycleConfig, participant: int, work: Path, log=prin
     budget = cfg.budget()
     args = ["--new-run", "--no-viewer", "--switching", "budget", "--budget", str(cfg.demo_episodes),
             str(cfg.intervention_episodes), str(cfg.evaluation_episodes), "--pace", str(cfg.pace),
-            "--seed", str(participant)]
+            "--seed", str(participant), "--history", str(cfg.history)]
     if not cfg.gusts:
         args.append("--no-gusts")
     if cfg.worker_args:
@@ -275,8 +280,17 @@ def _end_stage(server, run_id: int, st: StageRecord, work: Path) -> None:
 
 
 # ---------------------------------------------------------------------------- evaluation and report
+def kept_policy(path: str | Path):
+    """A kept checkpoint as a policy of the bare env: its actor behind a ``HistoryPolicy`` with
+    the file's own history (the features it was trained on, built from what it flies)."""
+    from col_core.learn.checkpoint import actor_of, history_of, read_checkpoint
+    from col_core.learn.history import HistoryPolicy
+
+    state = read_checkpoint(path)
+    return HistoryPolicy(actor_of(state, str(path)), history_of(state, str(path)))
+
+
 def evaluate_stages(res: ParticipantResult, cfg: LiveCycleConfig) -> None:
-    from app.worker import load_checkpoint
     from col_core.cycle import EVAL_SEED
     from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
     from col_core.evaluate import evaluate
@@ -284,12 +298,11 @@ def evaluate_stages(res: ParticipantResult, cfg: LiveCycleConfig) -> None:
     for st in res.stages:
         if st.checkpoint is None:
             continue
-        actor, _ = load_checkpoint(st.checkpoint)
-        out = evaluate(QuadrotorLandingEnv(gusts=cfg.gusts), actor, cfg.eval_episodes, EVAL_SEED)
+        out = evaluate(QuadrotorLandingEnv(gusts=cfg.gusts), kept_policy(st.checkpoint), cfg.eval_episodes, EVAL_SEED)
         st.success_rate = 100.0 * out["success_rate"]
         if st.latest_checkpoint is not None:
-            actor, _ = load_checkpoint(st.latest_checkpoint)
-            out = evaluate(QuadrotorLandingEnv(gusts=cfg.gusts), actor, cfg.eval_episodes, EVAL_SEED)
+            out = evaluate(QuadrotorLandingEnv(gusts=cfg.gusts), kept_policy(st.latest_checkpoint),
+                           cfg.eval_episodes, EVAL_SEED)
             st.latest_rate = 100.0 * out["success_rate"]
 
 
@@ -301,7 +314,8 @@ def _mean_se(values) -> tuple[float, float]:
 
 
 def report(results: list[ParticipantResult], cfg: LiveCycleConfig, command: str, wall_s: float) -> str:
-    lines = [f"Cycle-of-Learning through a real server, simulated people, quadrotor ({'gusts' if cfg.gusts else 'calm air'})",
+    lines = [f"Cycle-of-Learning through a real server, simulated people, quadrotor ({'gusts' if cfg.gusts else 'calm air'}), "
+             f"history k={cfg.history}",
              f"command: {command}",
              f"stages: {cfg.demo_episodes} demonstrations, {cfg.intervention_episodes} interventions, "
              f"{cfg.evaluation_episodes} evaluated, {cfg.rl_episodes} RL episodes; budget switching; pace x{cfg.pace}; "
@@ -356,13 +370,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--worker-args", default="",
                    help="extra arguments of each server's training worker, e.g. \"--select-block 0\" (no version selection)")
     p.add_argument("--work-dir", default=None, help="where the servers' data goes (default: a temporary folder)")
+    p.add_argument("--history", type=int, default=DEFAULT_HISTORY, metavar="K",
+                   help=f"observation history of the policies (col serve --history; default {DEFAULT_HISTORY}, 0: memoryless)")
     a = p.parse_args(argv)
     if a.first_participant < 0:
         p.error("--first-participant must be >= 0")
     if min(a.participants, a.demos, a.eval_episodes) < 1 or min(a.interventions, a.evaluations, a.rl) < 1:
         p.error("every stage needs at least one episode, and at least one participant")
+    if a.history < 0:
+        p.error("--history must be >= 0")
     cfg = LiveCycleConfig(a.demos, a.interventions, a.evaluations, a.rl, a.participants, a.pace, a.gusts,
-                          a.eval_episodes, a.worker_args)
+                          a.eval_episodes, a.worker_args, history=a.history)
     command = "col bench cycle-live " + shlex.join(argv if argv is not None else sys.argv[1:])
     t0 = time.perf_counter()
     tmp = None if a.work_dir else tempfile.TemporaryDirectory(prefix="col-cycle-")

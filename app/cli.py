@@ -89,13 +89,13 @@ def _train(args: argparse.Namespace) -> int:
     train = TrainConfig(env_steps=args.env_steps, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
                         final_eval_episodes=args.final_eval_episodes, seed=args.seed)
     config = RunConfig(env_id=args.env, algo=args.algo, demos=args.demos, demonstrator=args.demonstrator,
-                       train=train, algo_overrides=overrides)
+                       train=train, algo_overrides=overrides, history=args.history)
     name = args.name or f"{args.algo}-{args.env.replace('/', '_')}-s{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
     out = Path(args.out) / name
     bar = _Bar(args.env_steps)
     final = run(config, out=out, progress=bar)
     bar.close()
-    print(f"final ({train.final_eval_episodes} episodes): return {final['eval_return']:.2f} "
+    print(f"final ({train.final_eval_episodes} episodes, history k={final['history']}): return {final['eval_return']:.2f} "
           f"+- {final['eval_se']:.2f}, success {100 * final['eval_success']:.1f}%")
     print(f"run directory: {out}  (metrics.csv, checkpoints/)")
     return 0
@@ -133,12 +133,13 @@ def _eval(args: argparse.Namespace) -> int:
     path = Path(args.checkpoint)
     if not path.is_file():
         raise ValueError(f"no checkpoint at {path}")
-    policy, env_id = load_policy(path)
+    policy, env_id = load_policy(path)  # a history checkpoint flies with its own k
     env_id = args.env or env_id
     if env_id is None:
         raise ValueError("the checkpoint does not name its env: pass --env")
     r = evaluate(gym.make(env_id), policy, args.episodes, seed=args.seed)
-    print(f"{path}: {env_id}, {args.episodes} episodes from seed {args.seed}: return {r['mean_return']:.2f} "
+    k = getattr(getattr(policy, "history", None), "k", 0)
+    print(f"{path}: {env_id}, history k={k}, {args.episodes} episodes from seed {args.seed}: return {r['mean_return']:.2f} "
           f"+- {r['se_return']:.2f} (s.e.), success {100 * r['success_rate']:.1f}%, "
           f"mean length {r['mean_length']:.1f}")
     return 0
@@ -146,11 +147,13 @@ def _eval(args: argparse.Namespace) -> int:
 
 def _bench_learn(args: argparse.Namespace) -> int:
     from col_core.bench import learn, throughput
+    from col_core.learn.history import DEFAULT_HISTORY
 
     cmd = "col " + shlex.join(sys.argv[1:])
     cfg = learn.LearnBenchConfig(env_steps=args.env_steps, pretrain_steps=args.pretrain_steps, seeds=args.seeds,
                                  eval_every=args.eval_every, eval_episodes=args.eval_episodes,
-                                 final_eval_episodes=args.final_eval_episodes, workers=args.workers)
+                                 final_eval_episodes=args.final_eval_episodes, workers=args.workers,
+                                 history=args.history)
     if args.table in ("throughput", "all"):
         print(throughput.report(throughput.run()), flush=True)
     if args.table in ("lunar", "all"):
@@ -165,8 +168,9 @@ def _bench_learn(args: argparse.Namespace) -> int:
 
         chosen = args.methods if args.methods != list(ALGORITHMS) else None  # None: the table's default
         res = learn.run_quadrotor(cfg, **({"methods": tuple(chosen)} if chosen else {}))
-        title = (f"Quadrotor landing (sparse), 5 pilot demonstrations, {cfg.env_steps} env steps, "
-                 f"{cfg.pretrain_steps} pre-training updates, {cfg.seeds} seeds")
+        k = DEFAULT_HISTORY if cfg.history is None else cfg.history
+        title = (f"Quadrotor landing (sparse, gusts), 5 pilot demonstrations, history k={k}, {cfg.env_steps} env "
+                 f"steps, {cfg.pretrain_steps} pre-training updates, {cfg.seeds} seeds")
         # the seed reports no such table for its quadrotor task: no reference column
         print(learn.table(res, cmd, title, cfg.final_eval_episodes, success=True, reference={}), flush=True)
         print(f"  results: {learn.save(res, 'quadrotor')}", flush=True)
@@ -176,9 +180,11 @@ def _bench_learn(args: argparse.Namespace) -> int:
         import time
 
         t0 = time.perf_counter()
+        k = DEFAULT_HISTORY if args.history is None else args.history
         rows = protocol.run(participants=args.participants, episode_counts=tuple(args.episode_counts),
-                            workers=args.workers, eval_episodes=args.final_eval_episodes, gusts=not args.calm)
-        print(protocol.report(rows, cmd, time.perf_counter() - t0), flush=True)
+                            workers=args.workers, eval_episodes=args.final_eval_episodes, gusts=not args.calm,
+                            history=k)
+        print(protocol.report(rows, cmd, time.perf_counter() - t0, history=k), flush=True)
     return 0
 
 
@@ -187,6 +193,7 @@ FORWARDED = {
     "cycle-live": ("app.bench_cycle", "the whole cycle through a real server, flown by simulated people"),
     "cybersteer": ("col_core.bench.cybersteer", "CyberSteer #1 / #2 vs DDPG on the avoidance task"),
     "onpolicy": ("col_core.bench.onpolicy", "DAPG, PPO, TRPO, GAIL and GCL tables"),
+    "selection": ("col_core.bench.selection", "how often version selection keeps the worse version"),
 }
 
 
@@ -223,7 +230,7 @@ def _serve(args: argparse.Namespace) -> int:
     settings = Settings(db=args.db or "", data_dir=Path(args.data_dir), host=args.host,
                         viser_port=args.viser_port, viewer=not args.no_viewer, worker=not args.no_worker,
                         new_run=args.new_run, run_name=args.run_name, gusts=not args.no_gusts,
-                        seed=args.seed, mode=args.mode, switching=args.switching, pace=args.pace, auth=auth,
+                        history=args.history, seed=args.seed, mode=args.mode, switching=args.switching, pace=args.pace, auth=auth,
                         budget=_budget(args.budget), worker_args=tuple(shlex.split(args.worker_args)))
     from sqlalchemy.engine import make_url
 
@@ -284,7 +291,7 @@ def _bench_cycle(args: argparse.Namespace) -> int:
     cfgs = [FullCycleConfig(participant=p, gusts=args.gusts, demo_episodes=args.demo_episodes,
                             intervention_episodes=args.intervention_episodes,
                             evaluation_episodes=args.evaluation_episodes, rl_episodes=args.rl_episodes,
-                            eval_episodes=args.eval_episodes) for p in range(args.participants)]
+                            eval_episodes=args.eval_episodes, history=args.history) for p in range(args.participants)]
     t0 = time.perf_counter()
     rows = run_full_cycles(cfgs, workers=args.workers)
     stages = ("demonstration", "intervention", "evaluation", "rl")
@@ -296,7 +303,8 @@ def _bench_cycle(args: argparse.Namespace) -> int:
         return f"{m:5.1f} +- {se:4.1f}"
 
     print(f"$ col {shlex.join(sys.argv[1:])}")
-    print(f"full Cycle-of-Learning with simulated people, gusts {'on' if args.gusts else 'off'}: success % over "
+    print(f"full Cycle-of-Learning with simulated people, gusts {'on' if args.gusts else 'off'}, history "
+          f"k={args.history}: success % over "
           f"{args.eval_episodes} landings after each stage ({time.perf_counter() - t0:.0f} s)")
     print("  participant  " + "  ".join(f"{s:>13}" for s in stages) + "  rl - intervention")
     for r in rows:
@@ -309,6 +317,8 @@ def _bench_cycle(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from col_core.learn.history import DEFAULT_HISTORY
+
     parser = argparse.ArgumentParser(prog="col", description="Cycle-of-Learning trainer")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -328,6 +338,9 @@ def build_parser() -> argparse.ArgumentParser:
     srv.add_argument("--budget", type=int, nargs=3, metavar=("DEMOS", "INTERVENTIONS", "EVALUATIONS"), default=None,
                      help="episodes per stage for --switching budget (default 4 4 10); RL follows")
     srv.add_argument("--no-gusts", action="store_true", help="calm air")
+    srv.add_argument("--history", type=int, default=DEFAULT_HISTORY, metavar="K",
+                     help=f"observation history of a new run's policies: the last K observations and "
+                          f"actions besides the current one (default {DEFAULT_HISTORY}; 0: memoryless)")
     srv.add_argument("--seed", type=int, default=0)
     srv.add_argument("--no-worker", action="store_true", help="do not start the training worker")
     srv.add_argument("--no-viewer", action="store_true", help="do not start the 3D view")
@@ -402,6 +415,7 @@ def build_parser() -> argparse.ArgumentParser:
     cyc.add_argument("--rl-episodes", type=int, default=20)
     cyc.add_argument("--eval-episodes", type=int, default=100, help="landings evaluated after each stage")
     cyc.add_argument("--workers", type=int, default=2)
+    cyc.add_argument("--history", type=int, default=DEFAULT_HISTORY, metavar="K", help="observation history k")
     cyc.set_defaults(func=_bench_cycle)
 
     for name, (_, text) in FORWARDED.items():  # listed here; main() hands their arguments over
@@ -422,6 +436,9 @@ def build_parser() -> argparse.ArgumentParser:
     lrn.add_argument("--no-td3", action="store_true", help="skip the Stable-Baselines3 TD3 reference")
     lrn.add_argument("--participants", type=int, default=4, help="simulated participants (protocol table)")
     lrn.add_argument("--episode-counts", type=int, nargs="+", default=[4, 8, 12, 20], help="protocol table")
+    lrn.add_argument("--history", type=int, default=None, metavar="K",
+                     help=f"observation history of every learner (default: {DEFAULT_HISTORY} on the quadrotor, "
+                          f"0 on Lunar)")
     lrn.add_argument("--calm", action="store_true",
                      help="protocol table in calm air, like the seed's demonstrations + interventions study")
     lrn.set_defaults(func=_bench_learn)
@@ -440,6 +457,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--eval-episodes", type=int, default=20)
     tr.add_argument("--final-eval-episodes", type=int, default=100)
     tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--history", type=int, default=None, metavar="K",
+                    help=f"observation history: the last K observations and actions besides the current one "
+                         f"(default: {DEFAULT_HISTORY} on the quadrotor tasks, 0 elsewhere)")
     tr.add_argument("--out", default="data/runs", help="parent directory of the run directory")
     tr.add_argument("--name", default=None, help="run directory name (default: algo-env-seed-time)")
     tr.set_defaults(func=_train)

@@ -30,6 +30,7 @@ from app.control import FLOOD_LIMIT, ControlState, FloodGuard, InputError, parse
 from app.routes import labels as label_routes
 from app.sim import MODES, SimConfig, SimLoop
 from app.store import Store, default_url
+from col_core.learn.history import DEFAULT_HISTORY
 
 log = logging.getLogger("col.server")
 
@@ -50,6 +51,9 @@ class Settings:
     new_run: bool = False
     run_name: str | None = None
     gusts: bool = True
+    history: int = DEFAULT_HISTORY
+    """Observation history k of the policies a new run trains and flies (``col_core.learn.history``);
+    a resumed run keeps the k it was created with."""
     seed: int = 0
     mode: str = "demonstration"
     switching: str = "manual"
@@ -114,7 +118,7 @@ class Services:
         self.supervisor = None
         self._beat_read: tuple[float, str | None] = (-1e9, None)
         self.sim = SimLoop(self.store, self.control,
-                           SimConfig(gusts=settings.gusts, seed=settings.seed, mode=settings.mode,
+                           SimConfig(gusts=settings.gusts, seed=settings.seed, mode=settings.mode, history=settings.history,
                                      switching=settings.switching, pace=settings.pace,
                                      switching_params=_switching_params(settings)),
                            viewer=self.viewer, on_new_run=self._on_new_run)
@@ -219,7 +223,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         s = svc()
         return {"viser_port": s.viewer.port if s.viewer else None, "control_hz": s.sim.config.control_hz,
                 "input_hz": 30, "deadman_ms": int(s.control.deadman_s * 1000),
-                "modes": [m.value for m in MODES], "switching": ["manual", "budget", "performance", "advantage"]}
+                "modes": [m.value for m in MODES], "switching": ["manual", "budget", "performance", "advantage"],
+                "history": s.sim.run_history.k}
 
     @app.get("/api/state", summary="The HUD state (as the websocket's state message)", dependencies=viewer)
     def state() -> dict:

@@ -25,6 +25,13 @@ Every change of modality, by hand or by the switching function, is logged in the
 (``Store.add_switch``) with its reason, and the next episode starts at once (its first
 observation is announced to step listeners before anyone acts on it).
 
+Observation history: a run has one k (its config, ``app.worker.run_history``; ``SimConfig.history``
+for a run this sim creates). The agent's input is a ``HistoryBuffer`` of the episode's bare
+observations and executed actions (whoever flew them), reset at the episode's start: exactly
+what the worker rebuilds from the stored steps. The store keeps the bare observations. A
+published version trained with another k is refused (logged, ``state()["policy_error"]``) and
+the previous policy keeps flying.
+
 Step listeners (``add_listener``) get, on the loop thread, an ``obs`` event for every state
 someone is about to act on (the episode's first, then after every step, with the agent's
 proposal for it) and an ``episode_end`` event: the websocket streams them to clients that ask
@@ -63,9 +70,12 @@ import torch
 
 from app.control import ControlState
 from app.store import StepRecord, Store
+from app.worker import load_checkpoint, run_history
 from col_core.cycle import PROGRESSION, BudgetSwitching, EpisodeOutcome, Modality, make_switching
 from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
 from col_core.learn.bc import BC, BCConfig
+from col_core.learn.checkpoint import history_of
+from col_core.learn.history import DEFAULT_HISTORY, History, HistoryBuffer, HistoryMismatch
 from col_core.learn.reward import CreditConfig
 
 log = logging.getLogger("col.sim")
@@ -118,6 +128,9 @@ class SimConfig:
     """Parameters of the switching function (e.g. the budget's episode counts)."""
     pace: float = 1.0
     """Wall-clock speed-up (1 = real time; tests fly faster than real time)."""
+    history: int = DEFAULT_HISTORY
+    """Observation history k of a run this sim creates (recorded in its config); a run flown
+    again keeps its own (``app.worker.run_history``)."""
 
 
 class _EpisodeRef:
@@ -217,10 +230,24 @@ class CheckpointWatcher:
         self._thread = threading.Thread(target=self._loop, name="col-ckpt-watch", daemon=True)
         self._thread.start()
 
-    def watch(self, run_id: int, version: int = -1) -> None:
+    def watch(self, run_id: int, version: int = -1, history: History | None = None) -> None:
+        """Load versions of ``run_id`` newer than ``version``; one trained with another history
+        than ``history`` is refused (``rejected``), never handed to the sim."""
         with self._lock:
             self._run_id, self._version, self._pending = run_id, version, None
+            self._history, self.rejected = history, None
             self.advantage = None
+
+    _history: History | None = None
+    rejected: dict | None = None
+    """The newest version refused for its history: ``{"version", "path", "error"}`` (None once a
+    newer version loads)."""
+
+    def reject(self, version: int, path: str, error: str) -> None:
+        log.error("not flying checkpoint v%d (%s): %s; the previous policy keeps flying", version, path, error)
+        with self._lock:
+            self.rejected = {"version": int(version), "path": str(path), "error": error}
+            self._version = max(self._version, int(version))  # not retried
 
     advantage: dict | None = None
     """The newest ``human_advantage`` metric of the run (read when ``read_advantage`` is set)."""
@@ -256,6 +283,16 @@ class CheckpointWatcher:
                 if ck is None or ck["version"] <= have:
                     continue
                 actor, meta = self.loader(ck["path"])
+                got = meta_history(meta)
+                if self._history is not None:
+                    self._history.require(got, f"checkpoint v{ck['version']}")
+            except HistoryMismatch as e:
+                self.errors += 1
+                with self._lock:
+                    same = self._run_id == run_id
+                if same:
+                    self.reject(ck["version"], ck["path"], str(e))
+                continue
             except Exception:
                 self.errors += 1
                 log.exception("could not load the newest checkpoint")
@@ -263,7 +300,15 @@ class CheckpointWatcher:
             with self._lock:
                 if self._run_id == run_id and ck["version"] > self._version:
                     self._version = ck["version"]
-                    self._pending = (actor, dict(meta, version=ck["version"], loaded_at=time.time()))
+                    self._pending = (actor, dict(meta, history=got, version=ck["version"], loaded_at=time.time()))
+                    self.rejected = None
+
+
+def meta_history(meta: dict) -> History:
+    """The history of a loaded checkpoint's metadata (``load_checkpoint``'s ``History``, a file's
+    ``history`` entry, or k = 0 of its sizes for a file older than history)."""
+    h = meta.get("history")
+    return h if isinstance(h, History) else history_of(meta)
 
 
 @dataclass(frozen=True)
@@ -340,9 +385,8 @@ class SimLoop:
         self.env = QuadrotorLandingEnv(gusts=self.config.gusts)
         self.model_hash = model_hash()
         self.writer = StoreWriter(store)
-        if loader is None:
-            from app.worker import load_checkpoint as loader
-        self.watcher = CheckpointWatcher(store, self.config.checkpoint_poll_s, loader)
+        self.loader = loader or load_checkpoint
+        self.watcher = CheckpointWatcher(store, self.config.checkpoint_poll_s, self.loader)
         self.mode = Modality(self.config.mode)
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {[m.value for m in MODES]}")
@@ -361,6 +405,12 @@ class SimLoop:
         self.policy_version: int | None = None
         self.policy_latency_s: float | None = None
         self.latencies: deque[float] = deque(maxlen=100)
+        self.run_history = History(self.config.history, OBS_DIM, ACT_DIM)
+        """The observation history of the run flown (its config; ``_use_run``)."""
+        self.policy_history: int | None = self.run_history.k
+        """The k of the version flying (the run's: one of another k is never flown)."""
+        self._features = HistoryBuffer(self.run_history)
+        """The agent's input, kept per episode from the bare observations and the executed actions."""
         self._actor = self._fresh_actor()
         self._last_seq: int | None = None
         # timing
@@ -516,7 +566,7 @@ class SimLoop:
     def _create_run(self, name: str | None) -> int:
         name = name or time.strftime("run-%Y%m%d-%H%M%S")
         cfg = {"gusts": self.config.gusts, "control_hz": self.config.control_hz, "seed": self.config.seed,
-               "model_hash": self.model_hash, "learner": "bc-realtime"}
+               "model_hash": self.model_hash, "learner": "bc-realtime", "history": int(self.config.history)}
         return self.store.create_run(name, ENV_ID, cfg)
 
     def _use_run(self, run_id: int) -> None:
@@ -525,26 +575,37 @@ class SimLoop:
         self.history.clear()
         self.recent.clear()
         self.episode_count = len(self.store.episodes(run_id))
+        self.run_history = run_history(self.store.get_run(run_id))
+        if self.run_history.k != self.config.history:
+            log.warning("run %d flies with its own history k=%d (k=%d applies to new runs)",
+                        run_id, self.run_history.k, self.config.history)
+        self._features = HistoryBuffer(self.run_history)
         ck = self.store.latest_checkpoint(run_id)
-        self._actor, self.policy_version = self._fresh_actor(), None
+        self._actor, self.policy_version, self.policy_history = self._fresh_actor(), None, self.run_history.k
+        rejected = None
         if ck is not None:
             try:
-                from app.worker import load_checkpoint
-
-                self._actor, _ = load_checkpoint(ck["path"])
-                self.policy_version = ck["version"]
+                actor, meta = self.loader(ck["path"])
+                got = meta_history(meta)
+                self.run_history.require(got, f"checkpoint v{ck['version']}")
+                self._actor, self.policy_version, self.policy_history = actor, ck["version"], got.k
+            except HistoryMismatch as e:
+                rejected = (ck["version"], ck["path"], str(e))
             except Exception:
                 log.exception("could not load checkpoint %s", ck["path"])
-        self.watcher.watch(run_id, self.policy_version if self.policy_version is not None else -1)
+        self.watcher.watch(run_id, self.policy_version if self.policy_version is not None else -1, self.run_history)
+        if rejected is not None:
+            self.watcher.reject(*rejected)
 
     def _fresh_actor(self):
         """The untrained policy each run starts from (the seed: "each from a random policy")."""
-        return BC(OBS_DIM, ACT_DIM, BCConfig.realtime(), seed=self.config.seed).actor
+        return BC(self.run_history.feature_dim, ACT_DIM, BCConfig.realtime(), seed=self.config.seed).actor
 
     def _start_episode(self) -> None:
         index = self.episode_count
         seed = self.config.seed * 100_003 + index
         obs, _ = self.env.reset(seed=seed)
+        self._features.reset(obs)
         ref = _EpisodeRef()
         self.writer.start_episode(ref, run_id=self.run_id, index=index, mode=self.mode.value, seed=seed,
                                   model_hash=self.model_hash, policy_version=self.policy_version)
@@ -629,6 +690,7 @@ class SimLoop:
             return
         self._actor, meta = new
         self.policy_version = meta["version"]
+        self.policy_history = meta["history"].k
         data_time = meta.get("data_time")
         if data_time is not None:
             committed = self.writer.commit_time_of(data_time)
@@ -636,10 +698,16 @@ class SimLoop:
                 self.policy_latency_s = max(0.0, time.time() - committed)
                 self.latencies.append(self.policy_latency_s)
 
+    def features(self) -> np.ndarray:
+        """The agent's input for the state about to be acted on: the run's history features of
+        this episode's bare observations and executed actions (``HistoryBuffer``)."""
+        return self._features.features()
+
     def _proposal(self, obs: np.ndarray) -> np.ndarray:
-        """The agent's action for ``obs`` (with exploration noise in Evaluation and RL)."""
+        """The agent's action for the current state, whose bare observation is ``obs`` (with
+        exploration noise in Evaluation and RL); the actor sees ``features()``."""
         with torch.no_grad():
-            a = self._actor.act(obs).astype(np.float32)
+            a = self._actor.act(self.features()).astype(np.float32)
         if self.mode in EXPLORING:
             a = np.clip(a + EXPLORATION_SIGMA * self._noise_rng.standard_normal(len(a)), -1.0, 1.0)
         return a.astype(np.float32)
@@ -695,6 +763,7 @@ class SimLoop:
         ep.human_steps += human
         ep.ret += float(reward)
         ep.obs = obs2
+        self._features.step(action, obs2)  # the executed action, whoever flew it
         if self.viewer is not None:
             try:
                 self.viewer.update_many(self.env.frames)
@@ -736,6 +805,7 @@ class SimLoop:
         with self._lock:
             snap = dict(self._snapshot)
         ep = self.episode
+        rejected = self.watcher.rejected  # a version refused for its history (it does not fly)
         out = {
             "type": "state",
             "mode": self.mode.value,
@@ -748,6 +818,10 @@ class SimLoop:
             "step": ep.steps if ep else 0,
             "policy_version": self.policy_version,
             "policy_latency_s": self.policy_latency_s,
+            "history": self.run_history.k,
+            "policy_history": self.policy_history,
+            "policy_error": rejected["error"] if rejected else None,
+            "policy_rejected_version": rejected["version"] if rejected else None,
             "recent_successes": list(self.recent),
             "last_outcome": self.last_outcome,
             "input_fresh": snap.get("input_fresh", False),

@@ -8,6 +8,16 @@ applies the seed's rule: minibatches of 64 (uniform over ``D_H``) until the mini
 below 0.005 or 2000 updates have run (``BCConfig.realtime()``). Samples that arrive while it
 trains are folded in (the store is checked between chunks of updates) and the count restarts.
 
+Observation history. A run has one history k (its config in the store, ``run_history``; the
+worker reads it there at start, as the sim does): every learner input is ``History(k)``'s
+feature vector ``[o_t, o_{t-1}..o_{t-k}, a_{t-1}..a_{t-k}]`` of the episode's stored bare
+observations and executed actions (``col_core.learn.history``). A human step of an intervention
+episode has agent steps in its past, so the feed is every new step of the run
+(``Store.step_feed``), in id order; each episode's features continue from its last k steps
+(``_features``; the sim commits an episode's steps in order), and only the human steps join
+``D_H``. Every version is written with its history (``col_core.learn.checkpoint.checkpoint``);
+a checkpoint of another k in the run's folder is never resumed.
+
 Publishing cadence. The sim should fly what was just taught as soon as possible, without a file
 per update. A checkpoint is published (1) ``FIRST_PUBLISH_AFTER`` (50) updates after new data was
 folded in, at most one such per ``MIN_PUBLISH_GAP`` s, so a first version that has seen the new
@@ -32,9 +42,12 @@ not refresh them again). A refresh is *function preserving*: the
 first layer is re-expressed for the new scales (``W' = W diag(s_new / s_old)``,
 ``b' = b + W (m_new - m_old) / s_old``), so the policy the sim flies does not jump. Each std is
 floored (``STD_FLOOR``): a person's first seconds barely move some values (yaw, body rates),
-and dividing by that tiny spread would blow up every later input.
+and dividing by that tiny spread would blow up every later input. On features the floor is
+``STD_FLOOR`` for the current and each past observation and ``ACTION_STD_FLOOR`` (0.2) for each
+past stick axis (``std_floor``).
 
-Also here: ``load_checkpoint`` (the sim swaps policies with it) and ``WorkerSupervisor``, which
+Also here: ``load_checkpoint`` (the sim swaps policies with it: col_core's loader, with the
+history check), ``run_history`` and ``WorkerSupervisor``, which
 starts the process, restarts it with backoff when it dies, and stops it without leaving zombies.
 A heartbeat ``<ckpt-dir>/worker.json`` (pid, time, run, version, status) is rewritten at most
 once a second, and at once when the status changes.
@@ -70,8 +83,18 @@ from app.actor_critic import (
     wants_actor_critic,
 )
 from col_core.learn.bc import BC, BCConfig
+from col_core.learn.checkpoint import (
+    CheckpointError,
+    actor_of,
+    checkpoint,
+    config_from_dict,
+    history_of,
+    read_checkpoint,
+    require_history,
+    save_checkpoint,
+)
+from col_core.learn.history import History, HistoryMismatch
 from col_core.learn.networks import Actor
-from col_core.learn.run import save_checkpoint
 from col_core.learn.types import Batch
 
 log = logging.getLogger("col.worker")
@@ -93,71 +116,52 @@ HEARTBEAT_EVERY = 1.0
 #: Smallest std of each input (the quadrotor's OBS_NAMES order): m, rad, m/s, rad/s, pixels.
 STD_FLOOR = np.array([0.5, 0.5, 0.5, 0.05, 0.05, 0.1, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2, 10.0, 10.0, 5.0],
                      dtype=np.float32)
+ACTION_STD_FLOOR = 0.2
+"""Smallest std of a past stick axis in the features (axes are in [-1, 1])."""
 _VERSION_FILE = re.compile(r"^v(\d+)\.pt$")
 LEARNER_FILE = "learner.pt"
 """The actor-critic learner between two judged versions (version selection), for restarts."""
 
 
-class CheckpointError(ValueError):
-    """A checkpoint file that cannot be used (unreadable, not a BC or CoL policy, wrong sizes)."""
-
-
 # ---------------------------------------------------------------------------- checkpoints
-def read_checkpoint(path: str | os.PathLike) -> dict:
-    """The raw state of a worker checkpoint; ``CheckpointError`` if it is not one."""
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise CheckpointError(f"checkpoint {path} does not exist") from None
-    except Exception as e:  # pickle, zip and EOF errors all mean the same thing here
-        raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file: {type(e).__name__}: {e}") from e
-    need = ("algo", "config", "obs_dim", "act_dim", "actor", "version")
-    if not isinstance(state, dict) or any(k not in state for k in need) or state["algo"] not in ("BC", "CoL"):
-        raise CheckpointError(f"checkpoint {path} is not a BC or CoL policy written by the worker")
-    return state
+# The one format and loader is col_core's (``col_core.learn.checkpoint``); these names stay here
+# because the sim, the benchmarks and the tests import them from the worker.
+def run_history(run: dict | None) -> History:
+    """The observation history of a run's policies: ``config["history"]`` as the run was created
+    with it (``SimLoop._create_run``); k = 0 for a run created before history existed. The sim and
+    the worker both take it from here, so one run has one k."""
+    config = (run or {}).get("config") or {}
+    return History(int(config.get("history", 0)), OBS_DIM, ACT_DIM)
 
 
-def load_checkpoint(path: str | os.PathLike, obs_dim: int | None = OBS_DIM,
-                    act_dim: int | None = ACT_DIM) -> tuple[Actor, dict]:
-    """Rebuild the policy of a worker checkpoint.
+def load_checkpoint(path: str | os.PathLike, history: History | None = None) -> tuple[Actor, dict]:
+    """Rebuild the policy of a checkpoint file for flying.
 
     Args:
         path: a ``v<version>.pt`` file.
-        obs_dim, act_dim: the sizes the caller flies with; a file for other sizes is refused
-            (None: accept any).
+        history: the history the caller flies with; a file trained with another (other k, or
+            other observation / action sizes) is refused with ``HistoryMismatch``. None: accept any.
 
     Returns:
         The actor (eval mode) and the metadata: everything in the file but the weights and the
-        optimiser state (version, run_id, n_samples, last_step_id, data_time, time, ...).
+        optimiser state (version, run_id, n_samples, last_step_id, data_time, time, ...), with
+        ``"history"`` as a ``History``.
 
     Raises:
-        CheckpointError (a ValueError): unreadable file, not a BC or CoL policy, or other sizes.
+        CheckpointError (a ValueError): unreadable file, not a policy; HistoryMismatch (a
+        ValueError): another history than ``history``.
     """
     state = read_checkpoint(path)
-    sizes = (int(state["obs_dim"]), int(state["act_dim"]))
-    for want, got, what in ((obs_dim, sizes[0], "observation"), (act_dim, sizes[1], "action")):
-        if want is not None and want != got:
-            raise CheckpointError(f"checkpoint {path} is for {what} size {got}, not {want}")
-    try:
-        hidden, activation = tuple(int(h) for h in state["config"]["hidden"]), str(state["config"]["activation"])
-    except (KeyError, TypeError, ValueError) as e:
-        raise CheckpointError(f"checkpoint {path}: no network sizes in its config ({e!r})") from e
-    actor = Actor(*sizes, hidden, activation)
-    try:
-        actor.load_state_dict(state["actor"])
-    except RuntimeError as e:
-        raise CheckpointError(f"checkpoint {path}: weights do not match its config: {e}") from e
-    actor.eval()
-    return actor, {k: v for k, v in state.items() if k in _META}
+    got = require_history(state, history, f"checkpoint {path}") if history is not None else history_of(state)
+    actor = actor_of(state, f"checkpoint {path}")
+    meta = {k: v for k, v in state.items() if k in _META}
+    meta["history"] = got
+    return actor, meta
 
 
 #: What ``load_checkpoint`` hands back besides the actor (never weights or optimiser states).
 _META = ("algo", "version", "run_id", "n_samples", "last_step_id", "data_time", "time", "phase", "loss_bc",
          "train_seconds", "scaled_on", "stage", "obs_dim", "act_dim", "config", "updates")
-
-
-def _bc_config(d: dict) -> BCConfig:
-    return BCConfig(**{**d, "hidden": tuple(d["hidden"])})
 
 
 def _field(row, name: str):
@@ -166,12 +170,22 @@ def _field(row, name: str):
 
 
 # ---------------------------------------------------------------------------- observation scaling
-def obs_scales(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mean and floored std of the observations in ``D_H``."""
+def std_floor(history: History | None, width: int) -> np.ndarray:
+    """The std floor of each input: ``STD_FLOOR`` for the current and each past observation, then
+    ``ACTION_STD_FLOOR`` for each past action (``History``'s feature order)."""
+    if history is not None and history.obs_dim == len(STD_FLOOR) and history.feature_dim == width:
+        return np.concatenate([np.tile(STD_FLOOR, history.k + 1),
+                               np.full(history.k * history.act_dim, ACTION_STD_FLOOR, np.float32)]).astype(np.float32)
+    if width == len(STD_FLOOR):
+        return STD_FLOOR
+    return np.full(width, 1e-2, np.float32)
+
+
+def obs_scales(obs: np.ndarray, history: History | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and floored std of the inputs in ``D_H`` (bare observations, or ``history``'s features)."""
     mean = obs.mean(0).astype(np.float32)
     std = obs.std(0).astype(np.float32)
-    floor = STD_FLOOR if obs.shape[1] == len(STD_FLOOR) else np.full(obs.shape[1], 1e-2, np.float32)
-    return mean, np.maximum(std, floor)
+    return mean, np.maximum(std, std_floor(history, obs.shape[1]))
 
 
 @torch.no_grad()
@@ -186,10 +200,10 @@ def rescale_inputs(actor: Actor, mean: np.ndarray, std: np.ndarray) -> None:
 
 
 # ---------------------------------------------------------------------------- the worker
-def _warm_up(seed: int) -> None:
+def _warm_up(seed: int, obs_dim: int = OBS_DIM) -> None:
     """Pay torch's lazy imports (the optimiser's first construction takes seconds) before data comes."""
-    bc = BC(OBS_DIM, ACT_DIM, BCConfig.realtime(), seed=seed)
-    o, a, z = torch.zeros(2, OBS_DIM), torch.zeros(2, ACT_DIM), torch.zeros(2)
+    bc = BC(obs_dim, ACT_DIM, BCConfig.realtime(), seed=seed)
+    o, a, z = torch.zeros(2, obs_dim), torch.zeros(2, ACT_DIM), torch.zeros(2)
     bc.update(Batch(o, a, z, o, z, torch.ones(2, dtype=torch.bool), torch.ones(2), torch.zeros(2, dtype=torch.long)))
     torch.save(bc.state_dict(), io.BytesIO())
 
@@ -227,10 +241,17 @@ class LiveTrainer:
         self.dir = Path(config.ckpt_dir)
         self._intermediate: list[Path] = []
         self.dir.mkdir(parents=True, exist_ok=True)
-        self.obs = np.zeros((0, OBS_DIM), np.float32)
+        self.history = run_history(store.get_run(config.run_id))
+        """The run's observation history (its config in the store): every version is trained on
+        these features and says so in its file."""
+        self.obs = np.zeros((0, self.history.feature_dim), np.float32)  # D_H's features
         self.act = np.zeros((0, ACT_DIM), np.float32)
-        self.last_id, self.data_time = 0, None
-        self.trained_id = 0  # last step id that a published version has learned from
+        self.last_id, self.data_time = 0, None  # last step id read from the feed (any controller)
+        self.last_human_id = 0  # id of the newest human step in D_H
+        self.trained_id = 0  # last human step id that a published version has learned from
+        self._tails: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        """Per episode, its last k raw observations and actions (all of them while fewer than k):
+        the past that the features of its next steps need."""
         self.bc: BC | None = None
         self.rng = np.random.default_rng(config.seed)
         self.version = 0
@@ -242,6 +263,7 @@ class LiveTrainer:
         self._since_publish = 0
         self._beat = (-math.inf, None)
         self.ac_resume: dict | None = None
+        self._ended_at: dict[int, float] = {}  # episode id -> when it ended (episodes in the phase)
         self.phase: ActorCriticPhase | None = None
         self._ac_checked = -math.inf
 
@@ -260,7 +282,7 @@ class LiveTrainer:
             log.info("run %d: resuming the actor-critic phase from v%d", self.cfg.run_id, state["version"])
             state = None
         if state is not None:
-            self.bc = BC(int(state["obs_dim"]), int(state["act_dim"]), _bc_config(state["config"]),
+            self.bc = BC(int(state["obs_dim"]), int(state["act_dim"]), config_from_dict(BCConfig, state["config"]),
                          seed=self.cfg.seed + self.version)
             self.bc.load_state_dict(state)
             self.trained_id = int(state.get("last_step_id", 0))
@@ -269,10 +291,10 @@ class LiveTrainer:
             self.scaled_on = int(state.get("scaled_on", 0))
             log.info("resumed run %d from v%d (%d samples)", self.cfg.run_id, state["version"], state["n_samples"])
         if self.bc is None:
-            _warm_up(self.cfg.seed)
+            _warm_up(self.cfg.seed, self.history.feature_dim)
         self.poll_store()
-        log.info("run %d: %d human samples in the store, next version v%d",
-                 self.cfg.run_id, len(self.obs), self.version + 1)
+        log.info("run %d: %d human samples in the store, history k=%d, next version v%d",
+                 self.cfg.run_id, len(self.obs), self.history.k, self.version + 1)
 
     def _largest_version(self) -> int:
         versions = [int(_field(r, "version")) for r in self.store.checkpoints(self.cfg.run_id)]
@@ -285,7 +307,8 @@ class LiveTrainer:
         for row in rows:
             try:
                 state = read_checkpoint(_field(row, "path"))
-            except CheckpointError as e:
+                require_history(state, self.history, f"checkpoint {_field(row, 'path')}")
+            except (CheckpointError, HistoryMismatch) as e:
                 log.warning("skipping checkpoint: %s", e)
                 continue
             if int(state.get("run_id", -1)) == self.cfg.run_id and ("opt" in state or "actor_opt" in state):
@@ -299,31 +322,40 @@ class LiveTrainer:
             return None
         try:
             state = read_checkpoint(path)
-        except CheckpointError as e:
+            require_history(state, self.history, f"learner snapshot {path}")
+        except (CheckpointError, HistoryMismatch) as e:
             log.warning("ignoring the learner snapshot: %s", e)
             return None
         return state if int(state.get("run_id", -1)) == self.cfg.run_id and state["algo"] == "CoL" else None
 
     # ---------------------------------------------------------------- data
     def poll_store(self) -> int:
-        """Fold new human samples into D_H; returns how many arrived."""
-        last_id, newest, obs, act = self.store.human_samples(self.cfg.run_id, after_id=self.last_id)
-        n = 0 if obs is None else len(obs)
+        """Fold new human samples into D_H as history features; returns how many arrived.
+
+        The feed is every new step of the run (``Store.step_feed``: agent steps too, since a
+        human step's past may be the agent's), in id order; the features of each episode's new
+        steps continue from its tail (``_features``) and only the human steps join D_H."""
+        feed = self.store.step_feed(self.cfg.run_id, after_id=self.last_id)
+        if len(feed["id"]) == 0:
+            return 0
+        feats = self._features(feed)
+        self.last_id = int(feed["id"][-1])
+        human = feed["human"]
+        n = int(human.sum())
         if n == 0:
             return 0
-        obs, act = np.asarray(obs, np.float32), np.asarray(act, np.float32)
+        obs, act = feats[human], feed["action"][human]
         if self.bc is not None and (obs.shape[1], act.shape[1]) != (self.bc.obs_dim, self.bc.act_dim):
             raise ValueError(f"run {self.cfg.run_id}: samples of sizes {obs.shape[1]}/{act.shape[1]} do not "
                              f"fit the checkpoint's {self.bc.obs_dim}/{self.bc.act_dim}")
         self.obs = np.concatenate([self.obs, obs]) if len(self.obs) else obs
         self.act = np.concatenate([self.act, act]) if len(self.act) else act
-        self.last_id = int(last_id)
-        if newest is not None:
-            self.data_time = max(float(newest), self.data_time or -math.inf)
+        self.last_human_id = int(feed["id"][human][-1])
+        self.data_time = max(float(feed["wall_time"][human].max()), self.data_time or -math.inf)
         if self.bc is None:
             self.bc = BC(obs.shape[1], act.shape[1], BCConfig.realtime(), seed=self.cfg.seed)
         if self.bc.config.obs_scaling and self.scaled_on < SCALE_REFRESH_UNTIL:
-            mean, std = obs_scales(self.obs)
+            mean, std = obs_scales(self.obs, self.history)
             if self.bc.updates == 0:
                 self.bc.actor.set_obs_scaling(mean, std)  # an untrained net: nothing to preserve
             else:
@@ -331,6 +363,43 @@ class LiveTrainer:
             self.scaled_on = len(self.obs)
         self._tensors = (torch.from_numpy(self.obs), torch.from_numpy(self.act))
         return n
+
+    def _features(self, feed: dict) -> np.ndarray:
+        """History features of every step in a feed chunk (``History.episode_features``, so the
+        same as the sim's ``HistoryBuffer`` and ``episode_data``). An episode's steps are committed
+        in order, so its new steps continue from its tail: the features are computed over
+        ``tail + new`` and the rows of the new steps kept (the tail holds the whole episode so
+        far while it is shorter than k, so the fill rule at its start holds)."""
+        h, k = self.history, self.history.k
+        out = np.empty((len(feed["id"]), h.feature_dim), np.float32)
+        ep = feed["episode_id"]
+        starts = np.flatnonzero(np.r_[True, ep[1:] != ep[:-1]])
+        for s, e in zip(starts, np.r_[starts[1:], len(ep)]):
+            eid = int(ep[s])
+            obs, act = feed["obs"][s:e], feed["action"][s:e]
+            tail = self._tails.get(eid)
+            if tail is None:
+                tail = self._episode_tail(eid, int(feed["t"][s]), int(feed["id"][s]))
+            o = np.concatenate([tail[0], obs])
+            a = np.concatenate([tail[1], act])
+            out[s:e] = h.episode_features(o, a)[len(tail[0]):]
+            self._tails[eid] = (o[-k:] if k else o[:0], a[-k:] if k else a[:0])
+        return out
+
+    def _episode_tail(self, episode_id: int, t: int, before_id: int) -> tuple[np.ndarray, np.ndarray]:
+        """The past of an episode first seen at step ``t`` > 0 (not expected: the feed is read
+        from the run's first step; kept for robustness): its stored steps before ``before_id``."""
+        empty = (np.zeros((0, OBS_DIM), np.float32), np.zeros((0, ACT_DIM), np.float32))
+        if t == 0 or self.history.k == 0:
+            return empty
+        steps = [s for s in self.store.steps(episode_id) if s["id"] < before_id]
+        log.warning("run %d: episode %d first read at step %d; its history is rebuilt from %d stored steps",
+                    self.cfg.run_id, episode_id, t, len(steps))
+        if not steps:
+            return empty
+        k = self.history.k
+        return (np.stack([s["obs"] for s in steps[-k:]]).astype(np.float32),
+                np.stack([s["action"] for s in steps[-k:]]).astype(np.float32))
 
     def _batch(self) -> Batch:
         o, a = self._tensors
@@ -377,15 +446,15 @@ class LiveTrainer:
 
     def pending(self) -> bool:
         """D_H holds samples that no published version has learned from."""
-        return self.last_id > self.trained_id and len(self.obs) > 0
+        return self.last_human_id > self.trained_id and len(self.obs) > 0
 
     # ---------------------------------------------------------------- publishing
     def _publish(self, phase: str) -> None:
         metrics = {"loss_bc": self.loss, "updates": float(self.bc.updates),
                    "n_samples": float(len(self.obs)), "train_seconds": self.train_seconds}
-        v = self._write_version({**self.bc.state_dict(), "loss_bc": self.loss, "scaled_on": self.scaled_on},
+        v = self._write_version(checkpoint(self.bc, self.history, loss_bc=self.loss, scaled_on=self.scaled_on),
                                 phase, len(self.obs), self.data_time, metrics, final=phase == "final")
-        self.trained_id, self._since_publish = self.last_id, 0
+        self.trained_id, self._since_publish = self.last_human_id, 0
         (log.info if phase != "intermediate" else log.debug)(
             "v%d %s: loss %.4g, %d samples, %d updates", v, phase, self.loss, len(self.obs), self.bc.updates)
 
@@ -414,7 +483,7 @@ class LiveTrainer:
 
     def _file_meta(self, phase: str, version: int, n_samples: int, now: float) -> dict:
         """What every checkpoint file (a version, or the learner snapshot) says besides its state."""
-        return {"version": version, "run_id": self.cfg.run_id, "n_samples": n_samples, "last_step_id": self.last_id,
+        return {"version": version, "run_id": self.cfg.run_id, "n_samples": n_samples, "last_step_id": self.last_human_id,
                 "data_time": self.data_time, "time": now, "phase": phase, "train_seconds": self.train_seconds}
 
     def _heartbeat(self, status: str, force: bool = False) -> None:
@@ -423,7 +492,7 @@ class LiveTrainer:
             return
         self._beat = (now, status)
         beat = {"pid": os.getpid(), "time": time.time(), "run_id": self.cfg.run_id, "version": self.version,
-                "status": status, "n_samples": len(self.obs),
+                "status": status, "n_samples": len(self.obs), "history": self.history.k,
                 "loss_bc": self.loss if math.isfinite(self.loss) else None}  # strict JSON: no NaN
         tmp = self.dir / "worker.json.tmp"
         tmp.write_text(json.dumps(beat))
@@ -464,7 +533,8 @@ class LiveTrainer:
         from col_core.cycle import critic_advantage
 
         if self.phase is None:
-            self.phase = ActorCriticPhase(self.cfg.actor_critic, self.cfg.seed, bc_actor=self.bc.actor.state_dict())
+            self.phase = ActorCriticPhase(self.cfg.actor_critic, self.cfg.seed, bc_actor=self.bc.actor.state_dict(),
+                                          history=self.history)
         ph = self.phase
         self._heartbeat("training a critic (advantage)", force=True)
         self._ac_poll()
@@ -499,21 +569,28 @@ class LiveTrainer:
         """CoL from the BC policy (or the newest actor-critic checkpoint) on the store's data;
         after each ended episode, its updates, then a "final" version (``actor_critic.py``)."""
         settings = self.cfg.actor_critic
+        learned_until = None  # resumed: the newest data the checkpoint had learnt from
         if self.phase is not None:  # the advantage critic: it already holds the data and a critic
             self.phase.sync_actor(self.bc.actor.state_dict())
         elif self.ac_resume is not None:
-            self.phase = ActorCriticPhase(settings, self.cfg.seed, resume=self.ac_resume)
+            learned_until = self.ac_resume.get("data_time")
+            self.phase = ActorCriticPhase(settings, self.cfg.seed, resume=self.ac_resume, history=self.history)
             self.train_seconds = float(self.ac_resume.get("train_seconds", 0.0))
         else:
             if self.bc is None:  # an evaluation before any demonstration: start from the untrained net
-                self.bc = BC(OBS_DIM, ACT_DIM, BCConfig.realtime(), seed=self.cfg.seed)
-            self.phase = ActorCriticPhase(settings, self.cfg.seed, bc_actor=self.bc.actor.state_dict())
+                self.bc = BC(self.history.feature_dim, ACT_DIM, BCConfig.realtime(), seed=self.cfg.seed)
+            self.phase = ActorCriticPhase(settings, self.cfg.seed, bc_actor=self.bc.actor.state_dict(),
+                                          history=self.history)
         self._heartbeat("actor-critic: loading", force=True)
         sel = self.phase.selection
         if sel is not None and self.phase.pretrained and sel.testing is None:
             # resumed from a checkpoint written without selection: its version is the champion
             sel.start(int(self.ac_resume["version"]) if self.ac_resume else self.version, self.phase.actor_state())
         loaded = self._ac_poll()
+        # resumed: episodes that ended after the checkpoint's data (while no worker ran, or while
+        # this one started) get their updates as if they were new
+        missed = [] if learned_until is None else [
+            ep for ep in loaded if self._ended_at.get(ep.id, -math.inf) > float(learned_until)]
         if not self.phase.pretrained:
             t0 = time.perf_counter()
             self._heartbeat("actor-critic: pre-training", force=True)
@@ -534,7 +611,7 @@ class LiveTrainer:
                 else:
                     self._save_learner()
         while not self.stop.is_set() and self._parent_alive():
-            new = self._ac_poll()
+            new, missed = missed or self._ac_poll(), []
             if not new:
                 self._heartbeat("actor-critic: idle")
                 self.stop.wait(self.cfg.poll)
@@ -584,8 +661,9 @@ class LiveTrainer:
         ph, new = self.phase, []
         for e in self.store.episodes(self.cfg.run_id):
             if e["ended_at"] is not None and e["id"] not in ph.episodes and e["n_steps"] > 0:
-                ep = episode_data(e, self.store.steps(e["id"]))
+                ep = episode_data(e, self.store.steps(e["id"]), self.history)
                 ph.add_episode(ep)
+                self._ended_at[ep.id] = float(e["ended_at"])
                 new.append(ep)
                 self.data_time = max(float(e["ended_at"]), self.data_time or -math.inf)
         if ph.add_labels(self.store.labels_for_run(self.cfg.run_id)) and ph.pretrained:

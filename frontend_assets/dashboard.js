@@ -36,6 +36,8 @@ let metricsAfter = 0;
 let loss = { x: [], y: [] };
 let latestMetric = {};
 let round = 0;
+const runHistories = new Map();  // run id -> its observation history k (the run's config; 0 before history)
+const runHistory = (id) => runHistories.get(id);
 const plots = {};           // element id -> uPlot
 
 function resetRunData() {
@@ -230,6 +232,7 @@ function renderTable(eps) {
 async function loadRuns(currentId) {
   const runs = await getJSON("/api/runs");
   runs.sort((a, b) => (toSec(b.created_at) ?? 0) - (toSec(a.created_at) ?? 0) || b.id - a.id);
+  for (const r of runs) runHistories.set(r.id, (r.config && r.config.history) ?? 0);
   const sel = $("run-select");
   const key = runs.map((r) => `${r.id}:${r.status}:${r.episodes}`).join("|");
   if (sel.dataset.key !== key) {
@@ -289,6 +292,7 @@ async function refresh() {
   $("summary").textContent = [
     `${ep.n} episodes`, `${ep.successes} landed`, `${ep.human} human samples`,
     `policy ${version == null ? "none" : `v${version}`}`,
+    `history k=${runHistory(id) ?? "?"}`,
     // version selection (evaluation / RL): the version the run keeps, and its record
     m.champion_version != null
       ? `kept v${m.champion_version} (return ${fmt(m.champion_score)} over ${m.champion_episodes ?? "?"} episodes; ` +

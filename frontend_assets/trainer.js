@@ -320,7 +320,12 @@ function renderState(s) {
   setText("hud-step", String(s.step ?? "–"));
   const version = s.policy_version == null ? "no policy yet" : `v${s.policy_version}`;
   const latency = s.policy_latency_s == null ? "" : ` · ${fmt(s.policy_latency_s)} s from data to flight`;
-  setText("hud-policy", version + latency);
+  // the observation history the version flies with (the run's k; a version of another k is refused)
+  const k = s.policy_history ?? s.history;
+  const hist = k == null ? "" : ` · history k=${k}`;
+  const refused = s.policy_error ? ` · refused v${s.policy_rejected_version}: ${s.policy_error}` : "";
+  setText("hud-policy", version + hist + latency + refused);
+  $("hud-policy").classList.toggle("bad", Boolean(s.policy_error));
   renderSuccesses(s.recent_successes || []);
   setText("hud-outcome", s.last_outcome ?? "–");
   const w = s.worker || {};

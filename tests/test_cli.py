@@ -48,7 +48,7 @@ def test_train_writes_a_run_directory_and_eval_reads_its_checkpoint(tmp_path, ca
     capsys.readouterr()
     assert main(["eval", str(run / "checkpoints" / "final.pt"), "--episodes", "2"]) == 0
     out = capsys.readouterr().out
-    assert "LunarLanderContinuous-v3, 2 episodes" in out and "return" in out
+    assert "LunarLanderContinuous-v3, history k=0, 2 episodes" in out and "return" in out
 
 
 def test_pretraining_ddpg_is_refused_with_a_clear_error(tmp_path, capsys):

@@ -9,6 +9,7 @@ import pytest
 from app.bench_cycle import STAGES, LiveCycleConfig, evaluate_stages, report, run_participant
 from app.store import Store
 from app.worker import LEARNER_FILE, read_checkpoint
+from col_core.learn.checkpoint import history_of
 
 pytestmark = pytest.mark.timeout(420)
 
@@ -27,6 +28,8 @@ def test_a_live_cycle_with_simulated_people(tmp_path):
     # a BC policy after the human stages, the actor-critic's after evaluation and RL
     algos = {s: read_checkpoint(by[s].checkpoint)["algo"] for s in STAGES}
     assert algos == {"demonstration": "BC", "intervention": "BC", "evaluation": "CoL", "rl": "CoL"}
+    # the server's run used the bench's history k (default 1), and every kept version says so
+    assert cfg.history == 1 and all(history_of(read_checkpoint(by[s].checkpoint)).k == 1 for s in STAGES)
     assert by["demonstration"].human_samples > 50 and by["intervention"].human_samples >= by["demonstration"].human_samples
     # the evaluator's presses (live) and episode labels (replay) are in the store, and were learnt
     store = Store(f"sqlite:///{tmp_path / 'p0' / 'col.db'}")
@@ -46,4 +49,5 @@ def test_a_live_cycle_with_simulated_people(tmp_path):
     store.close()
     evaluate_stages(res, cfg)
     assert all(0 <= s.success_rate <= 100 for s in res.stages)
-    assert "| p0 |" in report([res], cfg, "test", res.wall_s)
+    text = report([res], cfg, "test", res.wall_s)
+    assert "| p0 |" in text and "history k=1" in text.splitlines()[0]

@@ -46,6 +46,10 @@ def test_openapi_describes_every_http_route(client):
 def test_state_and_commands(client):
     s = client.get("/api/state").json()
     assert s["type"] == "state" and s["mode"] == "demonstration" and s["run_id"] >= 1
+    # one observation history per run: recorded in its config, flown by the sim, shown by the pages
+    assert s["history"] == s["policy_history"] == 1 and s["policy_error"] is None
+    assert client.get("/api/config").json()["history"] == 1
+    assert client.get(f"/api/runs/{s['run_id']}").json()["config"]["history"] == 1
     assert client.post("/api/sim/pause").json()["paused"] is True
     assert client.post("/api/sim/resume").json()["paused"] is False
     assert client.post("/api/sim/mode", json={"mode": "intervention"}).json()["mode"] == "intervention"

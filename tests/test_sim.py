@@ -139,7 +139,7 @@ def test_budget_switching_runs_the_whole_cycle_and_logs_each_switch(store):
 
 
 def test_agent_explores_in_evaluation_and_rl_only(store):
-    sim, control = make_sim(store, mode="rl")
+    sim, control = make_sim(store, mode="rl", history=0)  # k = 0: the actor's input is the stored obs
     for _ in range(20):
         sim.tick()
     sim.command("mode", "autonomous")  # aborts (and commits) the RL episode
@@ -190,7 +190,7 @@ def test_a_published_checkpoint_changes_the_agents_proposal(store, tmp_path):
         return bc.actor, state
 
     control = ControlState()
-    sim = SimLoop(store, control, SimConfig(mode="autonomous", checkpoint_poll_s=0.02), loader=loader)
+    sim = SimLoop(store, control, SimConfig(mode="autonomous", checkpoint_poll_s=0.02, history=0), loader=loader)
     sim.tick()
     obs = np.zeros(15, dtype=np.float32)
     p0 = sim._actor.act(obs)
@@ -216,7 +216,7 @@ def test_worker_round_trip_human_samples_to_the_agents_new_proposal(store, tmp_p
 
     sim, control = make_sim(store, mode="demonstration", checkpoint_poll_s=0.05)
     sim.tick()
-    probe = np.array(sim.episode.obs, dtype=np.float32)
+    probe = sim.features().copy()  # the agent's input (the run's history features)
     before = sim._actor.act(probe)
     sup = WorkerSupervisor(store.url, sim.run_id, tmp_path / "ckpt")
     sup.start()

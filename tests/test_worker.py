@@ -29,8 +29,9 @@ from app.worker import (
 )
 from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
 from col_core.learn.bc import BC, BCConfig
+from col_core.learn.checkpoint import save_checkpoint
+from col_core.learn.history import History, HistoryMismatch
 from col_core.learn.networks import Actor
-from col_core.learn.run import save_checkpoint
 from col_core.pilots import QuadrotorPilot
 
 pytestmark = pytest.mark.timeout(120)
@@ -96,7 +97,7 @@ def heartbeat(ckpt_dir):
 
 
 def new_run(st):
-    run = st.create_run("test", ENV_ID, {})
+    run = st.create_run("test", ENV_ID, {})  # no "history" in the config: k = 0 (bare observations)
     return run, st.start_episode(run, 0, "demonstration", 0, "hash", None)
 
 
@@ -240,8 +241,11 @@ def test_load_checkpoint_refuses_bad_files(tmp_path):
         load_checkpoint(truncated)
     other = tmp_path / "other.pt"
     save_checkpoint(other, _state(obs_dim=8, act_dim=2))
-    with pytest.raises(ValueError, match="observation size 8"):
-        load_checkpoint(other)
+    with pytest.raises(HistoryMismatch, match="obs 8, actions 2"):
+        load_checkpoint(other, History(0, 15, 4))
+    assert load_checkpoint(good, History(0, 15, 4))[1]["history"] == History(0, 15, 4)
+    with pytest.raises(HistoryMismatch, match="k=0"):
+        load_checkpoint(good, History(1, 15, 4))
     with pytest.raises(CheckpointError, match="does not exist"):
         load_checkpoint(tmp_path / "missing.pt")
 

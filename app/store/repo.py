@@ -479,6 +479,32 @@ class Store:
         ids, times, obs, act = zip(*rows, strict=True)
         return ids[-1], max(times), _decode_many(obs, OBS_DIM), _decode_many(act, ACT_DIM)
 
+    def step_feed(self, run_id: int, after_id: int = 0, *, limit: int | None = None) -> dict[str, np.ndarray]:
+        """The worker's history feed: every step of a run (both controllers) with id > after_id,
+        in id order, with what observation-history features need and nothing else.
+
+        Returns:
+            ``{"id": int64[N], "episode_id": int64[N], "t": int64[N], "wall_time": float64[N],
+            "human": bool[N], "obs": float32[N, 15], "action": float32[N, 4]}`` (N = 0 when
+            nothing is new). ``limit`` caps N (the oldest come first).
+        """
+        q = (
+            select(Step.id, Step.episode_id, Step.t, Step.wall_time, Step.controller, Step.obs, Step.action)
+            .where(Step.run_id == run_id, Step.id > after_id)
+            .order_by(Step.id)
+            .limit(limit)
+        )
+        with self._engine.connect() as conn:
+            rows = conn.execute(q).all()
+        if not rows:
+            return {"id": np.empty(0, np.int64), "episode_id": np.empty(0, np.int64), "t": np.empty(0, np.int64),
+                    "wall_time": np.empty(0, np.float64), "human": np.empty(0, bool),
+                    "obs": np.empty((0, OBS_DIM), np.float32), "action": np.empty((0, ACT_DIM), np.float32)}
+        ids, eps, ts, times, ctl, obs, act = zip(*rows, strict=True)
+        return {"id": np.asarray(ids, np.int64), "episode_id": np.asarray(eps, np.int64), "t": np.asarray(ts, np.int64),
+                "wall_time": np.asarray(times, np.float64), "human": np.asarray([c == "human" for c in ctl], bool),
+                "obs": _decode_many(obs, OBS_DIM), "action": _decode_many(act, ACT_DIM)}
+
     def export_steps_csv(self, run_id: int, file: TextIO) -> int:
         """Write a run's steps as CSV to a text file, streamed in chunks; return the row count."""
         cols = ["episode", "mode", "t", "wall_time", "controller", "reward", "terminated", "truncated", "handover"]

@@ -1,0 +1,44 @@
+"""``col bench selection``: how often version selection keeps the worse version.
+
+Simulated episode scores (``selection.landing_scores``: a landing scores ~0.93, a miss or
+take-over ~0.15) for pairs of success rates; each rule judges a candidate against a champion
+whose record is one block, in both orders. Prints the rate of keeping the worse version, of
+rejecting the better one, and the episodes flown per decision, with the command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+
+from col_core.learn.selection import SequentialTest, error_rates, landing_scores
+
+PAIRS = ((0.26, 0.99), (0.5, 0.9), (0.7, 0.9), (0.8, 0.9), (0.45, 0.55))
+
+
+def rules(max_episodes: int) -> dict[str, SequentialTest]:
+    return {"one block of 5 (before)": SequentialTest(block=5, max_episodes=5, z=0.0),
+            f"sequential, blocks of 5 up to {max_episodes}": SequentialTest(max_episodes=max_episodes)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="col bench selection", description=__doc__.splitlines()[0])
+    p.add_argument("--trials", type=int, default=2000)
+    p.add_argument("--max-episodes", type=int, default=20)
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    if args.trials < 1:
+        p.error("--trials must be >= 1")
+    print(f"$ col bench selection {shlex.join(sys.argv[3:] if argv is None else argv)}")
+    print(f"  {'rule':<34} {'worse vs better':>16} {'keeps worse':>12} {'episodes':>9} {'rejects better':>15} {'episodes':>9}")
+    for name, test in rules(args.max_episodes).items():
+        for w, b in PAIRS:
+            r = error_rates(test, landing_scores(w), landing_scores(b), trials=args.trials, seed=args.seed)
+            print(f"  {name:<34} {w:>7.2f} vs {b:.2f} {r['keeps_worse']:>12.3f} {r['episodes_keeps_worse']:>9.1f} "
+                  f"{r['rejects_better']:>15.3f} {r['episodes_rejects_better']:>9.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
