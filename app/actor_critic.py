@@ -49,6 +49,7 @@ from col_core.learn.buffers import ExpertBuffer, MixedSampler, ReplayBuffer
 from col_core.learn.checkpoint import checkpoint, history_of, require_history
 from col_core.learn.col import CoL, CoLConfig
 from col_core.learn.history import History
+from col_core.learn.selection import KEPT, SequentialTest
 from col_core.learn.reward import (
     RelabelledSampler,
     RewardData,
@@ -85,17 +86,25 @@ class ActorCriticSettings:
     replay_label_weight: float = 0.5
     """Per-step weight of a label marked on a replay (``stored_label_credit``)."""
     select_block: int = 5
-    """Version selection (``VersionSelection``): episodes each new version flies before it is
-    judged against the kept one; 0 publishes every version unjudged."""
+    """Version selection (``VersionSelection``): episodes each new version flies between two
+    looks of the sequential test (and the fewest it flies); 0 publishes every version unjudged."""
     select_tolerance: float = 0.0
-    """A version is kept if its mean episode score is at least the kept one's minus this
+    """A version is kept if its mean episode score is not below the kept one's minus this
     (0: at least as good; a larger value lets the bar drift down, ``VersionSelection``)."""
+    select_max_episodes: int = 20
+    """Episodes after which the sign of the difference decides (``SequentialTest``); equal to
+    ``select_block``: one block decides, the rule before the sequential test."""
+    select_z: float = 1.645
+    """Standard errors the difference must clear at a look before ``select_max_episodes``."""
 
     def __post_init__(self) -> None:
         if self.refit_steps < 0 or self.updates_per_step < 0 or self.replay_label_weight < 0:
             raise ValueError("refit_steps, updates_per_step and replay_label_weight must be >= 0")
         if self.select_block < 0 or not (math.isfinite(self.select_tolerance) and self.select_tolerance >= 0):
             raise ValueError("select_block and select_tolerance must be >= 0")
+        if self.select_block:
+            SequentialTest(self.select_block, max(self.select_max_episodes, self.select_block), self.select_z,
+                           self.select_tolerance)  # validates
 
 
 @dataclass
@@ -168,9 +177,12 @@ class VersionSelection:
 
     Live RL from a reward model learnt on ~100 labels can make the policy worse, and nothing
     in the losses says so (docs/learning.md). So every new version is judged by what it does:
-    it flies ``block`` Evaluation / RL episodes (the worker publishes nothing else meanwhile),
-    scored by ``episode_score``. It becomes the kept version ("champion") if its mean score is
-    at least the champion's minus ``tolerance``; otherwise the sim goes back to the champion's
+    it flies Evaluation / RL episodes (the worker publishes nothing else meanwhile), scored by
+    ``episode_score``, in blocks of ``block`` until ``col_core.learn.selection.SequentialTest``
+    decides: kept when its mean is clearly not below the champion's (minus ``tolerance``),
+    rejected when clearly below, and after ``max_episodes`` by the sign of the difference
+    (``max_episodes = block``: one block decides, the rule before; measured error rates in
+    docs/learning.md). It becomes the kept version ("champion") if kept; otherwise the sim goes back to the champion's
     weights (published as a new version, whose episodes add to the champion's record, so a
     lucky first block does not stay the bar for ever) and the actor restarts from them, while
     the critic and R_H keep what they learnt. The first version (the BC policy after the
@@ -184,10 +196,13 @@ class VersionSelection:
     ``"revert"``: reset the actor to ``champion_actor`` and publish that).
     """
 
-    def __init__(self, block: int, tolerance: float):
+    def __init__(self, block: int, tolerance: float, max_episodes: int | None = None, z: float = 1.645):
         if block < 1 or not (math.isfinite(tolerance) and tolerance >= 0):
             raise ValueError("block must be >= 1 and tolerance >= 0")
         self.block, self.tolerance = int(block), float(tolerance)
+        self.max_episodes = self.block if max_episodes is None else int(max_episodes)
+        self.z = float(z)
+        self.test = SequentialTest(self.block, self.max_episodes, self.z, self.tolerance)
         self.champion: int | None = None
         self.champion_scores: list[float] = []
         self.champion_actor: dict | None = None
@@ -219,25 +234,28 @@ class VersionSelection:
         if score is None or self.testing is None or version != self.testing:
             return None  # flown (or begun) with another version: it judges neither
         self.scores.append(float(score))
-        if len(self.scores) < self.block:
-            return None
         mean = float(np.mean(self.scores))
-        if self.testing_is_champion:
+        if self.testing_is_champion:  # the champion's weights fly one block, which joins its record
+            if len(self.scores) < self.block:
+                return None
             self.champion_scores += self.scores
             self.decisions.append({"version": self.testing, "score": mean, "decision": "champion",
-                                   "champion_score": self.champion_score})
+                                   "champion_score": self.champion_score, "episodes": len(self.scores)})
             return "next"
-        bar = self.champion_score
-        keep = not math.isfinite(bar) or mean >= bar - self.tolerance
-        self.decisions.append({"version": self.testing, "score": mean, "decision": "kept" if keep else "rejected",
-                               "champion_score": bar})
+        decision = self.test.decide(self.scores, self.champion_scores)
+        if decision is None:
+            return None  # not clear yet: another block
+        bar, keep = self.champion_score, decision == KEPT
+        self.decisions.append({"version": self.testing, "score": mean, "decision": decision,
+                               "champion_score": bar, "episodes": len(self.scores)})
         if keep:
             self.champion, self.champion_actor, self.champion_scores = self.testing, self.testing_actor, list(self.scores)
             return "next"
         return "revert"
 
     def state_dict(self) -> dict:
-        return {"block": self.block, "tolerance": self.tolerance, "champion": self.champion,
+        return {"block": self.block, "tolerance": self.tolerance, "max_episodes": self.max_episodes, "z": self.z,
+                "champion": self.champion,
                 "champion_scores": list(self.champion_scores), "champion_actor": self.champion_actor,
                 "testing": self.testing, "testing_actor": self.testing_actor,
                 "testing_is_champion": self.testing_is_champion, "scores": list(self.scores),
@@ -297,7 +315,8 @@ class ActorCriticPhase:
         self.reward_model = RewardModel(dim, ACT_DIM, s.reward, seed=seed + 1)
         self.rng = np.random.default_rng(seed + 4)
         self.pretrained = False
-        self.selection = VersionSelection(s.select_block, s.select_tolerance) if s.select_block else None
+        self.selection = (VersionSelection(s.select_block, s.select_tolerance, max(s.select_max_episodes, s.select_block),
+                                           s.select_z) if s.select_block else None)
         if resume is not None:
             self.algo.load_state_dict(resume)
             self.reward_model.load_state_dict(resume["reward_model"])

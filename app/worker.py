@@ -712,6 +712,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--select-block", type=int, default=None,
                    help="version selection: Evaluation / RL episodes each new version flies before it is judged "
                         "against the kept one (default 5; 0: publish every version unjudged)")
+    p.add_argument("--select-max-episodes", type=int, default=None,
+                   help="version selection: episodes after which the sign of the difference decides (default 20; "
+                        "equal to --select-block: one block decides)")
+    p.add_argument("--select-z", type=float, default=None,
+                   help="version selection: standard errors a difference must clear to decide early (default 1.645)")
     p.add_argument("--select-tolerance", type=float, default=None,
                    help="a version is kept if its mean episode return is at least the kept one's minus this "
                         "(default 0: at least as good)")
@@ -737,6 +742,10 @@ def main(argv: list[str] | None = None) -> int:
         ac = replace(ac, select_block=a.select_block)
     if a.select_tolerance is not None:
         ac = replace(ac, select_tolerance=a.select_tolerance)
+    if a.select_max_episodes is not None:
+        ac = replace(ac, select_max_episodes=a.select_max_episodes)
+    if a.select_z is not None:
+        ac = replace(ac, select_z=a.select_z)
     cfg = WorkerConfig(a.db, a.run_id, a.ckpt_dir, a.poll, a.publish_every, a.seed, a.parent_pid, ac, a.advantage)
     LiveTrainer(Store(a.db), cfg, stop).run()
     log.info("stopped")

@@ -235,6 +235,29 @@ def test_version_selection_keeps_a_version_only_on_its_own_episodes():
         ActorCriticSettings(select_tolerance=float("nan"))
 
 
+def test_version_selection_flies_more_episodes_when_the_difference_is_small():
+    sel = VersionSelection(block=2, tolerance=0.0, max_episodes=6, z=1.645)
+    sel.start(1, _actor(1.0))
+    sel.record(1, 0.9)
+    assert sel.record(1, 0.8) == "next"  # the champion's record: 0.9, 0.8
+    sel.candidate(2, _actor(2.0))
+    sel.record(2, 0.1)
+    assert sel.record(2, 0.0) == "revert"  # clearly worse after one block
+    assert sel.decisions[-1]["episodes"] == 2
+    sel.candidate(3, sel.champion_actor, is_champion=True)
+    sel.record(3, 0.85), sel.record(3, 0.85)  # record 0.9, 0.8, 0.85, 0.85
+    sel.candidate(4, _actor(4.0))
+    decisions = [sel.record(4, x) for x in (0.8, 0.9, 0.86, 0.84)]
+    assert decisions == [None, None, None, None]  # within the noise: it keeps flying
+    assert sel.record(4, 0.9) is None and sel.record(4, 0.86) == "next"  # at 6 the sign decides: 0.86 >= 0.85
+    assert sel.champion == 4 and sel.decisions[-1] == {"version": 4, "score": pytest.approx(0.86), "decision": "kept",
+                                                       "champion_score": pytest.approx(0.85), "episodes": 6}
+    # the setting reaches the phase, and the old rule is max_episodes = block
+    assert VersionSelection(5, 0.0).max_episodes == 5
+    with pytest.raises(ValueError):
+        ActorCriticSettings(select_z=-1.0)
+
+
 def _ep(mode="rl", version=1, ret=0.8, human=False, outcome="landed", n=3):
     z = np.zeros((n, 15), np.float32)
     a = np.zeros((n, 4), np.float32)
