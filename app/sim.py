@@ -641,8 +641,7 @@ class SimLoop:
             self.history.append(EpisodeOutcome(ep.mode, bool(success), ep.human_steps))
             new = self.switching.next_modality(self.mode, self.history)
             if new is not self.mode:
-                reason = getattr(self.switching, "reason", None)
-                self._set_mode(new, reason(self.mode, self.history) if reason else self.switching.kind)
+                self._set_mode(new, self.switching.reason(self.mode, self.history))  # a SwitchingFunction
 
     # ------------------------------------------------------------------ the loop
     def _loop(self) -> None:

@@ -15,6 +15,7 @@ import torch
 
 import col_core.cycle as cycle
 from col_core.learn.checkpoint import history_of, read_checkpoint
+from col_core.cycle import session as cycle_session
 from col_core.learn.history import History
 from col_core.cycle import Modality, SessionConfig, evaluate_model, load_policy, run_protocol, run_session
 from col_core.learn.bc import BCConfig
@@ -34,7 +35,7 @@ def _weights(state: dict) -> torch.Tensor:
 def intervention():
     """An intervention session whose person is watched: every (obs, action) they control."""
     taken = []
-    real = cycle.quadrotor_human
+    real = cycle_session.quadrotor_human  # the name session._new_session builds the person with
 
     def spied(**kw):
         human = real(**kw)
@@ -49,11 +50,11 @@ def intervention():
         human.supervise = watched
         return human
 
-    cycle.quadrotor_human = spied
+    cycle_session.quadrotor_human = spied
     try:
         result = run_session(_session(condition="int"))
     finally:
-        cycle.quadrotor_human = real
+        cycle_session.quadrotor_human = real
     return result, taken
 
 

@@ -18,7 +18,6 @@ rewards of an episode).
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 import time
@@ -27,6 +26,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 import torch
 
+from col_core.bench.runner import mean_se
 from col_core.envs.quadrotor.avoidance import QuadrotorAvoidanceEnv
 from col_core.evaluate import evaluate
 from col_core.learn.cybersteer import (
@@ -175,11 +175,6 @@ def env_speed(steps: int = 3000, seed: int = 0) -> dict[str, float]:
             "ray_share": ray_cpu / cpu, "real_time_factor_cpu": n / cpu / 20.0}
 
 
-def _mean_se(values) -> tuple[float, float]:
-    v = np.asarray(list(values), dtype=np.float64)
-    return float(v.mean()), (float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else 0.0)
-
-
 def report(result: dict, command: str) -> str:
     """The table: per-seed completion (mean +- s.e. over the evaluation episodes), the mean +-
     s.e. over seeds, and the human samples each run took."""
@@ -194,14 +189,14 @@ def report(result: dict, command: str) -> str:
     lines.append(f"  {'method':<{width}}  {'over seeds':>15}  per seed (over episodes)          human samples")
     for method, runs in result["runs"].items():
         seeds = sorted(runs, key=int)
-        m, se = _mean_se(runs[s]["completion"] for s in seeds)
+        m, se = mean_se(runs[s]["completion"] for s in seeds)
         per = "  ".join(f"{runs[s]['completion']:.3f}+-{runs[s]['se']:.3f}" for s in seeds)
         hs = "/".join(str(runs[s]["human_samples"]) for s in seeds)
         lines.append(f"  {LABELS[method]:<{width}}  {m:7.3f} +- {se:.3f}  {per:<32}  {hs}")
     bc = result["runs"].get("cybersteer2", {})
     if bc:
         seeds = sorted(bc, key=int)
-        m, se = _mean_se(bc[s]["bc_alone"]["completion"] for s in seeds)
+        m, se = mean_se(bc[s]["bc_alone"]["completion"] for s in seeds)
         per = "  ".join(f"{bc[s]['bc_alone']['completion']:.3f}+-{bc[s]['bc_alone']['se']:.3f}" for s in seeds)
         lines.append(f"  {'ref: #2 BC network alone (before RL)':<{width}}  {m:7.3f} +- {se:.3f}  {per}")
     for name, r in result["references"].items():

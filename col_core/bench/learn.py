@@ -15,14 +15,14 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
+from col_core.bench.runner import mean_se, process_pool
 from col_core.learn.run import RunConfig, run
 from col_core.learn.trainer import TrainConfig
 
@@ -107,8 +107,7 @@ def _map(fn, jobs, workers: int) -> list[dict]:
             out.append(fn(j))
             _done(len(out), len(jobs), out[-1])
         return out
-    # spawn, not fork: a forked child of a process that has used torch's threads can hang.
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with process_pool(workers) as pool:  # spawn, one torch thread each (``bench/runner.py``)
         futures = [pool.submit(fn, j) for j in jobs]
         for k, f in enumerate(as_completed(futures), 1):
             _done(k, len(jobs), f.result())
@@ -157,8 +156,8 @@ def _ms(values) -> str:
     v = np.asarray([x for x in values if x is not None and not math.isnan(x)], dtype=float)
     if not len(v):
         return "      -        "
-    se = v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else 0.0
-    return f"{v.mean():8.1f} +- {se:5.1f}"
+    mean, se = mean_se(v)
+    return f"{mean:8.1f} +- {se:5.1f}"
 
 
 def table(results: list[dict], command: str, title: str, final_episodes: int = 100, success: bool = False,

@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import math
 
-from col_core.cycle import CONDITIONS, ProtocolRow, mean_se, run_protocol
+from col_core.bench.runner import mean_se
+from col_core.cycle import CONDITIONS, ProtocolRow, run_protocol
 
 #: The seed's task completion %, (mean, s.e.) over 4 participants.
 SEED_COMPLETION = {("col", 20): (90.25, 5.63), ("demo", 20): (76.25, 2.72),

@@ -1,0 +1,96 @@
+"""The seed's experimental protocol with simulated participants (SPEC §2): ``run_protocol``.
+
+The tables and the seed's numbers beside ours are ``col_core.bench.protocol``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from col_core.bench.runner import mean_se, process_pool
+from col_core.cycle.modality import CONDITIONS
+from col_core.cycle.session import SessionConfig, evaluate_model, run_session
+from col_core.learn.bc import BCConfig
+from col_core.learn.history import DEFAULT_HISTORY
+
+
+@dataclass(frozen=True)
+class ProtocolRow:
+    """One condition at one episode count, across participants."""
+
+    condition: str
+    episodes: int
+    completion: tuple[float, ...]
+    """Task completion % of each participant's final model."""
+    samples: tuple[int, ...]
+    """Human samples used by each participant."""
+    completion_mean: float
+    completion_se: float
+    samples_mean: float
+    samples_se: float
+
+
+def _row(condition: str, episodes: int, completion, samples) -> ProtocolRow:
+    return ProtocolRow(condition, episodes, tuple(completion), tuple(samples),
+                       *mean_se(completion), *mean_se(samples))
+
+
+def _protocol_job(config: SessionConfig, eval_episodes: int) -> tuple[float, int]:
+    """One session and the evaluation of its final model: (completion %, human samples)."""
+    result = run_session(config)
+    completion = evaluate_model(result.final_model, eval_episodes, gusts=config.gusts)["completion"]
+    return completion, result.human_samples
+
+
+def _protocol_configs(participants, episode_counts, conditions, base: SessionConfig):
+    """One session per (participant, condition, N), each from a random policy, like the seed.
+
+    The conditions of a participant at one N share start positions (env seeds), so conditions
+    are compared on the same flights; different N and participants get different ones.
+    """
+    return {(c, n, p): replace(base, condition=c, episodes=n, participant=p,
+                               env_seed_offset=10_000 * (p + 1) + 100 * n)
+            for p in range(participants) for n in episode_counts for c in conditions}
+
+
+def run_protocol(participants: int = 4, episode_counts=(4, 8, 12, 20), conditions=CONDITIONS,
+                 eval_episodes: int = 100, workers: int = 1, bc: BCConfig | None = None,
+                 update_rule: str = "segment", gusts: bool = True, history: int = DEFAULT_HISTORY
+                 ) -> list[ProtocolRow]:
+    """The seed's experimental protocol with simulated participants (SPEC §2).
+
+    Args:
+        participants: simulated participants (the seed: 4).
+        episode_counts: episodes per session (the seed: 4, 8, 12, 20).
+        conditions: among "demo", "int", "col".
+        eval_episodes: evaluation runs per final model (the seed: 100).
+        workers: processes; >1 runs sessions in a ``ProcessPoolExecutor``.
+        bc: policy and update rule (default ``BCConfig.realtime()``).
+        update_rule: see ``SessionConfig.update_rule``.
+        gusts: gusts in training and evaluation. The seed's demonstrations + interventions
+            study ran in calm air; its gusts came with the later CoL chapter, whose task is "a
+            modified version" of this one "in a simulated gusty environment".
+        history: the policies' observation history k (``SessionConfig.history``).
+
+    Returns:
+        One row per (condition, N), in the order of ``conditions`` then ``episode_counts``.
+    """
+    if participants < 1 or eval_episodes < 1 or workers < 1:
+        raise ValueError("participants, eval_episodes and workers must be >= 1")
+    base = SessionConfig(bc=bc or BCConfig.realtime(), update_rule=update_rule, gusts=gusts, history=history)
+    out = _run_jobs(_protocol_configs(participants, episode_counts, conditions, base), eval_episodes, workers)
+    rows = []
+    for c in conditions:
+        for n in episode_counts:
+            runs = [out[(c, n, p)] for p in range(participants)]
+            rows.append(_row(c, n, [r[0] for r in runs], [r[1] for r in runs]))
+    return rows
+
+
+def _run_jobs(configs: dict, eval_episodes: int, workers: int) -> dict:
+    """``_protocol_job`` for every config, in this process or in a pool of ``workers``."""
+    if workers == 1:
+        return {k: _protocol_job(cfg, eval_episodes) for k, cfg in configs.items()}
+    with process_pool(workers) as pool:  # spawn, one torch thread each (``bench/runner.py``)
+        futures = {k: pool.submit(_protocol_job, cfg, eval_episodes) for k, cfg in configs.items()}
+        return {k: f.result() for k, f in futures.items()}
