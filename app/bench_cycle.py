@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from col_core.bench.runner import mean_se
 from col_core.learn.history import DEFAULT_HISTORY
 
 STAGES = ("demonstration", "intervention", "evaluation", "rl")
@@ -307,10 +308,9 @@ def evaluate_stages(res: ParticipantResult, cfg: LiveCycleConfig) -> None:
 
 
 def _mean_se(values) -> tuple[float, float]:
-    v = np.asarray([x for x in values if not math.isnan(x)], dtype=float)
-    if len(v) == 0:
-        return math.nan, math.nan
-    return float(v.mean()), float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else 0.0
+    """``mean_se`` of the values that are not NaN (NaN, NaN when none is)."""
+    v = [x for x in values if not math.isnan(x)]
+    return mean_se(v) if v else (math.nan, math.nan)
 
 
 def report(results: list[ParticipantResult], cfg: LiveCycleConfig, command: str, wall_s: float) -> str:
