@@ -102,9 +102,14 @@ class ActorCriticSettings:
             raise ValueError("refit_steps, updates_per_step and replay_label_weight must be >= 0")
         if self.select_block < 0 or not (math.isfinite(self.select_tolerance) and self.select_tolerance >= 0):
             raise ValueError("select_block and select_tolerance must be >= 0")
-        if self.select_block:
-            SequentialTest(self.select_block, max(self.select_max_episodes, self.select_block), self.select_z,
-                           self.select_tolerance)  # validates
+        self.selection()  # validates the selection's settings
+
+    def selection(self) -> VersionSelection | None:
+        """A fresh ``VersionSelection`` with these settings (None when ``select_block`` is 0)."""
+        if not self.select_block:
+            return None
+        return VersionSelection(self.select_block, self.select_tolerance,
+                                max(self.select_max_episodes, self.select_block), self.select_z)
 
 
 @dataclass
@@ -128,8 +133,6 @@ class EpisodeData:
     ret: float | None = None
     """The environment's return (the quadrotor's: 1 / (1 + r^2) at the last step)."""
     outcome: str | None = None
-    raw_obs: np.ndarray | None = None
-    """The bare observations as stored (what a person saw)."""
 
     def __len__(self) -> int:
         return len(self.obs)
@@ -158,7 +161,7 @@ def episode_data(episode: dict, steps: list[dict], history: History | None = Non
     version, ret = episode.get("policy_version"), episode.get("ret")
     return EpisodeData(int(episode["id"]), str(episode["mode"]), obs, act, prop, human, next_obs, done, valid,
                        None if version is None else int(version), None if ret is None else float(ret),
-                       episode.get("outcome"), raw)
+                       episode.get("outcome"))
 
 
 def episode_score(ep: EpisodeData) -> float | None:
@@ -315,8 +318,7 @@ class ActorCriticPhase:
         self.reward_model = RewardModel(dim, ACT_DIM, s.reward, seed=seed + 1)
         self.rng = np.random.default_rng(seed + 4)
         self.pretrained = False
-        self.selection = (VersionSelection(s.select_block, s.select_tolerance, max(s.select_max_episodes, s.select_block),
-                                           s.select_z) if s.select_block else None)
+        self.selection = s.selection()
         if resume is not None:
             self.algo.load_state_dict(resume)
             self.reward_model.load_state_dict(resume["reward_model"])

@@ -282,13 +282,11 @@ def _end_stage(server, run_id: int, st: StageRecord, work: Path) -> None:
 
 # ---------------------------------------------------------------------------- evaluation and report
 def kept_policy(path: str | Path):
-    """A kept checkpoint as a policy of the bare env: its actor behind a ``HistoryPolicy`` with
-    the file's own history (the features it was trained on, built from what it flies)."""
-    from col_core.learn.checkpoint import actor_of, history_of, read_checkpoint
-    from col_core.learn.history import HistoryPolicy
+    """A kept checkpoint as a policy of the bare env, flown with the file's own history
+    (``col_core.learn.run.load_policy``, as ``col eval`` does)."""
+    from col_core.learn.run import load_policy
 
-    state = read_checkpoint(path)
-    return HistoryPolicy(actor_of(state, str(path)), history_of(state, str(path)))
+    return load_policy(Path(path))[0]
 
 
 def evaluate_stages(res: ParticipantResult, cfg: LiveCycleConfig) -> None:

@@ -282,10 +282,7 @@ class CheckpointWatcher:
                 ck = self.store.latest_checkpoint(run_id)
                 if ck is None or ck["version"] <= have:
                     continue
-                actor, meta = self.loader(ck["path"])
-                got = meta_history(meta)
-                if self._history is not None:
-                    self._history.require(got, f"checkpoint v{ck['version']}")
+                actor, meta = load_for_run(self.loader, ck["path"], self._history, f"checkpoint v{ck['version']}")
             except HistoryMismatch as e:
                 self.errors += 1
                 with self._lock:
@@ -300,8 +297,19 @@ class CheckpointWatcher:
             with self._lock:
                 if self._run_id == run_id and ck["version"] > self._version:
                     self._version = ck["version"]
-                    self._pending = (actor, dict(meta, history=got, version=ck["version"], loaded_at=time.time()))
+                    self._pending = (actor, dict(meta, version=ck["version"], loaded_at=time.time()))
                     self.rejected = None
+
+
+def load_for_run(loader, path: str, history: History | None, what: str) -> tuple[object, dict]:
+    """``loader(path)``'s actor and metadata, with ``"history"`` as a ``History``; raises
+    ``HistoryMismatch`` when the file was trained with another history than ``history``
+    (None: any)."""
+    actor, meta = loader(path)
+    got = meta_history(meta)
+    if history is not None:
+        history.require(got, what)
+    return actor, dict(meta, history=got)
 
 
 def meta_history(meta: dict) -> History:
@@ -407,8 +415,6 @@ class SimLoop:
         self.latencies: deque[float] = deque(maxlen=100)
         self.run_history = History(self.config.history, OBS_DIM, ACT_DIM)
         """The observation history of the run flown (its config; ``_use_run``)."""
-        self.policy_history: int | None = self.run_history.k
-        """The k of the version flying (the run's: one of another k is never flown)."""
         self._features = HistoryBuffer(self.run_history)
         """The agent's input, kept per episode from the bare observations and the executed actions."""
         self._actor = self._fresh_actor()
@@ -581,14 +587,12 @@ class SimLoop:
                         run_id, self.run_history.k, self.config.history)
         self._features = HistoryBuffer(self.run_history)
         ck = self.store.latest_checkpoint(run_id)
-        self._actor, self.policy_version, self.policy_history = self._fresh_actor(), None, self.run_history.k
+        self._actor, self.policy_version = self._fresh_actor(), None
         rejected = None
         if ck is not None:
             try:
-                actor, meta = self.loader(ck["path"])
-                got = meta_history(meta)
-                self.run_history.require(got, f"checkpoint v{ck['version']}")
-                self._actor, self.policy_version, self.policy_history = actor, ck["version"], got.k
+                self._actor, _ = load_for_run(self.loader, ck["path"], self.run_history, f"checkpoint v{ck['version']}")
+                self.policy_version = ck["version"]
             except HistoryMismatch as e:
                 rejected = (ck["version"], ck["path"], str(e))
             except Exception:
@@ -689,7 +693,6 @@ class SimLoop:
             return
         self._actor, meta = new
         self.policy_version = meta["version"]
-        self.policy_history = meta["history"].k
         data_time = meta.get("data_time")
         if data_time is not None:
             committed = self.writer.commit_time_of(data_time)
@@ -818,7 +821,7 @@ class SimLoop:
             "policy_version": self.policy_version,
             "policy_latency_s": self.policy_latency_s,
             "history": self.run_history.k,
-            "policy_history": self.policy_history,
+            "policy_history": self.run_history.k,  # a version of another k is never flown
             "policy_error": rejected["error"] if rejected else None,
             "policy_rejected_version": rejected["version"] if rejected else None,
             "recent_successes": list(self.recent),

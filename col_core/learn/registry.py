@@ -19,7 +19,7 @@ instead of the seed's OU process, whose stationary std (~0.37) made one of three
 seeds collapse late in training (docs/learning.md). The ablations of ``col+qnorm`` are the seed's
 ablations with the same two remedies (``col-pt+qnorm`` and so on), so each differs from
 ``col+qnorm`` in the ablated component only. ``col+cons`` ("conservative") adds the settings
-that kept the BC policy in the full offline cycle (cycle.py): the actor's Q term at weight 0.01
+that kept the BC policy in the full offline cycle (cycle/full.py): the actor's Q term at weight 0.01
 and an actor learning rate of 1e-5, for small-data tasks whose critic has seen little.
 
 BC+DDPG keeps CoL's networks and learning rates so that only the losses and the buffer differ
