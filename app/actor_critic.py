@@ -3,8 +3,9 @@
 The live worker (``worker.py``) starts with the seed's real-time BC. When the store shows the
 run's first Evaluation or RL episode, the worker hands its BC policy to ``ActorCriticPhase``
 and never goes back: from then on the policy the sim flies is the CoL actor of the offline
-cycle (``col_core.cycle.run_full_cycle``; docs/learning.md, "Evaluations, the human reward model
-and RL"), learning from what the store holds:
+cycle, the same learner (``col_core.cycle.actor_critic.ActorCritic``, which ``run_full_cycle``
+uses too; docs/learning.md, "Evaluations, the human reward model and RL"); this module is its
+adapter to the store's rows, learning from what the store holds:
 
 - **Expert buffer R_E**: every human-flown step of the run (demonstrations, take-overs; later
   take-overs join it too, SPEC §4). **Agent buffer R**: every executed step, plus at each
@@ -38,29 +39,15 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
-import torch
 
-from col_core.cycle import cycle_col
+from col_core.cycle.actor_critic import ActorCritic, ActorCriticConfig, VersionSelection, intervention_rewards
 from col_core.learn.bc import BCConfig
-from col_core.learn.buffers import ExpertBuffer, MixedSampler, ReplayBuffer
-from col_core.learn.checkpoint import checkpoint, history_of, require_history
-from col_core.learn.col import CoL, CoLConfig
+from col_core.learn.checkpoint import history_of, require_history
 from col_core.learn.history import History
-from col_core.learn.selection import KEPT, SequentialTest
-from col_core.learn.reward import (
-    RelabelledSampler,
-    RewardData,
-    RewardModel,
-    RewardModelConfig,
-    add_demonstrations,
-    add_overrides,
-    human_reward,
-    intervention_reward,
-    stored_label_credit,
-)
+from col_core.learn.reward import stored_label_credit
 
 log = logging.getLogger("col.worker")
 
@@ -69,20 +56,15 @@ CONTROL_HZ = 10.5
 #: Modalities whose first episode starts the actor-critic phase.
 AC_MODES = ("evaluation", "rl")
 LABEL_VALUE = {"good": 1.0, "bad": -1.0}
+__all__ = ["AC_MODES", "ActorCriticPhase", "ActorCriticSettings", "EpisodeData", "VersionSelection", "episode_data",
+           "episode_score", "stored_rewards", "wants_actor_critic"]
 
 
 @dataclass(frozen=True)
-class ActorCriticSettings:
-    """The live actor-critic's settings (the offline cycle's defaults)."""
+class ActorCriticSettings(ActorCriticConfig):
+    """The live actor-critic's settings: the offline cycle's (``ActorCriticConfig``, the same
+    defaults) and the live-only ones below."""
 
-    col: CoLConfig = field(default_factory=cycle_col)
-    reward: RewardModelConfig = field(default_factory=RewardModelConfig)
-    refit_steps: int = 200
-    """R_H updates after new labels (warm start)."""
-    updates_per_step: float = 1.0
-    """CoL updates per step of each ended episode."""
-    intervention_window_s: float = 1.0
-    intervention_reward_weight: float = 1.0
     replay_label_weight: float = 0.5
     """Per-step weight of a label marked on a replay (``stored_label_credit``)."""
     select_block: int = 5
@@ -98,8 +80,9 @@ class ActorCriticSettings:
     """Standard errors the difference must clear at a look before ``select_max_episodes``."""
 
     def __post_init__(self) -> None:
-        if self.refit_steps < 0 or self.updates_per_step < 0 or self.replay_label_weight < 0:
-            raise ValueError("refit_steps, updates_per_step and replay_label_weight must be >= 0")
+        super().__post_init__()
+        if self.replay_label_weight < 0:
+            raise ValueError("replay_label_weight must be >= 0")
         if self.select_block < 0 or not (math.isfinite(self.select_tolerance) and self.select_tolerance >= 0):
             raise ValueError("select_block and select_tolerance must be >= 0")
         self.selection()  # validates the selection's settings
@@ -175,127 +158,22 @@ def episode_score(ep: EpisodeData) -> float | None:
     return 0.0 if ep.human.any() else float(ep.ret)
 
 
-class VersionSelection:
-    """Which actor-critic version the sim flies and the run keeps (champion and challenger).
-
-    Live RL from a reward model learnt on ~100 labels can make the policy worse, and nothing
-    in the losses says so (docs/learning.md). So every new version is judged by what it does:
-    it flies Evaluation / RL episodes (the worker publishes nothing else meanwhile), scored by
-    ``episode_score``, in blocks of ``block`` until ``col_core.learn.selection.SequentialTest``
-    decides: kept when its mean is clearly not below the champion's (minus ``tolerance``),
-    rejected when clearly below, and after ``max_episodes`` by the sign of the difference
-    (``max_episodes = block``: one block decides, the rule before; measured error rates in
-    docs/learning.md). It becomes the kept version ("champion") if kept; otherwise the sim goes back to the champion's
-    weights (published as a new version, whose episodes add to the champion's record, so a
-    lucky first block does not stay the bar for ever) and the actor restarts from them, while
-    the critic and R_H keep what they learnt. The first version (the BC policy after the
-    critic's pre-training) is the first champion; its first block sets its record. A kept
-    version's record is the block that beat the old one, so with ``tolerance`` 0 the bar never
-    drifts down (with a tolerance > 0 it can, by up to that much per kept version: measured
-    with 0.02, docs/learning.md).
-
-    Pure bookkeeping: the worker asks ``record`` after each ended episode and publishes what
-    the answer says (``"next"``: publish the learner's state as the new candidate;
-    ``"revert"``: reset the actor to ``champion_actor`` and publish that).
-    """
-
-    def __init__(self, block: int, tolerance: float, max_episodes: int | None = None, z: float = 1.645):
-        if block < 1 or not (math.isfinite(tolerance) and tolerance >= 0):
-            raise ValueError("block must be >= 1 and tolerance >= 0")
-        self.block, self.tolerance = int(block), float(tolerance)
-        self.max_episodes = self.block if max_episodes is None else int(max_episodes)
-        self.z = float(z)
-        self.test = SequentialTest(self.block, self.max_episodes, self.z, self.tolerance)
-        self.champion: int | None = None
-        self.champion_scores: list[float] = []
-        self.champion_actor: dict | None = None
-        self.testing: int | None = None
-        self.testing_actor: dict | None = None
-        self.testing_is_champion = False
-        self.scores: list[float] = []
-        self.decisions: list[dict] = []
-
-    @property
-    def champion_score(self) -> float:
-        return float(np.mean(self.champion_scores)) if self.champion_scores else math.nan
-
-    def start(self, version: int, actor_state: dict) -> None:
-        """The first version: the champion, whose first block sets its record."""
-        self.champion_actor, self.champion_scores = _copy_state(actor_state), []
-        self.candidate(version, actor_state, is_champion=True)
-
-    def candidate(self, version: int, actor_state: dict, is_champion: bool = False) -> None:
-        """A newly published version: it flies the next block (``is_champion``: the champion's
-        weights again, under the newest number)."""
-        self.testing, self.testing_actor, self.testing_is_champion = version, _copy_state(actor_state), is_champion
-        self.scores = []
-        if is_champion:
-            self.champion = version
-
-    def record(self, version: int | None, score: float | None) -> str | None:
-        """One ended episode's score; returns None (keep flying), "next" or "revert"."""
-        if score is None or self.testing is None or version != self.testing:
-            return None  # flown (or begun) with another version: it judges neither
-        self.scores.append(float(score))
-        mean = float(np.mean(self.scores))
-        if self.testing_is_champion:  # the champion's weights fly one block, which joins its record
-            if len(self.scores) < self.block:
-                return None
-            self.champion_scores += self.scores
-            self.decisions.append({"version": self.testing, "score": mean, "decision": "champion",
-                                   "champion_score": self.champion_score, "episodes": len(self.scores)})
-            return "next"
-        decision = self.test.decide(self.scores, self.champion_scores)
-        if decision is None:
-            return None  # not clear yet: another block
-        bar, keep = self.champion_score, decision == KEPT
-        self.decisions.append({"version": self.testing, "score": mean, "decision": decision,
-                               "champion_score": bar, "episodes": len(self.scores)})
-        if keep:
-            self.champion, self.champion_actor, self.champion_scores = self.testing, self.testing_actor, list(self.scores)
-            return "next"
-        return "revert"
-
-    def state_dict(self) -> dict:
-        return {"block": self.block, "tolerance": self.tolerance, "max_episodes": self.max_episodes, "z": self.z,
-                "champion": self.champion,
-                "champion_scores": list(self.champion_scores), "champion_actor": self.champion_actor,
-                "testing": self.testing, "testing_actor": self.testing_actor,
-                "testing_is_champion": self.testing_is_champion, "scores": list(self.scores),
-                "decisions": list(self.decisions)}
-
-    def load_state_dict(self, d: dict) -> None:
-        self.champion, self.champion_scores = d["champion"], list(d["champion_scores"])
-        self.champion_actor, self.testing, self.testing_actor = d["champion_actor"], d["testing"], d["testing_actor"]
-        self.testing_is_champion, self.scores = bool(d["testing_is_champion"]), list(d["scores"])
-        self.decisions = list(d.get("decisions", []))
-
-    def metrics(self) -> dict[str, float]:
-        out = {"champion_version": self.champion, "champion_score": self.champion_score,
-               "champion_episodes": len(self.champion_scores),
-               "selection_kept": sum(d["decision"] == "kept" for d in self.decisions),
-               "selection_rejected": sum(d["decision"] == "rejected" for d in self.decisions)}
-        return {k: float(v) for k, v in out.items() if v is not None and math.isfinite(float(v))}
-
-
-def _copy_state(state: dict | None) -> dict | None:
-    return None if state is None else {k: v.detach().clone() if isinstance(v, torch.Tensor) else v
-                                       for k, v in state.items()}
-
-
 def stored_rewards(ep: EpisodeData, window_s: float = 1.0, weight: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """(reward of each executed step, reward of each overridden proposal): R_I in a
-    non-demonstration episode (the human's own steps are stored with 0), 0 in demonstrations."""
-    zero = np.zeros(len(ep))
+    non-demonstration episode (``intervention_rewards``; the human's own steps are stored with
+    0), 0 in demonstrations."""
     if ep.mode == "demonstration" or not ep.human.any():
+        zero = np.zeros(len(ep))
         return zero, zero
-    prop = np.where(ep.human[:, None], ep.proposal, 0.0)
-    r_i = weight * intervention_reward(np.nan_to_num(prop), ep.action, ep.human, window_s, CONTROL_HZ)
-    return np.where(ep.human, 0.0, r_i), r_i
+    # a take-over step without a stored proposal (no policy yet) counts as proposing 0
+    prop = np.nan_to_num(np.where(ep.human[:, None], ep.proposal, 0.0))
+    return intervention_rewards(prop, ep.action, ep.human, window_s, CONTROL_HZ, weight)
 
 
-class ActorCriticPhase:
-    """CoL on the store's data, for one run (``start``, ``learn_episode``, ``learn_labels``)."""
+class ActorCriticPhase(ActorCritic):
+    """The cycle's actor-critic (``col_core.cycle.actor_critic.ActorCritic``) on one run's
+    store rows: ``add_episode``, ``add_labels``, ``pretrain``, ``update``, with the run's
+    ``VersionSelection``."""
 
     def __init__(self, settings: ActorCriticSettings | None = None, seed: int = 0,
                  bc_actor: dict | None = None, resume: dict | None = None, history: History | None = None):
@@ -310,61 +188,36 @@ class ActorCriticPhase:
             history = history_of(resume) if resume is not None else History(0, OBS_DIM, ACT_DIM)
         elif resume is not None:
             require_history(resume, history, "the actor-critic checkpoint")
-        self.history = history
-        dim = history.feature_dim
         bc = BCConfig.realtime()
-        col = replace(s.col, hidden=bc.hidden, activation=bc.activation)
-        self.algo = CoL(dim, ACT_DIM, col, seed=seed)
-        self.reward_model = RewardModel(dim, ACT_DIM, s.reward, seed=seed + 1)
-        self.rng = np.random.default_rng(seed + 4)
+        super().__init__(history, replace(s.col, hidden=bc.hidden, activation=bc.activation), s.reward, seed=seed)
         self.pretrained = False
         self.selection = s.selection()
         if resume is not None:
-            self.algo.load_state_dict(resume)
-            self.reward_model.load_state_dict(resume["reward_model"])
+            self.load_state_dict(resume)
             if self.selection is not None and resume.get("selection"):
                 self.selection.load_state_dict(resume["selection"])
             self.pretrained = True
         elif bc_actor is not None:
-            mean, std = bc_actor["obs_mean"].numpy(), bc_actor["obs_std"].numpy()
-            self.algo.set_obs_scaling(mean, std)
-            self.algo.actor.load_state_dict(bc_actor)
-            self.algo.actor_target.load_state_dict(bc_actor)
-            self.reward_model.set_obs_scaling(mean, std)
+            self.start_from(bc_actor)
         else:
             raise ValueError("the actor-critic phase starts from a BC policy or a checkpoint")
-        self.expert = ExpertBuffer(dim, ACT_DIM, seed=seed + 2)
-        self.agent = ReplayBuffer(col.buffer_size, dim, ACT_DIM, seed=seed + 3)
-        self.sampler = RelabelledSampler(MixedSampler(self.expert, self.agent, col.expert_fraction),
-                                         human_reward(self.reward_model))
-        self.data = RewardData(dim, ACT_DIM)
         self.episodes: dict[int, EpisodeData] = {}
         self.label_ids: set[int] = set()
-        self.loss: dict[str, float] = {}
-        self.reward_fit: dict[str, float] = {}
 
     # ---------------------------------------------------------------- data
     def add_episode(self, ep: EpisodeData) -> None:
-        """An ended episode into the buffers and R_H's data (no updates)."""
+        """An ended episode into the buffers and R_H's data (no updates): ``add_steps`` with
+        its stored rewards (R_I) and, outside demonstrations, its overridden proposals."""
         if ep.id in self.episodes or len(ep) == 0:
             return
         if ep.obs.shape[1] != self.history.feature_dim:
             raise ValueError(f"episode {ep.id}: inputs of size {ep.obs.shape[1]}, not history k={self.history.k}'s "
                              f"{self.history.feature_dim} (build it with episode_data(..., history))")
         self.episodes[ep.id] = ep
-        s, v, h = self.settings, ep.valid, ep.human
+        s = self.settings
         r_exec, r_prop = stored_rewards(ep, s.intervention_window_s, s.intervention_reward_weight)
-        if (h & v).any():
-            m = h & v
-            self.expert.add_batch(ep.obs[m], ep.action[m], r_exec[m], ep.next_obs[m], ep.done[m])
-        if v.any():
-            self.agent.add_batch(ep.obs[v], ep.action[v], r_exec[v], ep.next_obs[v], ep.done[v])
-        over = h & v & np.isfinite(ep.proposal).all(axis=1) & (ep.mode != "demonstration")
-        if over.any():
-            self.agent.add_batch(ep.obs[over], ep.proposal[over], r_prop[over], ep.next_obs[over], ep.done[over])
-            add_overrides(self.data, ep.obs[over], ep.proposal[over], s.reward)
-        if h.any():
-            add_demonstrations(self.data, ep.obs[h], ep.action[h], s.reward, self.rng)
+        proposal = None if ep.mode == "demonstration" else ep.proposal
+        self.add_steps(ep.obs, ep.action, r_exec, ep.next_obs, ep.done, ep.human, proposal, r_prop, valid=ep.valid)
 
     def add_labels(self, labels: list[dict]) -> int:
         """Stored labels (``Store.labels_for_run`` rows) of known episodes into R_H's data; returns
@@ -384,51 +237,30 @@ class ActorCriticPhase:
         return sum(len(r) for r in by_episode.values())
 
     # ---------------------------------------------------------------- learning
-    def fit_reward(self, steps: int) -> None:
-        o, a, y, w, _ = self.data.arrays()
-        if len(o) and steps:
-            self.reward_fit = self.reward_model.fit(o, a, y, w, steps=steps)
-
     def pretrain(self, should_stop: Callable[[], bool] = lambda: False) -> None:
         """Fit R_H, then pre-train the critic (the actor by BC only) on the data so far."""
         if self.pretrained:
             return
         self.fit_reward(self.settings.reward.fit_steps)
-        for _ in range(self.algo.config.pretrain_steps):
-            if should_stop():
-                return
-            self.loss = self.algo.update(self.sampler.sample(self.algo.config.batch_size), pretraining=True)
+        n = self.algo.config.pretrain_steps
+        if self.train(n, pretraining=True, should_stop=should_stop) < n and not self.empty():
+            return  # stopped
         self.pretrained = True
-
-    def sync_actor(self, actor_state: dict) -> None:
-        """Set actor and target actor to a policy (the BC policy, or the kept version's weights on
-        ``VersionSelection``'s "revert"); the critic, the optimisers and R_H keep what they learnt."""
-        self.algo.actor.load_state_dict(actor_state)
-        self.algo.actor_target.load_state_dict(actor_state)
-
-    def actor_state(self) -> dict:
-        return self.algo.actor.state_dict()
 
     def critic_update(self) -> dict[str, float]:
         """One TD update of the critic (the actor also takes a BC step; callers re-sync it)."""
-        if len(self.expert) == 0 and len(self.agent) == 0:
-            return {}
-        self.loss = self.algo.update(self.sampler.sample(self.algo.config.batch_size), pretraining=True)
-        return self.loss
+        return self.loss if self.train(1, pretraining=True) else {}
 
     def updates_for(self, ep: EpisodeData) -> int:
         return round(self.settings.updates_per_step * int(ep.valid.sum()))
 
     def update(self) -> dict[str, float]:
-        if len(self.expert) == 0 and len(self.agent) == 0:
-            return {}
-        self.loss = self.algo.update(self.sampler.sample(self.algo.config.batch_size))
-        return self.loss
+        return self.loss if self.train(1) else {}
 
     # ---------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict:
         """The checkpoint's state: the CoL learner with its history (``checkpoint``), R_H, the selection."""
-        out = checkpoint(self.algo, self.history, reward_model=self.reward_model.state_dict())
+        out = super().state_dict()
         if self.selection is not None:
             out["selection"] = self.selection.state_dict()
         return out

@@ -151,13 +151,13 @@ def test_session_data_feeds_the_buffers_with_the_intervention_reward():
     assert overridden.any()  # a 20-update policy gets taken over
     ac = cycle._actor_critic(config, session)
     # the actor starts as the session's policy
-    np.testing.assert_array_equal(ac.algo.act(t.obs[0]), cycle.load_policy(session.final_model).act(t.obs[0]))
+    np.testing.assert_array_equal(ac.learner.algo.act(t.obs[0]), cycle.load_policy(session.final_model).act(t.obs[0]))
     cycle._load_session(ac, session)
-    assert len(ac.expert) == session.human_samples
-    assert len(ac.agent) == len(t) + int(overridden.sum())
-    stored = ac.agent.sample_indices(np.arange(len(ac.agent))).reward.numpy()
+    assert len(ac.learner.expert) == session.human_samples
+    assert len(ac.learner.agent) == len(t) + int(overridden.sum())
+    stored = ac.learner.agent.sample_indices(np.arange(len(ac.learner.agent))).reward.numpy()
     assert (stored <= 0).all() and (stored[len(t):] < 0).any()  # R_I on the overridden proposals
-    assert ac.reward_data.count("override") == int(overridden.sum())
+    assert ac.learner.data.count("override") == int(overridden.sum())
 
 
 def test_full_cycle_config_is_validated():

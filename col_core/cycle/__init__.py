@@ -47,7 +47,11 @@ Where things live (every name is also importable from ``col_core.cycle`` itself)
   ``evaluate_model``;
 - ``protocol.py``: the seed's protocol over simulated participants (``run_protocol``; its
   tables are ``col_core.bench.protocol``);
-- ``full.py``: the full cycle (``run_full_cycle``, ``run_full_cycles``, ``cycle_col``).
+- ``actor_critic.py``: the one actor-critic of the last two stages (``ActorCritic``,
+  ``ActorCriticConfig``, ``cycle_col``, ``intervention_rewards``) and the live sim's
+  ``VersionSelection``, shared by the offline cycle and the live worker (``app/actor_critic.py``
+  keeps only the adapter from store rows);
+- ``full.py``: the full cycle (``run_full_cycle``, ``run_full_cycles``).
 
 Pools of worker processes and mean ± s.e. come from ``col_core.bench.runner``.
 """
@@ -56,14 +60,20 @@ from __future__ import annotations
 
 
 from col_core.bench.runner import mean_se
-from col_core.cycle import full, modality, protocol, session, switching
+from col_core.cycle import actor_critic, full, modality, protocol, session, switching
+from col_core.cycle.actor_critic import (
+    ActorCritic,
+    ActorCriticConfig,
+    VersionSelection,
+    cycle_col,
+    intervention_rewards,
+)
 from col_core.cycle.full import (
     FullCycleConfig,
     FullCycleResult,
     StageResult,
     _ActorCritic,
     _actor_critic,
-    _fit_reward,
     _fly,
     _full_cycle_job,
     _human_stages,
@@ -73,8 +83,6 @@ from col_core.cycle.full import (
     _load_session,
     _stage,
     _success,
-    _train,
-    cycle_col,
     full_cycle_summary,
     run_full_cycle,
     run_full_cycles,

@@ -30,48 +30,21 @@ from col_core.cycle.session import (
 from col_core.cycle.switching import critic_advantage
 from col_core.envs.quadrotor import QuadrotorLandingEnv
 from col_core.evaluate import evaluate
+from col_core.cycle.actor_critic import ActorCritic, ActorCriticConfig, intervention_rewards
 from col_core.learn.bc import BCConfig
-from col_core.learn.buffers import ExpertBuffer, MixedSampler, ReplayBuffer
-from col_core.learn.col import CoL, CoLConfig
 from col_core.learn.history import DEFAULT_HISTORY, History
-from col_core.learn.losses import LossWeights
-from col_core.learn.reward import (
-    CreditConfig,
-    RelabelledSampler,
-    RewardData,
-    RewardModel,
-    RewardModelConfig,
-    add_demonstrations,
-    add_evaluations,
-    add_overrides,
-    human_reward,
-    intervention_reward,
-)
+from col_core.learn.reward import CreditConfig, RewardData, add_evaluations
 from col_core.learn.trainer import GaussianNoise, OUNoise, ZeroNoise
 from col_core.pilots import EvaluatorConfig, SimulatedEvaluator
 
 
-def cycle_col() -> CoLConfig:
-    """The actor-critic of the last stages: the seed's CoL loss with the documented remedies.
-
-    Actor and critic take the session's BC architecture (130-72-40 ReLU) so the actor starts
-    as the session's policy. ``pretrain_steps`` are the critic's pre-training updates on the
-    data of the first two stages (``pretrain_loss="bc+q1"``: the actor learns by BC only while
-    the critic learns the human rewards, "critic added as the human becomes supervisor").
-    Measured remedies against losing what the demonstrations taught (docs/learning.md):
-    ``q_scale="mean_abs"`` (actor Q term of order 1), actor weight **0.01** instead of 1 (at
-    0.1 and above the critic's action gradient, learnt from ~1k agent steps, wrecks the policy),
-    actor lr **1e-5** instead of 1e-3 (at 1e-4 BC alone over-fits the few hundred human samples
-    and success falls). Gaussian exploration noise 0.1.
-    """
-    return CoLConfig(weights=LossWeights(actor=0.01), batch_size=256, actor_lr=1e-5, critic_lr=1e-4,
-                     pretrain_steps=2000, pretrain_loss="bc+q1", q_scale="mean_abs", noise="gaussian",
-                     noise_sigma=0.1, buffer_size=100_000)
-
-
 @dataclass(frozen=True)
-class FullCycleConfig:
-    """The four CoL stages with simulated people, on the quadrotor (sizes exposed for benches)."""
+class FullCycleConfig(ActorCriticConfig):
+    """The four CoL stages with simulated people, on the quadrotor (sizes exposed for benches).
+
+    The actor-critic's settings (``col``, ``reward``, ``refit_steps``, ``updates_per_step``,
+    ``intervention_window_s``, ``intervention_reward_weight``) are ``ActorCriticConfig``'s, the
+    live worker's too; ``refit_steps`` here: R_H updates after each evaluated episode."""
 
     demo_episodes: int = 2
     """Stage 1: episodes the simulated person demonstrates."""
@@ -93,14 +66,6 @@ class FullCycleConfig:
     """Observation history k of every learner of the four stages (``learn/history.py``)."""
     bc: BCConfig = field(default_factory=BCConfig.realtime)
     """The policy of stages 1-2 (``run_session``)."""
-    col: CoLConfig = field(default_factory=cycle_col)
-    """The actor-critic of stages 3-4; ``hidden`` and ``activation`` are taken from ``bc``."""
-    updates_per_step: float = 1.0
-    """Actor-critic updates after each evaluation / RL episode, per step flown."""
-    reward: RewardModelConfig = field(default_factory=RewardModelConfig)
-    """R_H: network, what it learns from, ``fit_steps`` for its first fit."""
-    refit_steps: int = 200
-    """R_H updates after each evaluated episode (warm start)."""
     evaluator: EvaluatorConfig = field(default_factory=EvaluatorConfig)
     credit: CreditConfig = field(default_factory=CreditConfig)
     """Credit window of live labels (uniform over 0.3-1.5 s)."""
@@ -108,10 +73,6 @@ class FullCycleConfig:
     """The whole-episode label is credited to the last this many seconds (None: all steps)."""
     episode_label_weight: float = 0.5
     """Per-step weight of the whole-episode label."""
-    intervention_window_s: float = 1.0
-    """R_I also covers the agent's steps this long before each take-over."""
-    intervention_reward_weight: float = 1.0
-    """Weight of R_I in the critic's reward (0: R_H only)."""
     env_reward_weight: float = 0.0
     """Option: add this times the env's sparse reward to every transition's reward (0: the
     critic learns from human rewards only; the seed's RL stage "rewards from R_H (or the
@@ -120,12 +81,13 @@ class FullCycleConfig:
     """Share of expert (D_H) samples in each batch (None: ``col.expert_fraction``, 25 %)."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.demo_episodes < 1:
             raise ValueError("the cycle starts with at least one demonstration")
         if min(self.intervention_episodes, self.evaluation_episodes, self.rl_episodes) < 0:
             raise ValueError("episode counts must be >= 0")
-        if self.eval_episodes < 1 or self.updates_per_step < 0 or self.refit_steps < 0:
-            raise ValueError("eval_episodes >= 1, updates_per_step >= 0 and refit_steps >= 0 required")
+        if self.eval_episodes < 1:
+            raise ValueError("eval_episodes >= 1 required")
         History(self.history, OBS_DIM, ACT_DIM)  # validates k
 
     def schedule(self) -> list[Modality]:
@@ -196,18 +158,11 @@ class _ActorCritic:
     config: FullCycleConfig
     history: History
     env: QuadrotorLandingEnv
-    algo: CoL
-    reward_model: RewardModel
-    reward_data: RewardData
-    expert: ExpertBuffer
-    agent: ReplayBuffer
-    sampler: RelabelledSampler
+    learner: ActorCritic
     evaluator: SimulatedEvaluator
     noise: GaussianNoise | OUNoise
-    rng: np.random.Generator
     labels: list = field(default_factory=list)
     outcomes: list = field(default_factory=list)
-    reward_fits: list = field(default_factory=list)
 
 
 def _actor_critic(config: FullCycleConfig, session: SessionResult) -> _ActorCritic:
@@ -217,63 +172,28 @@ def _actor_critic(config: FullCycleConfig, session: SessionResult) -> _ActorCrit
     if c.expert_fraction_override is not None:
         col = replace(col, expert_fraction=c.expert_fraction_override)
     h = History(c.history, OBS_DIM, ACT_DIM)
-    dim = h.feature_dim
-    algo = CoL(dim, ACT_DIM, col, seed=seed)
-    bc_actor = session.final_model["actor"]
-    algo.set_obs_scaling(bc_actor["obs_mean"].numpy(), bc_actor["obs_std"].numpy())
-    algo.actor.load_state_dict(bc_actor)
-    algo.actor_target.load_state_dict(bc_actor)
-    reward_model = RewardModel(dim, ACT_DIM, c.reward, seed=seed + 1)
-    reward_model.set_obs_scaling(bc_actor["obs_mean"].numpy(), bc_actor["obs_std"].numpy())
-    expert = ExpertBuffer(dim, ACT_DIM, seed=seed + 2)
-    agent = ReplayBuffer(col.buffer_size, dim, ACT_DIM, seed=seed + 3)
-    sampler = RelabelledSampler(MixedSampler(expert, agent, col.expert_fraction), human_reward(reward_model))
-    rng = np.random.default_rng(seed + 4)
+    learner = ActorCritic(h, col, c.reward, seed=seed)
+    learner.start_from(session.final_model["actor"])
     noise_cls = {"ou": OUNoise, "gaussian": GaussianNoise, "none": ZeroNoise}[col.noise]
-    return _ActorCritic(c, h, h.wrap(QuadrotorLandingEnv(gusts=c.gusts, n_actions=ACT_DIM)), algo, reward_model,
-                        RewardData(dim, ACT_DIM), expert, agent, sampler,
-                        SimulatedEvaluator(c.evaluator), noise_cls(ACT_DIM, col.noise_sigma, rng), rng)
+    return _ActorCritic(c, h, h.wrap(QuadrotorLandingEnv(gusts=c.gusts, n_actions=ACT_DIM)), learner,
+                        SimulatedEvaluator(c.evaluator), noise_cls(ACT_DIM, col.noise_sigma, learner.rng))
 
 
 def _load_session(ac: _ActorCritic, session: SessionResult) -> None:
-    """Stages 1-2's data into the buffers and R_H's training set.
-
-    Expert buffer: the human-flown steps (D_H). Agent buffer: every executed step, plus, at
-    each take-over step, the agent's overridden proposal ``(s, a_agent, s')`` (HIRL-style: the
-    blocked action is charged R_I and followed by the state the correction led to). Stored
-    rewards hold R_I (of the agent's action) and the env-reward option; R_H is added when a
-    batch is drawn. R_H learns human (s, a) good, overridden proposals bad.
-    """
+    """Stages 1-2's data into the buffers and R_H's training set (``ActorCritic.add_steps``):
+    stored rewards are R_I of each intervention episode (``intervention_rewards``) plus the
+    env-reward option."""
     c, t, proposals = ac.config, session.trajectory, session.agent_actions
     env_r = c.env_reward_weight * t.reward
     r_exec, r_prop = env_r.copy(), env_r.copy()
-    intervened = [(e, m) for e, m in enumerate(session.records) if m.modality is Modality.INTERVENTION]
-    for e, _ in intervened:
+    intervened = [e for e, m in enumerate(session.records) if m.modality is Modality.INTERVENTION]
+    for e in intervened:
         idx = np.flatnonzero(t.episode == e)
-        r_i = c.intervention_reward_weight * intervention_reward(
-            proposals[idx], t.action[idx], t.human[idx], c.intervention_window_s, c.credit.control_hz)
-        r_exec[idx] += np.where(t.human[idx], 0.0, r_i)
-        r_prop[idx] += r_i
-    h = t.human
-    ac.expert.add_batch(t.obs[h], t.action[h], r_exec[h], t.next_obs[h], t.done[h])
-    ac.agent.add_batch(t.obs, t.action, r_exec, t.next_obs, t.done)
-    over = h & np.isfinite(proposals).all(axis=1)
-    if over.any():
-        ac.agent.add_batch(t.obs[over], proposals[over], r_prop[over], t.next_obs[over], t.done[over])
-        add_overrides(ac.reward_data, t.obs[over], proposals[over], c.reward)
-    add_demonstrations(ac.reward_data, t.obs[h], t.action[h], c.reward, ac.rng)
-
-
-def _fit_reward(ac: _ActorCritic, steps: int) -> None:
-    o, a, y, w, _ = ac.reward_data.arrays()
-    fit = ac.reward_model.fit(o, a, y, w, steps=steps)
-    ac.reward_fits.append({**fit, "updates": ac.reward_model.updates})
-
-
-def _train(ac: _ActorCritic, n: int, pretraining: bool = False) -> None:
-    batch_size = ac.algo.config.batch_size
-    for _ in range(n):
-        ac.algo.update(ac.sampler.sample(batch_size), pretraining=pretraining)
+        on_exec, on_prop = intervention_rewards(proposals[idx], t.action[idx], t.human[idx], c.intervention_window_s,
+                                                c.credit.control_hz, c.intervention_reward_weight)
+        r_exec[idx] += on_exec
+        r_prop[idx] += on_prop
+    ac.learner.add_steps(t.obs, t.action, r_exec, t.next_obs, t.done, t.human, proposals, r_prop)
 
 
 def _fly(ac: _ActorCritic, modality: Modality, env_seed: int) -> tuple[dict, bool]:
@@ -290,7 +210,7 @@ def _fly(ac: _ActorCritic, modality: Modality, env_seed: int) -> tuple[dict, boo
     while True:
         if evaluating:
             ac.evaluator.watch(ac.history.current(obs))  # the evaluator sees the screen
-        action = np.clip(ac.algo.act(obs) + ac.noise(), -1.0, 1.0).astype(np.float32)
+        action = np.clip(ac.learner.algo.act(obs) + ac.noise(), -1.0, 1.0).astype(np.float32)
         nxt, reward, terminated, truncated, info = ac.env.step(action)
         rows.append((obs, action, reward, nxt, float(terminated)))
         obs = nxt
@@ -306,16 +226,16 @@ def _fly(ac: _ActorCritic, modality: Modality, env_seed: int) -> tuple[dict, boo
 def _learn_from_episode(ac: _ActorCritic, ep: dict, success: bool) -> None:
     """Store the episode; in EVALUATION add its labels to R_H's data and refit R_H; then
     ``updates_per_step`` actor-critic updates per step flown (combined CoL loss)."""
-    c = ac.config
-    ac.agent.add_batch(ep["obs"], ep["action"], c.env_reward_weight * ep["reward"], ep["next_obs"], ep["done"])
+    c, learner = ac.config, ac.learner
+    learner.agent.add_batch(ep["obs"], ep["action"], c.env_reward_weight * ep["reward"], ep["next_obs"], ep["done"])
     labels = ep.get("labels")
     if labels is not None:
-        add_evaluations(ac.reward_data, ep["obs"], ep["action"], labels.live, labels.episode, c.credit,
+        add_evaluations(learner.data, ep["obs"], ep["action"], labels.live, labels.episode, c.credit,
                         c.episode_label_s, c.episode_label_weight)
         ac.labels.extend(label for _, label in labels.live)
         ac.outcomes.append((labels.episode, success))
-        _fit_reward(ac, c.refit_steps)
-    _train(ac, round(c.updates_per_step * len(ep["obs"])))
+        learner.fit_reward(c.refit_steps)
+    learner.train(round(c.updates_per_step * len(ep["obs"])))
 
 
 def _success(policy, config: FullCycleConfig) -> dict:
@@ -365,12 +285,13 @@ def run_full_cycle(config: FullCycleConfig | None = None, log: Callable[[StageRe
     session, stages = _human_stages(c, t0, log)
     ac = _actor_critic(c, session)
     _load_session(ac, session)
-    _fit_reward(ac, c.reward.fit_steps)
-    _train(ac, c.col.pretrain_steps, pretraining=True)
-    advantage = critic_advantage(ac.algo)
+    learner = ac.learner
+    learner.fit_reward(c.reward.fit_steps)
+    learner.train(c.col.pretrain_steps, pretraining=True)
+    advantage = critic_advantage(learner.algo)
     human_obs, human_act = _intervention_states(session)
     pretrain_advantage = float(np.mean(advantage(human_obs, human_act)))
-    pretrain_success = _success(ac.algo, c)["success_rate"]
+    pretrain_success = _success(learner.algo, c)["success_rate"]
     sched = c.schedule()
     for modality, count in ((Modality.EVALUATION, c.evaluation_episodes), (Modality.RL, c.rl_episodes)):
         if count == 0:
@@ -380,12 +301,13 @@ def run_full_cycle(config: FullCycleConfig | None = None, log: Callable[[StageRe
             ep, success = _fly(ac, modality, c.env_seed_offset + sched.index(modality) + i)
             _learn_from_episode(ac, ep, success)
             successes.append(success)
-        stages.append(_stage(modality.value, count, ac.algo, c, successes, session.human_samples,
-                             len(ac.labels), ac.algo.updates, float(np.mean(advantage(human_obs, human_act))), t0))
+        stages.append(_stage(modality.value, count, learner.algo, c, successes, session.human_samples,
+                             len(ac.labels), learner.algo.updates, float(np.mean(advantage(human_obs, human_act))),
+                             t0))
         log(stages[-1])
     return FullCycleResult(c, stages, session, pretrain_success, pretrain_advantage, _label_stats(ac),
-                           ac.reward_fits, copy.deepcopy(ac.algo.state_dict()),
-                           copy.deepcopy(ac.reward_model.state_dict()))
+                           learner.reward_fits, copy.deepcopy(learner.algo.state_dict()),
+                           copy.deepcopy(learner.reward_model.state_dict()))
 
 
 def _human_stages(c: FullCycleConfig, t0: float, log) -> tuple[SessionResult, list[StageResult]]:
@@ -413,7 +335,7 @@ def _label_stats(ac: _ActorCritic) -> dict:
             "good_rate": float(np.mean(labels > 0)) if len(labels) else float("nan"),
             "episode_labels": len(ac.outcomes),
             "episode_label_agreement": float(np.mean(agree)) if agree else float("nan"),
-            "reward_samples": {s: ac.reward_data.count(s) for s in RewardData.SOURCES}}
+            "reward_samples": {s: ac.learner.data.count(s) for s in RewardData.SOURCES}}
 
 
 def full_cycle_summary(result: FullCycleResult) -> dict:
