@@ -47,15 +47,15 @@ from col_core.cycle.actor_critic import ActorCritic, ActorCriticConfig, VersionS
 from col_core.learn.bc import BCConfig
 from col_core.learn.checkpoint import history_of, require_history
 from col_core.learn.history import History
+from col_core.envs.quadrotor.landing import ACT_DIM, CONTROL_HZ, OBS_DIM
 from col_core.learn.reward import stored_label_credit
+from col_core.vocab import ACTOR_CRITIC_MODALITIES, Label, Modality, Outcome
 
 log = logging.getLogger("col.worker")
 
-OBS_DIM, ACT_DIM = 15, 4
-CONTROL_HZ = 10.5
 #: Modalities whose first episode starts the actor-critic phase.
-AC_MODES = ("evaluation", "rl")
-LABEL_VALUE = {"good": 1.0, "bad": -1.0}
+AC_MODES = tuple(m.value for m in ACTOR_CRITIC_MODALITIES)
+LABEL_VALUE = {label.value: label.sign for label in Label}
 __all__ = ["AC_MODES", "ActorCriticPhase", "ActorCriticSettings", "EpisodeData", "VersionSelection", "episode_data",
            "episode_score", "stored_rewards", "wants_actor_critic"]
 
@@ -152,7 +152,7 @@ def episode_score(ep: EpisodeData) -> float | None:
     the environment's return (SPEC section 1: the RL stage's rewards come from R_H "or the
     environment"), and 0 when a person had to take over (the version erred). None for an
     episode that says nothing about a version (aborted, no version, no return, another mode)."""
-    if (ep.mode not in AC_MODES or ep.policy_version is None or ep.ret is None or ep.outcome == "aborted"
+    if (ep.mode not in AC_MODES or ep.policy_version is None or ep.ret is None or ep.outcome == Outcome.ABORTED.value
             or not math.isfinite(ep.ret) or len(ep) == 0):
         return None
     return 0.0 if ep.human.any() else float(ep.ret)
@@ -162,7 +162,7 @@ def stored_rewards(ep: EpisodeData, window_s: float = 1.0, weight: float = 1.0) 
     """(reward of each executed step, reward of each overridden proposal): R_I in a
     non-demonstration episode (``intervention_rewards``; the human's own steps are stored with
     0), 0 in demonstrations."""
-    if ep.mode == "demonstration" or not ep.human.any():
+    if ep.mode == Modality.DEMONSTRATION.value or not ep.human.any():
         zero = np.zeros(len(ep))
         return zero, zero
     # a take-over step without a stored proposal (no policy yet) counts as proposing 0
@@ -216,7 +216,7 @@ class ActorCriticPhase(ActorCritic):
         self.episodes[ep.id] = ep
         s = self.settings
         r_exec, r_prop = stored_rewards(ep, s.intervention_window_s, s.intervention_reward_weight)
-        proposal = None if ep.mode == "demonstration" else ep.proposal
+        proposal = None if ep.mode == Modality.DEMONSTRATION.value else ep.proposal
         self.add_steps(ep.obs, ep.action, r_exec, ep.next_obs, ep.done, ep.human, proposal, r_prop, valid=ep.valid)
 
     def add_labels(self, labels: list[dict]) -> int:

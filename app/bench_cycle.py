@@ -41,9 +41,11 @@ from pathlib import Path
 import numpy as np
 
 from col_core.bench.runner import mean_se
+from col_core.cycle.modality import FULL_PROGRESSION
+from col_core.envs.quadrotor.landing import CONTROL_HZ
 from col_core.learn.history import DEFAULT_HISTORY
 
-STAGES = ("demonstration", "intervention", "evaluation", "rl")
+STAGES = tuple(m.value for m in FULL_PROGRESSION)
 
 
 @dataclass(frozen=True)
@@ -214,7 +216,7 @@ def _drain(ws) -> queue.Queue:
 
 def _label_episode(server, msg: dict, label: str, participant: int) -> None:
     n = int(msg["steps"])
-    k = max(1, min(n, round(2.0 * 10.5)))  # the final approach, as the offline cycle credits it
+    k = max(1, min(n, round(2.0 * CONTROL_HZ)))  # the final approach, as the offline cycle credits it
     body = {"label": label, "t_start": n - k, "t_end": n - 1, "client_id": f"p{participant}-ep{msg['episode']}"}
     for _ in range(50):  # the episode's end may not be committed yet (409)
         try:

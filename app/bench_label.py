@@ -31,8 +31,6 @@ import numpy as np
 
 from app.serverproc import Server
 
-CONTROL_HZ = 10.5
-
 
 @dataclass(frozen=True)
 class LabelBenchConfig:

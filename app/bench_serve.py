@@ -24,8 +24,7 @@ import time
 from pathlib import Path
 
 from app.serverproc import Server
-
-CONTROL_HZ = 10.5
+from col_core.envs.quadrotor.landing import CONTROL_HZ
 
 
 def _pilot(url: str, seconds: float, stop: threading.Event, rtts: list[float], hold=(3.0, 5.0)) -> int:

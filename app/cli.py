@@ -286,7 +286,7 @@ def _bench_cycle(args: argparse.Namespace) -> int:
     import math
     import time
 
-    from col_core.cycle import FullCycleConfig, run_full_cycles
+    from col_core.cycle import FULL_PROGRESSION, FullCycleConfig, run_full_cycles
 
     cfgs = [FullCycleConfig(participant=p, gusts=args.gusts, demo_episodes=args.demo_episodes,
                             intervention_episodes=args.intervention_episodes,
@@ -294,7 +294,7 @@ def _bench_cycle(args: argparse.Namespace) -> int:
                             eval_episodes=args.eval_episodes, history=args.history) for p in range(args.participants)]
     t0 = time.perf_counter()
     rows = run_full_cycles(cfgs, workers=args.workers)
-    stages = ("demonstration", "intervention", "evaluation", "rl")
+    stages = tuple(m.value for m in FULL_PROGRESSION)
 
     def ms(values):
         v = [100 * x for x in values]
@@ -317,6 +317,7 @@ def _bench_cycle(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from col_core import vocab
     from col_core.learn.history import DEFAULT_HISTORY
 
     parser = argparse.ArgumentParser(prog="col", description="Cycle-of-Learning trainer")
@@ -330,9 +331,8 @@ def build_parser() -> argparse.ArgumentParser:
     srv.add_argument("--data-dir", default="data", help="where the store, checkpoints and logs go")
     srv.add_argument("--new-run", action="store_true", help="start a new run instead of resuming the latest")
     srv.add_argument("--run-name", default=None)
-    srv.add_argument("--mode", choices=("demonstration", "intervention", "autonomous", "evaluation", "rl"),
-                     default="demonstration")
-    srv.add_argument("--switching", choices=("manual", "budget", "performance", "advantage"), default="manual",
+    srv.add_argument("--mode", choices=vocab.values(vocab.Modality), default=vocab.Modality.DEMONSTRATION.value)
+    srv.add_argument("--switching", choices=vocab.values(vocab.Switching), default=vocab.Switching.MANUAL.value,
                      help="who moves the run through demonstration -> intervention -> evaluation -> RL "
                           "(advantage: the worker trains a critic beside BC from the start)")
     srv.add_argument("--budget", type=int, nargs=3, metavar=("DEMOS", "INTERVENTIONS", "EVALUATIONS"), default=None,

@@ -24,12 +24,15 @@ import time
 from collections import deque
 from dataclasses import dataclass
 
+from col_core.envs.quadrotor.landing import ACT_DIM
+from col_core.vocab import Label, values
+
 MAX_MESSAGE_BYTES = 1024
 FLOOD_LIMIT = 200
 """Messages per second above which a connection is closed."""
 DEADMAN_S = 0.25
 INPUT_SOURCES = ("gamepad", "keyboard")
-N_AXES = 4  # roll, pitch, yaw, throttle (the env's action order)
+N_AXES = ACT_DIM  # roll, pitch, yaw, throttle (the env's action order)
 MAX_AGE_MS = 60_000.0
 
 
@@ -98,7 +101,7 @@ def parse_message(raw: str | bytes) -> dict:
     raise InputError('unknown message type; expected "input", "label", "subscribe" or "ping"')
 
 
-LABELS = ("good", "bad")
+LABELS = values(Label)
 _CLIENT_ID_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.:")
 
 

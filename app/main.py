@@ -30,6 +30,7 @@ from app.control import FLOOD_LIMIT, ControlState, FloodGuard, InputError, parse
 from app.routes import labels as label_routes
 from app.sim import MODES, SimConfig, SimLoop
 from app.store import Store, default_url
+from col_core import vocab
 from col_core.learn.history import DEFAULT_HISTORY
 
 log = logging.getLogger("col.server")
@@ -75,17 +76,18 @@ class Settings:
         return self.db or default_url(self.data_dir)
 
 
+# the request models' choices are the vocabularies' values (``col_core.vocab``)
 class ModeBody(BaseModel):
-    mode: Literal["demonstration", "intervention", "autonomous", "evaluation", "rl"]
+    mode: Literal[vocab.values(vocab.Modality)]
 
 
 class LabelBody(BaseModel):
-    label: Literal["good", "bad"]
+    label: Literal[vocab.values(vocab.Label)]
     client_id: str
 
 
 class SwitchingBody(BaseModel):
-    kind: Literal["manual", "budget", "performance", "advantage"]
+    kind: Literal[vocab.values(vocab.Switching)]
 
 
 class NewRunBody(BaseModel):
@@ -176,7 +178,7 @@ class Services:
 
 
 def _switching_params(settings: Settings) -> dict:
-    if settings.switching != "budget" or settings.budget is None:
+    if settings.switching != vocab.Switching.BUDGET.value or settings.budget is None:
         return {}
     d, i, e = settings.budget
     return {"demonstration_episodes": d, "intervention_episodes": i, "evaluation_episodes": e}
@@ -223,8 +225,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         s = svc()
         return {"viser_port": s.viewer.port if s.viewer else None, "control_hz": s.sim.config.control_hz,
                 "input_hz": 30, "deadman_ms": int(s.control.deadman_s * 1000),
-                "modes": [m.value for m in MODES], "switching": ["manual", "budget", "performance", "advantage"],
-                "history": s.sim.run_history.k}
+                "modes": [m.value for m in MODES], "switching": list(vocab.values(vocab.Switching)),
+                "history": s.sim.run_history.k, "vocabularies": vocab.vocabularies()}
 
     @app.get("/api/state", summary="The HUD state (as the websocket's state message)", dependencies=viewer)
     def state() -> dict:

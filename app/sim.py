@@ -72,27 +72,27 @@ from app.control import ControlState
 from app.store import StepRecord, Store
 from app.worker import load_checkpoint, run_history
 from col_core.cycle import PROGRESSION, BudgetSwitching, EpisodeOutcome, Modality, make_switching
-from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
+from col_core.envs.quadrotor.landing import ACT_DIM, CONTROL_HZ, OBS_DIM, QuadrotorLandingEnv
 from col_core.learn.bc import BC, BCConfig
 from col_core.learn.checkpoint import history_of
 from col_core.learn.history import DEFAULT_HISTORY, History, HistoryBuffer, HistoryMismatch
 from col_core.learn.reward import CreditConfig
+from col_core.vocab import ACTOR_CRITIC_MODALITIES, Label, Outcome, values
 
 log = logging.getLogger("col.sim")
 
 ENV_ID = "col/QuadrotorLanding-v0"
-MODES = (Modality.DEMONSTRATION, Modality.INTERVENTION, Modality.AUTONOMOUS, Modality.EVALUATION, Modality.RL)
+MODES = tuple(Modality)
 #: Modalities in which the agent explores: its proposal carries Gaussian noise of this std (the
 #: offline cycle's evaluation and RL stages, ``col_core.cycle.cycle_col``), so the critic sees
 #: actions beside the policy's. The noisy action is the proposal stored and flown.
-EXPLORING = (Modality.EVALUATION, Modality.RL)
+EXPLORING = ACTOR_CRITIC_MODALITIES
 EXPLORATION_SIGMA = 0.1
-LABELS = ("good", "bad")
+LABELS = values(Label)
 #: A live good/bad press covers the steps flown between these delays before it: the learning
 #: core's credit window (TAMER's reasoning, ``col_core.learn.reward.CreditConfig``), so stored
 #: labels and the reward model agree on which steps a press judged.
 LIVE_WINDOW_S = (CreditConfig().delay_min, CreditConfig().delay_max)
-OBS_DIM, ACT_DIM = 15, 4
 
 
 def model_hash() -> str:
@@ -111,14 +111,14 @@ def mj_state(env: QuadrotorLandingEnv) -> np.ndarray:
 
 def outcome_of(info: dict, terminated: bool) -> str:
     if info["success"]:
-        return "landed"
-    return "missed" if terminated else "timeout"
+        return Outcome.LANDED.value
+    return (Outcome.MISSED if terminated else Outcome.TIMEOUT).value
 
 
 @dataclass
 class SimConfig:
     gusts: bool = True
-    control_hz: float = 10.5
+    control_hz: float = CONTROL_HZ
     flush_every_s: float = 2.0
     checkpoint_poll_s: float = 0.1
     seed: int = 0

@@ -93,13 +93,13 @@ from col_core.learn.checkpoint import (
     require_history,
     save_checkpoint,
 )
+from col_core.envs.quadrotor.landing import ACT_DIM, OBS_DIM  # the store's feed
 from col_core.learn.history import History, HistoryMismatch
 from col_core.learn.networks import Actor
 from col_core.learn.types import Batch
 
 log = logging.getLogger("col.worker")
 
-OBS_DIM, ACT_DIM = 15, 4  # the quadrotor's observation and stick axes (the store's feed)
 FIRST_PUBLISH_AFTER = 50
 """Updates between checks of the store, and before the first publish on new data."""
 MIN_PUBLISH_GAP = 0.1

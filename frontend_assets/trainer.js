@@ -241,7 +241,8 @@ function setupControls(config) {
   click("btn-resume", "/api/sim/resume");
   click("btn-reset", "/api/sim/reset");
   click("btn-new-run", "/api/sim/new-run");
-  for (const label of ["good", "bad"]) {
+  // the label words come from the server's vocabulary (col_core/vocab.py, /api/config)
+  for (const label of (config.vocabularies && config.vocabularies.labels) || ["good", "bad"]) {
     const b = $(`btn-${label}`);
     if (b) b.addEventListener("click", (ev) => { ev.currentTarget.blur(); sendLabel(label); });
   }

@@ -29,6 +29,7 @@ from app import auth
 from app.auth import Labeler, Principal, page_user
 from app.control import InputError, parse_client_id
 from app.store import Store, StoreError
+from col_core import vocab
 
 ASSETS = Path(__file__).resolve().parent.parent.parent / "frontend_assets"
 CONTROLLER_CODES = ("agent", "human")  # replay["steps"]["controller"][i] indexes this
@@ -49,7 +50,7 @@ StoreDep = Annotated[Store, Depends(_store)]
 class ReplayLabelCreate(BaseModel):
     """A good / bad judgement of steps ``t_start..t_end`` (inclusive) of a recorded episode."""
 
-    label: Literal["good", "bad"]
+    label: Literal[vocab.values(vocab.Label)]
     t_start: StrictInt = Field(ge=0)
     t_end: StrictInt = Field(ge=0)
     client_id: str

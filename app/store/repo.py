@@ -48,19 +48,21 @@ from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 from sqlalchemy.pool import StaticPool
 
+from col_core import vocab
+
 from app.store.models import Base, Checkpoint, Episode, Label, Metric, Run, Step, Switch, Token, User
 
 log = logging.getLogger("col.store")
 
 OBS_DIM, ACT_DIM, GUST_DIM = 15, 4, 3
-CONTROLLERS = ("human", "agent")
-MODES = ("demonstration", "intervention", "autonomous", "evaluation", "rl")
-OUTCOMES = ("landed", "missed", "timeout", "interrupted", "aborted")
+CONTROLLERS = vocab.values(vocab.Controller)
+MODES = vocab.values(vocab.Modality)
+OUTCOMES = vocab.values(vocab.Outcome)
 BUSY_TIMEOUT_MS = 5000
 CSV_CHUNK = 2000  # rows fetched and written at a time by export_steps_csv
 ROLES = ("trainer", "labeler", "viewer")
-LABELS = ("good", "bad")
-LABEL_SOURCES = ("live", "replay", "simulated")
+LABELS = vocab.values(vocab.Label)
+LABEL_SOURCES = vocab.values(vocab.LabelSource)
 TOKEN_BYTES = 32
 TOKEN_PREFIX_CHARS = 6
 LAST_USED_EVERY_S = 60.0  # user_for_token writes last_used_at at most this often per token

@@ -1,6 +1,6 @@
 """The CoL's modalities, the seed's conditions and the order the switching functions follow.
 
-``Modality`` is how the person interacts in one episode; ``schedule`` gives the modalities of a
+``Modality`` (``col_core.vocab``) is how the person interacts in one episode; ``schedule`` gives the modalities of a
 session (``CONDITIONS``); ``PROGRESSION`` is the whole cycle's order; ``EpisodeOutcome`` is what a
 switching function (``switching.py``) sees of a finished episode.
 """
@@ -8,23 +8,13 @@ switching function (``switching.py``) sees of a finished episode.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import Enum
 
 import numpy as np
 
+from col_core.vocab import Modality
+
 CONDITIONS = ("demo", "int", "col")
 UPDATE_RULES = ("segment", "episode")
-
-
-class Modality(Enum):
-    """How the person interacts in one episode (the CoL's four modalities, SPEC §1)."""
-
-    DEMONSTRATION = "demonstration"
-    INTERVENTION = "intervention"
-    AUTONOMOUS = "autonomous"
-    """The agent flies alone; a take-over is still possible and recorded as an intervention."""
-    EVALUATION = "evaluation"
-    RL = "rl"
 
 
 def schedule(condition: str, episodes: int) -> list[Modality]:

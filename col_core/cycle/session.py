@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from col_core.cycle.modality import UPDATE_RULES, Modality, schedule
-from col_core.envs.quadrotor import QuadrotorLandingEnv
+from col_core.envs.quadrotor import ACT_DIM, OBS_DIM, QuadrotorLandingEnv
 from col_core.evaluate import evaluate
 from col_core.learn.bc import BC, BCConfig
 from col_core.learn.checkpoint import checkpoint, history_of, learner_of
@@ -23,7 +23,6 @@ from col_core.learn.demos import Transitions
 from col_core.learn.history import DEFAULT_HISTORY, CurrentObservation, History
 from col_core.pilots import SimulatedHuman, quadrotor_human
 
-OBS_DIM, ACT_DIM = 15, 4
 #: Evaluation episodes are reset from this seed on, far from every training seed.
 EVAL_SEED = 1_000_000
 

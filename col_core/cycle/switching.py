@@ -17,6 +17,7 @@ import torch
 
 from col_core.cycle.modality import FULL_PROGRESSION, EpisodeOutcome, Modality, _next, _streak
 from col_core.learn.col import CoL
+from col_core.vocab import Switching
 
 
 @runtime_checkable
@@ -104,7 +105,10 @@ class PerformanceSwitching:
         return f"performance: {wins} of the last {len(streak)} {current.value} episodes succeeded"
 
 
-SWITCHING = {"manual": ManualSwitching, "budget": BudgetSwitching, "performance": PerformanceSwitching}
+SWITCHING = {Switching.MANUAL.value: ManualSwitching, Switching.BUDGET.value: BudgetSwitching,
+             Switching.PERFORMANCE.value: PerformanceSwitching}
+"""The switching functions ``make_switching`` builds by name (advantage needs a critic: the
+offline cycle builds ``AdvantageSwitching`` itself, the live sim injects the worker's estimate)."""
 
 
 def make_switching(kind: str, **params):

@@ -38,10 +38,10 @@ import numpy as np
 import torch
 from torch import nn
 
+from col_core.envs.quadrotor.landing import CONTROL_HZ  # the live task's (the default credit window)
 from col_core.learn.networks import _Scaled, mlp
 from col_core.learn.types import Batch
 
-CONTROL_HZ = 10.5
 
 
 # ----------------------------------------------------------------------------- credit assignment

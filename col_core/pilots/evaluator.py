@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from col_core.envs.quadrotor.landing import CONTROL_HZ
 from col_core.pilots.quadrotor import (
     OBS_VX,
     OBS_VY,
@@ -51,7 +52,7 @@ GOOD, BAD, NONE = 1, -1, 0
 class EvaluatorConfig:
     """How the simulated evaluator judges and presses (seconds, metres, m/s, radians)."""
 
-    control_hz: float = 10.5
+    control_hz: float = CONTROL_HZ
     """Rate at which it is shown the task (the control rate), Hz."""
     delay_min: float = 0.3
     """Shortest time from the judged state to the press, s."""

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from col_core.envs.quadrotor.landing import CONTROL_HZ
 from col_core.pilots.base import Pilot, TakeoverRule
 
 
@@ -30,7 +31,7 @@ from col_core.pilots.base import Pilot, TakeoverRule
 class HumanConfig:
     """How far from ideal the simulated person is."""
 
-    control_hz: float = 10.5
+    control_hz: float = CONTROL_HZ
     """Rate at which the person is asked for an action (the task's control rate), Hz."""
     reaction_delay: float = 0.3
     """Age of the observation the person acts on, s (rounded to whole control steps)."""

@@ -47,6 +47,7 @@ OBS_NAMES = (
     "pad_u", "pad_v", "pad_radius",  # pixels in the 320x240 downward camera; (-1, -1, 0) = not seen
 )
 ACTION_NAMES = ("roll", "pitch", "yaw", "throttle")
+OBS_DIM, ACT_DIM = len(OBS_NAMES), len(ACTION_NAMES)  # the task's sizes, exported once (the store, sim, worker)
 
 #: Observation bounds. Generous physical limits (an episode cannot fly further than ~110 m in
 #: 500 steps); values are clipped to them so that every observation is inside the space.
