@@ -61,7 +61,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from col_core.learn.networks import _Scaled, mlp
+from col_core.learn.networks import PairNet, _Scaled, mlp
 from col_core.learn.onpolicy import LearnedReward, OnPolicyConfig, OnPolicyResult, train
 from col_core.learn.reward import LearnedRewardBase
 
@@ -125,15 +125,6 @@ def gcl_loss(demo_costs: torch.Tensor, bg_costs: torch.Tensor,
 
 
 # ----------------------------------------------------------------------------- shared network
-class _PairNet(_Scaled):
-    def __init__(self, obs_dim: int, act_dim: int, hidden, activation: str):
-        super().__init__(obs_dim)
-        self.net = mlp([obs_dim + act_dim, *hidden, 1], activation)
-
-    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([self.scale(obs), action], dim=-1)).squeeze(-1)
-
-
 class _QuadraticCostNet(_Scaled):
     """``c(s, a) = ||A y(s) + b||^2 + w_u ||a||^2`` (``y``: an MLP on the scaled state)."""
 
@@ -180,7 +171,7 @@ class GAILDiscriminator(LearnedRewardBase):
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
         torch.manual_seed(seed)
         self.rng = np.random.default_rng(seed)
-        self.net = _PairNet(obs_dim, act_dim, c.hidden, c.activation)
+        self.net = PairNet(obs_dim, act_dim, c.hidden, c.activation)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=c.lr, weight_decay=c.weight_decay)
         self.updates = 0
 
@@ -361,7 +352,7 @@ class GCLCost(LearnedRewardBase):
         if c.cost_form == "quadratic":
             self.net = _QuadraticCostNet(obs_dim, c.hidden, c.activation, c.feature_dim, c.action_weight)
         else:
-            self.net = _PairNet(obs_dim, act_dim, c.hidden, c.activation)
+            self.net = PairNet(obs_dim, act_dim, c.hidden, c.activation)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=c.lr, weight_decay=c.weight_decay)
         self.updates = 0
 

@@ -70,8 +70,11 @@ class Actor(_Scaled):
         return self(o)[0].numpy()
 
 
-class Critic(_Scaled):
-    """Action value ``Q(s, a)``: the observation (scaled) and the action are concatenated."""
+class PairNet(_Scaled):
+    """A scalar of a state-action pair, ``f(s, a)``: the observation (scaled) and the action are
+    concatenated into one MLP. The one network of every (s, a) -> scalar learner: the critic's
+    ``Q(s, a)`` (``Critic``), R_H's logits (``reward.RewardModel``), GAIL's discriminator and
+    GCL's cost (``irl.py``)."""
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (128, 128, 128),
                  activation: str = "elu"):
@@ -80,6 +83,10 @@ class Critic(_Scaled):
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([self.scale(obs), action], dim=-1)).squeeze(-1)
+
+
+#: The action value ``Q(s, a)`` of the actor-critics.
+Critic = PairNet
 
 
 def _normal_init(net: nn.Module, std: float) -> None:

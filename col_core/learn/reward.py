@@ -39,7 +39,7 @@ import torch
 from torch import nn
 
 from col_core.envs.quadrotor.landing import CONTROL_HZ  # the live task's (the default credit window)
-from col_core.learn.networks import _Scaled, mlp
+from col_core.learn.networks import PairNet
 from col_core.learn.types import Batch
 
 
@@ -233,15 +233,6 @@ class RewardModelConfig:
             raise ValueError("weights must be >= 0")
 
 
-class _Classifier(_Scaled):
-    def __init__(self, obs_dim: int, act_dim: int, hidden, activation: str):
-        super().__init__(obs_dim)
-        self.net = mlp([obs_dim + act_dim, *hidden, 1], activation)
-
-    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([self.scale(obs), action], dim=-1)).squeeze(-1)
-
-
 class LearnedRewardBase:
     """What the cycle needs of a learned reward R(s, a) around ``self.net`` (a scaled network):
     ``reward_tensor`` (subclasses), ``__call__``, ``set_obs_scaling`` and checkpoints. Shared by
@@ -295,7 +286,7 @@ class RewardModel(LearnedRewardBase):
         c = self.config
         torch.manual_seed(seed)
         self.rng = np.random.default_rng(seed)
-        self.net = _Classifier(obs_dim, act_dim, c.hidden, c.activation)
+        self.net = PairNet(obs_dim, act_dim, c.hidden, c.activation)  # logits
         self.opt = torch.optim.Adam(self.net.parameters(), lr=c.lr, weight_decay=c.weight_decay)
         self.updates = 0
 
