@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from app.worker.status import Heartbeat, WorkerStatus
 from col_core.bench.runner import mean_se
 from col_core.cycle.modality import FULL_PROGRESSION
 from col_core.envs.quadrotor.landing import CONTROL_HZ
@@ -245,7 +246,7 @@ def _end_stage(server, run_id: int, st: StageRecord, work: Path) -> None:
             raise TimeoutError(f"the {st.stage} stage's episodes never all ended in the store")
         time.sleep(0.1)
     st.human_samples = sum(e["human_steps"] or 0 for e in ended)
-    beat = Path(server.data_dir) / "checkpoints" / f"run-{run_id}" / "worker.json"
+    beat_dir = Path(server.data_dir) / "checkpoints" / f"run-{run_id}"
 
     def learned():
         cks = server.get(f"/api/runs/{run_id}/checkpoints")
@@ -253,11 +254,8 @@ def _end_stage(server, run_id: int, st: StageRecord, work: Path) -> None:
             done = [c for c in cks if c["metrics"].get("final") and "ac_updates" not in c["metrics"]
                     and c["n_samples"] >= st.human_samples]
             return done[-1] if done else None
-        try:
-            b = json.loads(beat.read_text())
-        except (OSError, ValueError):
-            return None
-        if b["status"] == "actor-critic: idle" and b["time"] >= t0 + 1.5 and cks:
+        b = Heartbeat.read(beat_dir)
+        if b is not None and b.worker_status is WorkerStatus.AC_IDLE and b.time >= t0 + 1.5 and cks:
             return cks[-1]
         return None
 

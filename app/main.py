@@ -30,6 +30,7 @@ from app.control import FLOOD_LIMIT, ControlState, FloodGuard, InputError, parse
 from app.routes import labels as label_routes
 from app.sim import MODES, SimConfig, SimLoop
 from app.store import Store, default_url
+from app.worker.status import Heartbeat
 from col_core import vocab
 from col_core.learn.history import DEFAULT_HISTORY
 
@@ -160,11 +161,8 @@ class Services:
         "idle", "training" (BC), "actor-critic: pre-training", "actor-critic: training", ..."""
         now = time.monotonic()
         if now - self._beat_read[0] >= 0.5 and self.supervisor is not None:
-            try:
-                beat = json.loads((self.supervisor.ckpt_dir / "worker.json").read_text())
-                status = beat.get("status") if beat.get("run_id") == self.sim.run_id else None
-            except (OSError, ValueError, AttributeError):
-                status = None
+            beat = Heartbeat.read(self.supervisor.ckpt_dir)
+            status = beat.status if beat is not None and beat.run_id == self.sim.run_id else None
             self._beat_read = (now, status if isinstance(status, str) else None)
         return self._beat_read[1]
 
