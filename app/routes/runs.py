@@ -1,0 +1,64 @@
+"""A run's records in the store: runs, episodes, metrics, switches, policy versions, CSV export."""
+
+from __future__ import annotations
+
+import tempfile
+
+from fastapi import APIRouter
+from fastapi.responses import StreamingResponse
+
+from app.routes.deps import VIEWER, ServicesDep, run_or_404
+
+router = APIRouter(dependencies=VIEWER)
+
+
+@router.get("/api/runs", summary="All runs, with counts")
+def runs(s: ServicesDep) -> list[dict]:
+    return s.store.list_runs()
+
+
+@router.get("/api/runs/{run_id}", summary="One run")
+def run(s: ServicesDep, run_id: int) -> dict:
+    return run_or_404(s, run_id)
+
+
+@router.get("/api/runs/{run_id}/episodes", summary="A run's episodes")
+def episodes(s: ServicesDep, run_id: int) -> list[dict]:
+    run_or_404(s, run_id)
+    return s.store.episodes(run_id)
+
+
+@router.get("/api/runs/{run_id}/metrics", summary="A run's training metrics after an id")
+def metrics(s: ServicesDep, run_id: int, after: int = 0) -> list[dict]:
+    run_or_404(s, run_id)
+    return s.store.metrics(run_id, after_id=after)
+
+
+@router.get("/api/runs/{run_id}/switches", summary="A run's modality switches (stages), in order")
+def switches(s: ServicesDep, run_id: int) -> list[dict]:
+    run_or_404(s, run_id)
+    return s.store.switches(run_id)
+
+
+@router.get("/api/runs/{run_id}/checkpoints", summary="A run's policy versions")
+def checkpoints(s: ServicesDep, run_id: int) -> list[dict]:
+    run_or_404(s, run_id)
+    return s.store.checkpoints(run_id)
+
+
+@router.get("/api/runs/{run_id}/export.csv", summary="Every step of a run as CSV", response_class=StreamingResponse)
+def export(s: ServicesDep, run_id: int):
+    run_or_404(s, run_id)
+    tmp = tempfile.SpooledTemporaryFile(max_size=8 << 20, mode="w+", newline="")
+    s.store.export_steps_csv(run_id, tmp)
+    tmp.seek(0)
+
+    def chunks():
+        try:
+            while block := tmp.read(1 << 16):
+                yield block
+        finally:
+            tmp.close()
+
+    return StreamingResponse(chunks(), media_type="text/csv", headers={
+        "Content-Disposition": f'attachment; filename="run-{run_id}.csv"'})

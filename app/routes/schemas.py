@@ -1,0 +1,48 @@
+"""The HTTP API's request and response models. Request models' choices are the vocabularies'
+values (``col_core.vocab``), so the OpenAPI schema, the checks and the page agree; responses the
+page relies on have ``...Public`` models."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel
+
+from col_core import vocab
+
+
+class ModeBody(BaseModel):
+    mode: Literal[vocab.values(vocab.Modality)]
+
+
+class LabelBody(BaseModel):
+    label: Literal[vocab.values(vocab.Label)]
+    client_id: str
+
+
+class SwitchingBody(BaseModel):
+    kind: Literal[vocab.values(vocab.Switching)]
+
+
+class NewRunBody(BaseModel):
+    name: str | None = None
+
+
+class LabelAckPublic(BaseModel):
+    ok: bool
+    client_id: str
+
+
+class ConfigPublic(BaseModel):
+    """What the page needs to connect (``GET /api/config``)."""
+
+    viser_port: int | None
+    control_hz: float
+    input_hz: int
+    deadman_ms: int
+    modes: list[str]
+    switching: list[str]
+    history: int
+    """The run's observation history k."""
+    vocabularies: dict[str, list[str]]
+    """Every vocabulary by name (``col_core.vocab.vocabularies``)."""

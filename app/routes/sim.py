@@ -1,0 +1,88 @@
+"""The sim's routes: what the page needs to connect, the HUD state and loop statistics, and the
+trainer's commands (pause, resume, reset, new run, modality, switching function, live label)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, HTTPException
+
+from app.auth import Trainer
+from app.control import InputError, parse_client_id
+from app.routes.deps import TRAINER, VIEWER, ServicesDep
+from app.routes.schemas import ConfigPublic, LabelAckPublic, LabelBody, ModeBody, NewRunBody, SwitchingBody
+from app.services import Services
+from app.sim import MODES
+from col_core import vocab
+
+router = APIRouter()
+
+
+@router.get("/api/config", summary="What the page needs to connect", dependencies=VIEWER)
+def config(s: ServicesDep) -> ConfigPublic:
+    return ConfigPublic(viser_port=s.viewer.port if s.viewer else None, control_hz=s.sim.config.control_hz,
+                        input_hz=30, deadman_ms=int(s.control.deadman_s * 1000), modes=[m.value for m in MODES],
+                        switching=list(vocab.values(vocab.Switching)), history=s.sim.run_history.k,
+                        vocabularies=vocab.vocabularies())
+
+
+@router.get("/api/state", summary="The HUD state (as the websocket's state message)", dependencies=VIEWER)
+def state(s: ServicesDep) -> dict:
+    return s.state()
+
+
+@router.get("/api/stats", summary="Loop timing, latencies and process memory", dependencies=VIEWER)
+def stats(s: ServicesDep) -> dict:
+    out = s.sim.stats()
+    out["interrupted_at_start"] = s.interrupted
+    out["input_messages"] = s.control.messages
+    out["input_refused"] = s.control.refused
+    if s.viewer is not None:
+        out["viewer"] = s.viewer.stats()
+    return out
+
+
+def _cmd(s: Services, name: str, value=None) -> dict:
+    try:
+        s.sim.command(name, value)
+    except ValueError as exc:
+        raise HTTPException(422, str(exc)) from None
+    return s.state()
+
+
+@router.post("/api/sim/pause", summary="Pause the simulation (the episode stays open)", dependencies=TRAINER)
+def pause(s: ServicesDep) -> dict:
+    return _cmd(s, "pause")
+
+
+@router.post("/api/sim/resume", summary="Resume the simulation", dependencies=TRAINER)
+def resume(s: ServicesDep) -> dict:
+    return _cmd(s, "resume")
+
+
+@router.post("/api/sim/reset", summary="End the episode (aborted) and start a new one", dependencies=TRAINER)
+def reset(s: ServicesDep) -> dict:
+    return _cmd(s, "reset")
+
+
+@router.post("/api/sim/new-run", summary="Start a new run (new policy from scratch)", dependencies=TRAINER)
+def new_run(s: ServicesDep, body: NewRunBody | None = None) -> dict:
+    return _cmd(s, "new_run", body.name if body else None)
+
+
+@router.post("/api/sim/mode", summary="Switch the modality by hand (restarts the episode)", dependencies=TRAINER)
+def mode(s: ServicesDep, body: ModeBody) -> dict:
+    return _cmd(s, "mode", body.mode)
+
+
+@router.post("/api/sim/switching", summary="Choose the switching function", dependencies=TRAINER)
+def switching(s: ServicesDep, body: SwitchingBody) -> dict:
+    return _cmd(s, "switching", body.kind)
+
+
+@router.post("/api/sim/label", summary="A live good / bad judgement of the agent (Evaluation mode)")
+def label(s: ServicesDep, body: LabelBody, user: Trainer) -> LabelAckPublic:
+    try:
+        parse_client_id(body.client_id)
+    except InputError as exc:
+        raise HTTPException(422, str(exc)) from None
+    s.sim.label(body.label, body.client_id, user.user_id)
+    return LabelAckPublic(ok=True, client_id=body.client_id)

@@ -1,0 +1,123 @@
+"""The input websocket ``/ws/control``: the page's sticks, live labels, pings and the step stream.
+
+Every frame is checked by ``control.parse_message`` (size, type, range, NaN) before it reaches
+the sim; more than ``FLOOD_LIMIT`` messages a second close the connection. The HUD state goes
+out at ``STATE_HZ``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import time
+
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+
+from app import auth
+from app.control import FLOOD_LIMIT, FloodGuard, InputError, parse_message
+from app.services import Services
+from app.sim import SimLoop
+
+log = logging.getLogger("col.server")
+router = APIRouter()
+STATE_HZ = 10.0
+
+
+@router.websocket("/ws/control")
+async def control_ws(ws: WebSocket):
+    user = await auth.websocket_user(ws, "trainer")
+    if user is None:  # refused before the handshake completes
+        return
+    await ws.accept()
+    s = ws.app.state.col
+    guard = FloodGuard()
+    sender = asyncio.create_task(_send_state(ws, s))
+    stream: StepStream | None = None
+    try:
+        while True:
+            frame = await ws.receive()
+            if frame["type"] == "websocket.disconnect":
+                break
+            received = time.monotonic()
+            if guard.hit(received):
+                await ws.send_text(json.dumps({"type": "error", "error":
+                                               f"more than {FLOOD_LIMIT} messages per second; closing"}))
+                await ws.close(code=1008)
+                break
+            raw = frame.get("text") if frame.get("text") is not None else frame.get("bytes")
+            try:
+                msg = parse_message(raw if raw is not None else "")
+            except InputError as exc:
+                s.control.note_refused()
+                await ws.send_text(json.dumps({"type": "error", "error": str(exc)}))
+                continue
+            if msg["type"] == "input":
+                s.control.submit(msg, received)
+            elif msg["type"] == "subscribe":
+                if msg["steps"] and stream is None:
+                    stream = StepStream(ws, s.sim, asyncio.get_running_loop())
+                elif not msg["steps"] and stream is not None:
+                    stream.close()
+                    stream = None
+            elif msg["type"] == "label":
+                await asyncio.to_thread(s.sim.label, msg["label"], msg["client_id"], user.user_id)
+                await ws.send_text(json.dumps({"type": "label_ack", "client_id": msg["client_id"]}))
+            else:
+                await ws.send_text(json.dumps({"type": "pong", "t": msg["t"], "server_time": time.time()}))
+    except (WebSocketDisconnect, RuntimeError):
+        pass
+    finally:
+        sender.cancel()
+        if stream is not None:
+            stream.close()
+
+
+class StepStream:
+    """Forwards the sim's step events (``SimLoop.add_listener``) to one websocket client.
+
+    For clients that act on every state, not on the 10 Hz HUD state: the simulated people of
+    ``app/bench_cycle.py``, or a researcher's own agent. The sim thread only puts each event on
+    a bounded asyncio queue (``call_soon_threadsafe``); a task sends them. A client that falls
+    behind by ``MAX_PENDING`` events loses the oldest, never the sim's time.
+    """
+
+    MAX_PENDING = 256
+
+    def __init__(self, ws: WebSocket, sim: SimLoop, loop: asyncio.AbstractEventLoop):
+        self.sim, self.loop = sim, loop
+        self.queue: asyncio.Queue = asyncio.Queue()
+        self.dropped = 0
+        self.task = loop.create_task(self._send(ws))
+        sim.add_listener(self._on_event)
+
+    def _on_event(self, event: dict) -> None:  # the sim thread
+        self.loop.call_soon_threadsafe(self._put, json.dumps(event))
+
+    def _put(self, text: str) -> None:
+        if self.queue.qsize() >= self.MAX_PENDING:
+            self.queue.get_nowait()
+            self.dropped += 1
+        self.queue.put_nowait(text)
+
+    async def _send(self, ws: WebSocket) -> None:
+        try:
+            while True:
+                await ws.send_text(await self.queue.get())
+        except (asyncio.CancelledError, WebSocketDisconnect, RuntimeError):
+            pass
+
+    def close(self) -> None:
+        self.sim.remove_listener(self._on_event)
+        self.task.cancel()
+
+
+async def _send_state(ws: WebSocket, s: Services) -> None:
+    try:
+        while True:
+            await ws.send_text(json.dumps(s.state()))
+            await asyncio.sleep(1.0 / STATE_HZ)
+    except (asyncio.CancelledError, WebSocketDisconnect, RuntimeError):
+        pass
+    except Exception:
+        log.debug("state sender stopped", exc_info=True)

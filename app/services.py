@@ -1,0 +1,147 @@
+"""The server's parts and their settings: ``Services`` is what the app's lifespan starts (the
+store, migrated, with open episodes of a crashed server marked interrupted; the viser viewer on
+its own port; the sim loop thread; the supervised training worker), and what every route reaches
+through ``deps.ServicesDep``."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from app import auth
+from app.control import ControlState
+from app.sim import SimConfig, SimLoop
+from app.store import Store, default_url
+from app.worker.status import Heartbeat
+from col_core import vocab
+from col_core.learn.history import DEFAULT_HISTORY
+
+log = logging.getLogger("col.server")
+
+ROOT = Path(__file__).resolve().parent.parent
+ASSETS = ROOT / "frontend_assets"
+
+
+@dataclass
+class Settings:
+    db: str = ""
+    """SQLAlchemy URL; empty = SQLite file ``<data_dir>/col.db``."""
+    data_dir: Path = ROOT / "data"
+    host: str = "127.0.0.1"
+    viser_port: int = 8080
+    viewer: bool = True
+    worker: bool = True
+    new_run: bool = False
+    run_name: str | None = None
+    gusts: bool = True
+    history: int = DEFAULT_HISTORY
+    """Observation history k of the policies a new run trains and flies (``col_core.learn.history``);
+    a resumed run keeps the k it was created with."""
+    seed: int = 0
+    mode: str = "demonstration"
+    switching: str = "manual"
+    budget: tuple[int, int, int] | None = None
+    """Episodes of demonstration, intervention and evaluation before the budget switching function
+    moves on (None: its defaults)."""
+    pace: float = 1.0
+    """Wall-clock speed-up of the sim (benchmarks only; 1 = real time)."""
+    worker_args: tuple[str, ...] = ()
+    """Extra command-line arguments of the training worker (``python -m app.worker --help``)."""
+    auth: str = "auto"
+    """Sign-in: "on" (tokens), "off" (one local trainer; loopback hosts only) or "auto" (on unless
+    ``host`` is loopback); resolved to "on" or "off" at construction."""
+
+    def __post_init__(self) -> None:
+        self.auth = auth.resolve_mode(self.auth, self.host)
+
+    def db_url(self) -> str:
+        return self.db or default_url(self.data_dir)
+
+
+class Services:
+    """What the lifespan starts; the routes reach it through ``app.state.col``."""
+
+    def __init__(self, settings: Settings):
+        self.settings = settings
+        self.store = Store(settings.db_url())
+        self.interrupted = self.store.mark_interrupted()
+        if self.interrupted:
+            log.warning("marked %d episode(s) of an earlier server interrupted", self.interrupted)
+        if settings.auth == "on" and not any(u["revoked_at"] is None for u in self.store.users()):
+            log.warning("auth is on and the store has no active user: add one with `col users add NAME --role trainer`")
+        self.control = ControlState()
+        self.viewer = None
+        if settings.viewer:
+            import mujoco  # noqa: F401  (the viewer builds from the env's model)
+
+            from app.viewer import Viewer
+
+            from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
+
+            self.viewer = Viewer(QuadrotorLandingEnv(gusts=False).model, host=settings.host,
+                                 port=settings.viser_port)
+            self.viewer.start()
+        self.supervisor = None
+        self._beat_read: tuple[float, str | None] = (-1e9, None)
+        self.sim = SimLoop(self.store, self.control,
+                           SimConfig(gusts=settings.gusts, seed=settings.seed, mode=settings.mode, history=settings.history,
+                                     switching=settings.switching, pace=settings.pace,
+                                     switching_params=_switching_params(settings)),
+                           viewer=self.viewer, on_new_run=self._on_new_run)
+        run_id = None
+        if not settings.new_run:
+            runs = [r for r in self.store.list_runs() if r["env_id"] == "col/QuadrotorLanding-v0"]
+            run_id = max((r["id"] for r in runs), default=None)
+        self.sim.start(run_id=run_id, run_name=settings.run_name)
+        if settings.worker:
+            from app.worker import WorkerSupervisor
+
+            self.supervisor = WorkerSupervisor(settings.db_url(), self.sim.run_id, self.ckpt_dir(self.sim.run_id),
+                                               extra_args=self._worker_args())
+            self.supervisor.start()
+
+    def _worker_args(self) -> tuple[str, ...]:
+        advantage = ("--advantage",) if self.settings.switching == "advantage" else ()
+        return (*self.settings.worker_args, *advantage)
+
+    def ckpt_dir(self, run_id: int) -> Path:
+        return Path(self.settings.data_dir) / "checkpoints" / f"run-{run_id}"
+
+    def _on_new_run(self, run_id: int) -> None:
+        if self.supervisor is not None:
+            self.supervisor.switch_run(run_id, self.ckpt_dir(run_id))
+
+    def state(self) -> dict:
+        s = self.sim.state()
+        sup = self.supervisor
+        s["worker"] = {"alive": bool(sup and sup.alive), "restarts": sup.restarts if sup else 0,
+                       "enabled": sup is not None, "pid": sup.pid if sup else None,
+                       "status": self._worker_status()}
+        return s
+
+    def _worker_status(self) -> str | None:
+        """The worker's own word on what it does (its heartbeat file; re-read at most twice a second):
+        "idle", "training" (BC), "actor-critic: pre-training", "actor-critic: training", ..."""
+        now = time.monotonic()
+        if now - self._beat_read[0] >= 0.5 and self.supervisor is not None:
+            beat = Heartbeat.read(self.supervisor.ckpt_dir)
+            status = beat.status if beat is not None and beat.run_id == self.sim.run_id else None
+            self._beat_read = (now, status if isinstance(status, str) else None)
+        return self._beat_read[1]
+
+    def close(self) -> None:
+        if self.supervisor is not None:
+            self.supervisor.stop()
+        self.sim.stop()
+        if self.viewer is not None:
+            self.viewer.stop()
+        self.store.close()
+
+
+def _switching_params(settings: Settings) -> dict:
+    if settings.switching != vocab.Switching.BUDGET.value or settings.budget is None:
+        return {}
+    d, i, e = settings.budget
+    return {"demonstration_episodes": d, "intervention_episodes": i, "evaluation_episodes": e}
