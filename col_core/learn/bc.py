@@ -21,6 +21,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
+from col_core.learn.algorithm import Metrics, from_state_dict
 from col_core.learn.networks import Actor
 from col_core.learn.types import Batch
 
@@ -87,14 +88,14 @@ class BC:
         if self.config.obs_scaling:
             self.actor.set_obs_scaling(mean, std)
 
-    def update(self, batch: Batch) -> dict[str, float]:
+    def update(self, batch: Batch) -> Metrics:
         """One minibatch step of the MSE loss (every sample is a demonstration)."""
         loss = mse(self.actor(batch.obs), batch.action)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         self.opt.step()
         self.updates += 1
-        return {"loss_bc": float(loss.detach())}
+        return Metrics({"loss_bc": float(loss.detach())})
 
     def _minibatch(self, obs: torch.Tensor, act: torch.Tensor) -> Batch:
         idx = torch.as_tensor(self.rng.integers(0, len(obs), size=self.config.batch_size))
@@ -132,6 +133,10 @@ class BC:
         return {"algo": "BC", "config": asdict(self.config), "obs_dim": self.obs_dim,
                 "act_dim": self.act_dim, "updates": self.updates,
                 "actor": self.actor.state_dict(), "opt": self.opt.state_dict()}
+
+    @classmethod
+    def from_state_dict(cls, state: dict) -> BC:
+        return from_state_dict(cls, state, BCConfig)
 
     def load_state_dict(self, state: dict) -> None:
         if (state["obs_dim"], state["act_dim"]) != (self.obs_dim, self.act_dim):

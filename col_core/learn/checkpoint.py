@@ -116,18 +116,16 @@ def config_from_dict(cls, d: dict):
 
 def learner_of(state: dict, where: str = "checkpoint"):
     """The whole learner (BC, CoL or DDPG, optimisers included) rebuilt from a checkpoint."""
-    from col_core.learn.bc import BC, BCConfig
-    from col_core.learn.col import CoL, CoLConfig
-    from col_core.learn.ddpg import DDPG, DDPGConfig
+    from col_core.learn.bc import BC
+    from col_core.learn.col import CoL
+    from col_core.learn.ddpg import DDPG
 
     validate(state, where)
-    cls, cfg_cls = {"BC": (BC, BCConfig), "CoL": (CoL, CoLConfig), "DDPG": (DDPG, DDPGConfig)}[state["algo"]]
-    learner = cls(int(state["obs_dim"]), int(state["act_dim"]), config_from_dict(cfg_cls, state["config"]))
+    cls = {"BC": BC, "CoL": CoL, "DDPG": DDPG}[state["algo"]]
     try:
-        learner.load_state_dict(state)
+        return cls.from_state_dict(state)
     except (KeyError, RuntimeError, ValueError) as e:
         raise CheckpointError(f"{where}: cannot load into {state['algo']}: {e}") from e
-    return learner
 
 
 __all__ = ["CheckpointError", "HistoryMismatch", "checkpoint", "save_checkpoint", "read_checkpoint", "validate",

@@ -20,6 +20,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import torch
 
+from col_core.learn.algorithm import Metrics, from_state_dict
 from col_core.learn.losses import LossWeights, col_loss
 from col_core.learn.networks import Actor, Critic
 from col_core.learn.types import Batch
@@ -112,8 +113,9 @@ class CoL:
                 net.set_obs_scaling(mean, std)
 
     # ------------------------------------------------------------------ learning
-    def update(self, batch: Batch, pretraining: bool = False) -> dict[str, float]:
-        """One gradient step on ``batch`` and a soft target update; returns float metrics."""
+    def update(self, batch: Batch, pretraining: bool = False) -> Metrics:
+        """One gradient step on ``batch`` and a soft target update; returns the float metrics,
+        with the batch's per-sample TD errors (``Metrics.td_errors``, for prioritised replay)."""
         c = self.config
         weights = self._pretrain_weights if pretraining else c.weights
         loss, metrics, td = col_loss(self.actor, self.critic, self.actor_target, self.critic_target,
@@ -128,9 +130,8 @@ class CoL:
         self.critic_opt.step()
         self._soft_update()
         self.updates += 1
-        self.last_td_errors = td
         keys = list(metrics)
-        return dict(zip(keys, torch.stack([metrics[k] for k in keys]).tolist()))
+        return Metrics(dict(zip(keys, torch.stack([metrics[k] for k in keys]).tolist())), td_errors=td.detach())
 
     @torch.no_grad()
     def _soft_update(self) -> None:
@@ -149,6 +150,10 @@ class CoL:
             "actor_target": self.actor_target.state_dict(), "critic_target": self.critic_target.state_dict(),
             "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
         }
+
+    @classmethod
+    def from_state_dict(cls, state: dict) -> CoL:
+        return from_state_dict(cls, state, cls.config_cls)
 
     def load_state_dict(self, state: dict) -> None:
         if (state["obs_dim"], state["act_dim"]) != (self.obs_dim, self.act_dim):

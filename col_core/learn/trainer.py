@@ -183,7 +183,7 @@ class OffPolicyTrainer:
         batch = self._sample(pretraining)
         metrics = self.algo.update(batch, pretraining=pretraining)
         if self.per is not None and not pretraining:
-            self.per.update_priorities(batch.indices.numpy(), self.algo.last_td_errors.numpy())
+            self.per.update_priorities(batch.indices.numpy(), metrics.td_errors.numpy())
         return metrics
 
     def _evaluate(self, episodes: int, phase: str) -> dict:
