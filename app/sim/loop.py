@@ -1,61 +1,9 @@
-"""The real-time simulation loop: the quadrotor task paced at its 10.5 Hz control rate.
-
-One thread (``SimLoop``) owns the env. Each tick it
-1. runs the commands queued by HTTP routes (pause, reset, mode, new run, ...),
-2. swaps in a newly published policy if the checkpoint watcher has loaded one,
-3. asks the agent for its proposal and the control state for the human's input, and picks who
-   flies (the modality's rule below),
-4. steps the env, hands the drone's poses to the viewer, and queues the step for the store.
-
-Who flies, by modality (SPEC §1):
-- Demonstration: the human, whenever their input is fresh (dead-man, ``control.py``); with no
-  fresh input the agent holds the drone (recorded as agent steps, never as human samples).
-  In the other modalities, input read before an episode began never takes it over (a trigger
-  held through a reset or a switch of modality does not carry over into the next episode).
-- Intervention, Autonomous and Evaluation: the agent, unless the human holds the take-over
-  trigger (fresh input with ``takeover``); releasing hands back. A take-over in Autonomous or
-  Evaluation mode is recorded as an intervention, as in Intervention mode.
-- Evaluation: the person judges with good / bad presses (``label()``); a press at step k is
-  stored as a label over the steps ``LIVE_WINDOW_S`` before it, with its window.
-- RL: the agent flies alone and learns from R_H (the worker's actor-critic phase); a take-over
-  is still possible and recorded as an intervention. In Evaluation and RL the agent's action
-  carries exploration noise (``EXPLORATION_SIGMA``).
-
-Every change of modality, by hand or by the switching function, is logged in the store
-(``Store.add_switch``) with its reason, and the next episode starts at once (its first
-observation is announced to step listeners before anyone acts on it).
-
-Observation history: a run has one k (its config, ``app.worker.run_history``; ``SimConfig.history``
-for a run this sim creates). The agent's input is a ``HistoryBuffer`` of the episode's bare
-observations and executed actions (whoever flew them), reset at the episode's start: exactly
-what the worker rebuilds from the stored steps. The store keeps the bare observations. A
-published version trained with another k is refused (logged, ``state()["policy_error"]``) and
-the previous policy keeps flying.
-
-Step listeners (``add_listener``) get, on the loop thread, an ``obs`` event for every state
-someone is about to act on (the episode's first, then after every step, with the agent's
-proposal for it) and an ``episode_end`` event: the websocket streams them to clients that ask
-(simulated people, ``app/bench_cycle.py``).
-
-Writes never block the loop: a ``StoreWriter`` thread commits them in order. Steps are committed
-at every hand-over, at the end of every episode and at the latest every ``flush_every_s``, so a
-crash loses at most the segment in flight; on restart the server marks open episodes
-interrupted (``Store.mark_interrupted``).
-
-Pacing: deadlines on ``time.perf_counter`` (no drift: the next deadline is the last one plus the
-period); a tick that overruns by more than one period resynchronises instead of bursting to catch
-up. ``stats()`` gives jitter (start minus deadline), compute time, real-time factor and the
-input-to-applied latency of each new human sample.
-
-Changing the modality by hand restarts the episode (an episode has one modality); the cut
-episode keeps its committed steps and ends as "aborted", as does one cut by reset or new run.
-"""
+"""``SimLoop``: the quadrotor task in real time on its own thread (see the package's docstring)."""
 
 from __future__ import annotations
 
 import hashlib
 import logging
-import math
 import queue
 import threading
 import time
@@ -69,12 +17,14 @@ import numpy as np
 import torch
 
 from app.control import ControlState
+from app.sim.checkpoints import CheckpointWatcher, load_for_run
+from app.sim.recorder import StoreWriter, _EpisodeRef
+from app.sim.switching import LiveAdvantageSwitching
 from app.store import StepRecord, Store
 from app.worker import load_checkpoint, run_history
-from col_core.cycle import PROGRESSION, BudgetSwitching, EpisodeOutcome, Modality, make_switching
+from col_core.cycle import EpisodeOutcome, Modality, make_switching
 from col_core.envs.quadrotor.landing import ACT_DIM, CONTROL_HZ, OBS_DIM, QuadrotorLandingEnv
 from col_core.learn.bc import BC, BCConfig
-from col_core.learn.checkpoint import history_of
 from col_core.learn.history import DEFAULT_HISTORY, History, HistoryBuffer, HistoryMismatch
 from col_core.learn.reward import CreditConfig
 from col_core.vocab import ACTOR_CRITIC_MODALITIES, Label, Outcome, values
@@ -132,229 +82,6 @@ class SimConfig:
     """Observation history k of a run this sim creates (recorded in its config); a run flown
     again keeps its own (``app.worker.run_history``)."""
 
-
-class _EpisodeRef:
-    """An episode's store id, filled in by the writer thread when it creates the row."""
-
-    __slots__ = ("id",)
-
-    def __init__(self):
-        self.id: int | None = None
-
-
-class StoreWriter:
-    """Commits episode starts, step segments and episode ends in order, off the loop thread."""
-
-    def __init__(self, store: Store):
-        self.store = store
-        self._q: queue.Queue = queue.Queue()
-        self.commits: deque[tuple[float, float]] = deque(maxlen=512)
-        """(newest step wall_time in the segment, wall time the commit finished)."""
-        self.errors = 0
-        self.last_error: str | None = None
-        self._thread = threading.Thread(target=self._run, name="col-store-writer", daemon=True)
-        self._thread.start()
-
-    def start_episode(self, ref: _EpisodeRef, **kw) -> None:
-        self._q.put(("start", ref, kw))
-
-    def add_steps(self, ref: _EpisodeRef, records: list[StepRecord]) -> None:
-        if records:
-            self._q.put(("steps", ref, records))
-
-    def end_episode(self, ref: _EpisodeRef, **kw) -> None:
-        self._q.put(("end", ref, kw))
-
-    def call(self, fn: Callable[[], object]) -> None:
-        self._q.put(("call", None, fn))
-
-    def flush(self, timeout: float = 10.0) -> bool:
-        """Wait until everything queued so far is committed."""
-        done = threading.Event()
-        self._q.put(("mark", None, done))
-        return done.wait(timeout)
-
-    def close(self) -> None:
-        self._q.put(None)
-        self._thread.join(timeout=10)
-
-    def _run(self) -> None:
-        while True:
-            item = self._q.get()
-            if item is None:
-                return
-            op, ref, arg = item
-            if op == "mark":
-                arg.set()
-                continue
-            for attempt in range(5):
-                try:
-                    self._apply(op, ref, arg)
-                    break
-                except Exception as exc:  # keep the data in memory and retry; never kill the loop
-                    self.errors += 1
-                    self.last_error = f"{type(exc).__name__}: {exc}"
-                    log.exception("store write failed (attempt %d)", attempt + 1)
-                    time.sleep(0.2 * (attempt + 1))
-
-    def _apply(self, op: str, ref: _EpisodeRef | None, arg) -> None:
-        if op == "start":
-            ref.id = self.store.start_episode(**arg)
-        elif op == "steps":
-            self.store.add_steps(ref.id, arg)
-            self.commits.append((arg[-1].wall_time, time.time()))
-        elif op == "end":
-            self.store.end_episode(ref.id, **arg)
-        elif op == "call":
-            arg()
-
-    def commit_time_of(self, wall_time: float) -> float | None:
-        """When the segment holding the step recorded at ``wall_time`` was committed."""
-        for newest, committed in list(self.commits):
-            if newest >= wall_time - 1e-9:
-                return committed
-        return None
-
-
-class CheckpointWatcher:
-    """Polls the store for a newer checkpoint of the run and loads it off the loop thread."""
-
-    def __init__(self, store: Store, poll_s: float, loader: Callable):
-        self.store, self.poll_s, self.loader = store, poll_s, loader
-        self._lock = threading.Lock()
-        self._run_id: int | None = None
-        self._version = -1
-        self._pending = None
-        self._stop = threading.Event()
-        self.errors = 0
-        self._thread = threading.Thread(target=self._loop, name="col-ckpt-watch", daemon=True)
-        self._thread.start()
-
-    def watch(self, run_id: int, version: int = -1, history: History | None = None) -> None:
-        """Load versions of ``run_id`` newer than ``version``; one trained with another history
-        than ``history`` is refused (``rejected``), never handed to the sim."""
-        with self._lock:
-            self._run_id, self._version, self._pending = run_id, version, None
-            self._history, self.rejected = history, None
-            self.advantage = None
-
-    _history: History | None = None
-    rejected: dict | None = None
-    """The newest version refused for its history: ``{"version", "path", "error"}`` (None once a
-    newer version loads)."""
-
-    def reject(self, version: int, path: str, error: str) -> None:
-        log.error("not flying checkpoint v%d (%s): %s; the previous policy keeps flying", version, path, error)
-        with self._lock:
-            self.rejected = {"version": int(version), "path": str(path), "error": error}
-            self._version = max(self._version, int(version))  # not retried
-
-    advantage: dict | None = None
-    """The newest ``human_advantage`` metric of the run (read when ``read_advantage`` is set)."""
-    read_advantage = False
-
-    def take(self):
-        """The newest loaded ``(actor, meta)`` not yet taken, or None."""
-        with self._lock:
-            p, self._pending = self._pending, None
-        return p
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5)
-
-    def _loop(self) -> None:
-        while not self._stop.wait(self.poll_s):
-            with self._lock:
-                run_id, have = self._run_id, self._version
-            if run_id is None:
-                continue
-            if self.read_advantage:
-                try:
-                    row = self.store.latest_metric(run_id, "human_advantage")
-                    with self._lock:
-                        if self._run_id == run_id:
-                            self.advantage = row
-                except Exception:
-                    self.errors += 1
-                    log.exception("could not read the advantage estimate")
-            try:
-                ck = self.store.latest_checkpoint(run_id)
-                if ck is None or ck["version"] <= have:
-                    continue
-                actor, meta = load_for_run(self.loader, ck["path"], self._history, f"checkpoint v{ck['version']}")
-            except HistoryMismatch as e:
-                self.errors += 1
-                with self._lock:
-                    same = self._run_id == run_id
-                if same:
-                    self.reject(ck["version"], ck["path"], str(e))
-                continue
-            except Exception:
-                self.errors += 1
-                log.exception("could not load the newest checkpoint")
-                continue
-            with self._lock:
-                if self._run_id == run_id and ck["version"] > self._version:
-                    self._version = ck["version"]
-                    self._pending = (actor, dict(meta, version=ck["version"], loaded_at=time.time()))
-                    self.rejected = None
-
-
-def load_for_run(loader, path: str, history: History | None, what: str) -> tuple[object, dict]:
-    """``loader(path)``'s actor and metadata, with ``"history"`` as a ``History``; raises
-    ``HistoryMismatch`` when the file was trained with another history than ``history``
-    (None: any)."""
-    actor, meta = loader(path)
-    got = meta_history(meta)
-    if history is not None:
-        history.require(got, what)
-    return actor, dict(meta, history=got)
-
-
-def meta_history(meta: dict) -> History:
-    """The history of a loaded checkpoint's metadata (``load_checkpoint``'s ``History``, a file's
-    ``history`` entry, or k = 0 of its sizes for a file older than history)."""
-    h = meta.get("history")
-    return h if isinstance(h, History) else history_of(meta)
-
-
-@dataclass(frozen=True)
-class LiveAdvantageSwitching:
-    """SPEC §1 (c) live: leave demonstrations, then interventions, once the critic values the
-    agent's actions above the human's on recent human states (``col_core.cycle.AdvantageSwitching``'s
-    rule), with the estimate computed by the worker (``--advantage``: it trains a critic beside
-    BC from the first demonstration and publishes ``human_advantage`` = mean A_H over the last
-    500 human states after each pass of the BC rule). Evaluation moves on to RL after
-    ``evaluation_episodes`` (A_H needs the human's own actions, which evaluations do not have).
-    An estimate older than the episode that just ended is not used.
-    """
-
-    read: Callable[[], dict | None]
-    margin: float = 0.0
-    evaluation_episodes: int = 10
-    kind: str = "advantage"
-
-    def _estimate(self) -> dict | None:
-        row = self.read()
-        return row if row is not None and math.isfinite(row["value"]) else None
-
-    def next_modality(self, current: Modality, history) -> Modality:
-        if current is Modality.EVALUATION:
-            return BudgetSwitching(0, 0, self.evaluation_episodes).next_modality(current, history)
-        if current not in (Modality.DEMONSTRATION, Modality.INTERVENTION):
-            return current
-        row = self._estimate()
-        if row is None or not row["value"] < -self.margin:
-            return current
-        return PROGRESSION[PROGRESSION.index(current) + 1]
-
-    def reason(self, current: Modality, history) -> str:
-        if current is Modality.EVALUATION:
-            return f"advantage: budget of {self.evaluation_episodes} evaluation episodes"
-        row = self._estimate()
-        value = "none" if row is None else f"{row['value']:.3f}"
-        return f"advantage: mean A_H = {value} < -{self.margin:g} (critic prefers the agent)"
 
 
 @dataclass
@@ -852,3 +579,4 @@ class SimLoop:
             "rtf": self.rtf(),
             "store_errors": self.writer.errors,
         }
+
