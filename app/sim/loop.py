@@ -20,6 +20,7 @@ from app.control import ControlState
 from app.sim.checkpoints import CheckpointWatcher, load_for_run
 from app.sim.recorder import StoreWriter, _EpisodeRef
 from app.sim.switching import LiveAdvantageSwitching
+from app.sim.timing import STATS_WINDOW, LoopTimer, quantile
 from app.store import StepRecord, Store
 from app.worker import load_checkpoint, run_history
 from col_core.cycle import EpisodeOutcome, Modality, make_switching
@@ -115,8 +116,8 @@ class SimLoop:
         self.clock = clock
         if not self.config.pace > 0:
             raise ValueError("pace must be > 0")
-        self.sim_dt = 1.0 / self.config.control_hz
-        self.dt = self.sim_dt / self.config.pace
+        sim_dt = 1.0 / self.config.control_hz
+        self.timer = LoopTimer(sim_dt / self.config.pace, sim_dt, clock)
         self.env = QuadrotorLandingEnv(gusts=self.config.gusts)
         self.model_hash = model_hash()
         self.writer = StoreWriter(store)
@@ -146,13 +147,7 @@ class SimLoop:
         """The agent's input, kept per episode from the bare observations and the executed actions."""
         self._actor = self._fresh_actor()
         self._last_seq: int | None = None
-        # timing
-        self.jitter: deque[float] = deque(maxlen=4000)
-        self.compute: deque[float] = deque(maxlen=4000)
-        self.input_latency: deque[float] = deque(maxlen=4000)
-        self.overruns = 0
-        self.ticks = 0
-        self._rtf_window: deque[tuple[float, int]] = deque(maxlen=64)
+        self.input_latency: deque[float] = deque(maxlen=STATS_WINDOW)
         self._snapshot: dict = {}
         self.labels_live = 0
         self.labels_dropped = 0
@@ -251,7 +246,7 @@ class SimLoop:
                     self.paused = True
                 elif name == "resume":
                     self.paused = False
-                    self._rtf_window.clear()
+                    self.timer.clear_rtf()
                 elif name == "reset":
                     if self.episode is not None:
                         self._end_episode("aborted", success=None)
@@ -377,31 +372,21 @@ class SimLoop:
     # ------------------------------------------------------------------ the loop
     def _loop(self) -> None:
         torch.set_num_threads(1)
-        deadline = self.clock()
+        self.timer.restart()
         while not self._stop.is_set():
             self._run_commands()
-            now = self.clock()
             if self.paused:
                 time.sleep(0.02)
-                deadline = self.clock()
+                self.timer.restart()
                 continue
-            late = now - deadline
-            if late > self.dt:  # overran: resynchronise instead of bursting
-                self.overruns += 1
-                deadline = now
-                late = 0.0
-            self.jitter.append(late)
+            now = self.timer.begin()
             try:
                 self._tick(now)
             except Exception:
                 log.exception("sim tick failed; resetting the episode")
                 if self.episode is not None:
                     self._end_episode("aborted", success=None)
-            self.compute.append(self.clock() - now)
-            self.ticks += 1
-            self._rtf_window.append((now, self.ticks))
-            deadline += self.dt
-            wait = deadline - self.clock()
+            wait = self.timer.end(now)
             if wait > 0:
                 self._stop.wait(wait)
 
@@ -524,12 +509,6 @@ class SimLoop:
         with self._lock:
             self._snapshot = snap
 
-    def rtf(self) -> float | None:
-        w = list(self._rtf_window)
-        if len(w) < 2 or w[-1][0] <= w[0][0]:
-            return None
-        return (w[-1][1] - w[0][1]) * self.sim_dt / (w[-1][0] - w[0][0])
-
     def state(self) -> dict:
         with self._lock:
             snap = dict(self._snapshot)
@@ -559,24 +538,17 @@ class SimLoop:
             "input_rate_hz": self.control.rate_hz(),
             "pad": snap.get("pad", [-1.0, -1.0, 0.0]),
             "position": snap.get("position", [0.0, 0.0, 0.0]),
-            "rtf": self.rtf(),
+            "rtf": self.timer.rtf(),
         }
         return out
 
     def stats(self) -> dict:
-        def q(values, p):
-            v = sorted(values)
-            return v[min(len(v) - 1, int(p * len(v)))] if v else None
-
         return {
-            "ticks": self.ticks,
-            "overruns": self.overruns,
-            "jitter_median_s": q(self.jitter, 0.5), "jitter_p99_s": q(self.jitter, 0.99),
-            "compute_median_s": q(self.compute, 0.5), "compute_p99_s": q(self.compute, 0.99),
-            "input_latency_median_s": q(self.input_latency, 0.5),
-            "input_latency_p99_s": q(self.input_latency, 0.99),
-            "policy_latency_median_s": q(self.latencies, 0.5),
-            "rtf": self.rtf(),
+            **self.timer.stats(),
+            "input_latency_median_s": quantile(self.input_latency, 0.5),
+            "input_latency_p99_s": quantile(self.input_latency, 0.99),
+            "policy_latency_median_s": quantile(self.latencies, 0.5),
+            "rtf": self.timer.rtf(),
             "store_errors": self.writer.errors,
         }
 
