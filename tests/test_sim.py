@@ -115,6 +115,29 @@ def test_mode_change_and_reset_abort_the_episode_keeping_its_steps(store):
         ("demonstration", "autonomous", "manual", 1)]
 
 
+def test_commands_are_dataclasses_and_the_routes_words_build_them(store):
+    from app.sim import NewRun, Pause, Reset, Resume, SetMode, SetSwitching, from_name
+    from col_core.vocab import Modality
+
+    assert from_name("mode", "rl") == SetMode(Modality.RL) and from_name("new_run", "x") == NewRun("x")
+    assert [from_name(n, "ignored") for n in ("pause", "resume", "reset")] == [Pause(), Resume(), Reset()]
+    assert from_name("switching", "budget") == SetSwitching("budget")
+    with pytest.raises(ValueError, match="unknown command 'jump'"):
+        from_name("jump")
+    with pytest.raises(ValueError, match=r"mode must be one of \['demonstration', "):
+        from_name("mode", Modality.RL)  # the wire's strings only
+    sim, _ = make_sim(store)
+    sim.tick()
+    assert sim.submit(SetMode(Modality.AUTONOMOUS))["mode"] == "autonomous"
+    assert sim.submit(Pause())["paused"] and not sim.command("resume")["paused"]
+    with pytest.raises(ValueError, match="advantage switching needs a critic"):
+        sim.submit(SetSwitching("advantage"))  # refused before it is queued
+    with pytest.raises(TypeError, match="not a sim command"):
+        sim.submit("reset")
+    sim.stop()
+    assert [(e["mode"], e["outcome"]) for e in store.episodes(sim.run_id)] == [("demonstration", "aborted")]
+
+
 def test_budget_switching_runs_the_whole_cycle_and_logs_each_switch(store):
     sim, control = make_sim(store, mode="demonstration", switching="budget")
     sim.switching = type(sim.switching)(demonstration_episodes=1, intervention_episodes=1, evaluation_episodes=1)

@@ -54,19 +54,32 @@ Where things live (every name is also importable from ``app.sim`` itself):
 
 - ``loop.py``: ``SimLoop``, ``SimConfig`` and the env helpers (``model_hash``, ``mj_state``,
   ``outcome_of``);
+- ``commands.py``: the commands other threads queue for the loop (``Pause``, ``Resume``,
+  ``Reset``, ``SetMode``, ``SetSwitching``, ``NewRun``, ``LiveLabel``; ``from_name``), ``MODES``;
 - ``recorder.py``: ``StoreWriter``;
 - ``checkpoints.py``: ``CheckpointWatcher``, ``load_for_run``, ``meta_history``;
 - ``switching.py``: ``LiveAdvantageSwitching``.
 """
 
 from app.sim.checkpoints import CheckpointWatcher, load_for_run, meta_history
+from app.sim.commands import (
+    MODES,
+    Command,
+    LiveLabel,
+    NewRun,
+    Pause,
+    Reset,
+    Resume,
+    SetMode,
+    SetSwitching,
+    from_name,
+)
 from app.sim.loop import (
     ENV_ID,
     EXPLORATION_SIGMA,
     EXPLORING,
     LABELS,
     LIVE_WINDOW_S,
-    MODES,
     SimConfig,
     SimLoop,
     mj_state,
@@ -77,7 +90,8 @@ from app.sim.recorder import StoreWriter
 from app.sim.switching import LiveAdvantageSwitching
 
 __all__ = [
-    "ENV_ID", "EXPLORATION_SIGMA", "EXPLORING", "LABELS", "LIVE_WINDOW_S", "MODES", "CheckpointWatcher",
-    "LiveAdvantageSwitching", "SimConfig", "SimLoop", "StoreWriter", "load_for_run", "meta_history", "mj_state",
-    "model_hash", "outcome_of",
+    "ENV_ID", "EXPLORATION_SIGMA", "EXPLORING", "LABELS", "LIVE_WINDOW_S", "MODES",
+    "CheckpointWatcher", "Command", "LiveAdvantageSwitching", "LiveLabel", "NewRun", "Pause",
+    "Reset", "Resume", "SetMode", "SetSwitching", "SimConfig", "SimLoop", "StoreWriter",
+    "from_name", "load_for_run", "meta_history", "mj_state", "model_hash", "outcome_of",
 ]

@@ -18,6 +18,18 @@ import torch
 
 from app.control import ControlState
 from app.sim.checkpoints import CheckpointWatcher, load_for_run
+from app.sim.commands import (
+    MODES,
+    Command,
+    LiveLabel,
+    NewRun,
+    Pause,
+    Reset,
+    Resume,
+    SetMode,
+    SetSwitching,
+    from_name,
+)
 from app.sim.recorder import StoreWriter, _EpisodeRef
 from app.sim.switching import LiveAdvantageSwitching
 from app.sim.timing import STATS_WINDOW, LoopTimer, quantile
@@ -33,7 +45,6 @@ from col_core.vocab import ACTOR_CRITIC_MODALITIES, Label, Outcome, values
 log = logging.getLogger("col.sim")
 
 ENV_ID = "col/QuadrotorLanding-v0"
-MODES = tuple(Modality)
 #: Modalities in which the agent explores: its proposal carries Gaussian noise of this std (the
 #: offline cycle's evaluation and RL stages, ``col_core.cycle.cycle_col``), so the critic sees
 #: actions beside the policy's. The noisy action is the proposal stored and flown.
@@ -170,8 +181,7 @@ class SimLoop:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5)
-        if self.episode is not None:
-            self._end_episode("aborted", success=None)
+        self._abort_episode()
         self.watcher.stop()
         self.writer.flush()
         self.writer.close()
@@ -217,62 +227,63 @@ class SimLoop:
         log.info("run %s: %s -> %s at episode %d (%s)", run_id, old.value, new.value, index, reason)
 
     # ------------------------------------------------------------------ commands (any thread)
-    def command(self, name: str, value=None, wait: float = 2.0) -> dict:
-        """Queue a command for the loop thread and wait for it to run; return the new state."""
-        if name not in ("pause", "resume", "reset", "new_run", "mode", "switching", "label"):
-            raise ValueError(f"unknown command {name!r}")
-        if name == "mode":
-            m = Modality(value) if value in {x.value for x in MODES} else None
-            if m is None:
-                raise ValueError(f"mode must be one of {[x.value for x in MODES]}")
-            value = m
-        if name == "switching":
-            self._make_switching(value)  # validates
+    def submit(self, cmd: Command, wait: float = 2.0) -> dict:
+        """Queue ``cmd`` for the loop thread and wait for it to run; return the new state."""
+        if not isinstance(cmd, Command):
+            raise TypeError(f"not a sim command: {cmd!r}")
+        if isinstance(cmd, SetSwitching):
+            self._make_switching(cmd.kind)  # validates
         done = threading.Event()
-        self._commands.put((name, value, done))
+        self._commands.put((cmd, done))
         if self._thread is None or not self._thread.is_alive():
             self._run_commands()
         done.wait(wait)
         return self.state()
 
+    def command(self, name: str, value=None, wait: float = 2.0) -> dict:
+        """``submit`` in the routes' words: ``command("mode", "rl")`` is ``submit(SetMode(Modality.RL))``."""
+        return self.submit(from_name(name, value), wait)
+
     def _run_commands(self) -> None:
         while True:
             try:
-                name, value, done = self._commands.get_nowait()
+                cmd, done = self._commands.get_nowait()
             except queue.Empty:
                 return
             try:
-                if name == "pause":
-                    self.paused = True
-                elif name == "resume":
-                    self.paused = False
-                    self.timer.clear_rtf()
-                elif name == "reset":
-                    if self.episode is not None:
-                        self._end_episode("aborted", success=None)
-                elif name == "mode":
-                    if self.episode is not None and value is not self.mode:
-                        self._end_episode("aborted", success=None)
-                    self._set_mode(value, "manual")
-                elif name == "switching":
-                    self.switching = self._make_switching(value)
-                elif name == "label":
-                    self._label(**value)
-                elif name == "new_run":
-                    if self.episode is not None:
-                        self._end_episode("aborted", success=None)
-                    self._use_run(self._create_run(value))
-                    if self.on_new_run is not None:
-                        self.on_new_run(self.run_id)
+                self._run_command(cmd)
             finally:
                 done.set()
+
+    def _run_command(self, cmd: Command) -> None:
+        match cmd:
+            case Pause():
+                self.paused = True
+            case Resume():
+                self.paused = False
+                self.timer.clear_rtf()
+            case Reset():
+                self._abort_episode()
+            case SetMode(mode):
+                if mode is not self.mode:
+                    self._abort_episode()
+                self._set_mode(mode, "manual")
+            case SetSwitching(kind):
+                self.switching = self._make_switching(kind)
+            case LiveLabel(label, client_id, user_id):
+                self._label(label, client_id, user_id)
+            case NewRun(name):
+                self._abort_episode()
+                self._use_run(self._create_run(name))
+                if self.on_new_run is not None:
+                    self.on_new_run(self.run_id)
 
     def label(self, label: str, client_id: str | None = None, user_id: int | None = None,
               wait: float = 2.0) -> dict:
         """A live good / bad press: labels the steps ``LIVE_WINDOW_S`` before now."""
         if label not in LABELS:
             raise ValueError(f"label must be one of {LABELS}")
-        return self.command("label", {"label": label, "client_id": client_id, "user_id": user_id}, wait)
+        return self.submit(LiveLabel(label, client_id, user_id), wait)
 
     def _label(self, label: str, client_id: str | None, user_id: int | None) -> None:
         ep = self.episode
@@ -353,6 +364,11 @@ class SimLoop:
             ep.segment = []
             ep.last_flush = self.clock()
 
+    def _abort_episode(self) -> None:
+        """End the open episode, if any, as "aborted" (it keeps its steps)."""
+        if self.episode is not None:
+            self._end_episode("aborted", success=None)
+
     def _end_episode(self, outcome: str, success: bool | None) -> None:
         ep = self.episode
         self._flush()
@@ -384,8 +400,7 @@ class SimLoop:
                 self._tick(now)
             except Exception:
                 log.exception("sim tick failed; resetting the episode")
-                if self.episode is not None:
-                    self._end_episode("aborted", success=None)
+                self._abort_episode()
             wait = self.timer.end(now)
             if wait > 0:
                 self._stop.wait(wait)
