@@ -54,6 +54,8 @@ Where things live (every name is also importable from ``app.sim`` itself):
 
 - ``loop.py``: ``SimLoop``, ``SimConfig`` and the env helpers (``model_hash``, ``mj_state``,
   ``outcome_of``);
+- ``arbitration.py``: ``arbitrate``, who flies a step and which action is applied (a pure
+  function of the modality, the human's input and the agent's proposal), and its ``Decision``;
 - ``commands.py``: the commands other threads queue for the loop (``Pause``, ``Resume``,
   ``Reset``, ``SetMode``, ``SetSwitching``, ``NewRun``, ``LiveLabel``; ``from_name``), ``MODES``;
 - ``recorder.py``: ``StoreWriter``;
@@ -61,6 +63,7 @@ Where things live (every name is also importable from ``app.sim`` itself):
 - ``switching.py``: ``LiveAdvantageSwitching``.
 """
 
+from app.sim.arbitration import Decision, arbitrate
 from app.sim.checkpoints import CheckpointWatcher, load_for_run, meta_history
 from app.sim.commands import (
     MODES,
@@ -91,7 +94,7 @@ from app.sim.switching import LiveAdvantageSwitching
 
 __all__ = [
     "ENV_ID", "EXPLORATION_SIGMA", "EXPLORING", "LABELS", "LIVE_WINDOW_S", "MODES",
-    "CheckpointWatcher", "Command", "LiveAdvantageSwitching", "LiveLabel", "NewRun", "Pause",
-    "Reset", "Resume", "SetMode", "SetSwitching", "SimConfig", "SimLoop", "StoreWriter",
-    "from_name", "load_for_run", "meta_history", "mj_state", "model_hash", "outcome_of",
+    "CheckpointWatcher", "Command", "Decision", "LiveAdvantageSwitching", "LiveLabel", "NewRun",
+    "Pause", "Reset", "Resume", "SetMode", "SetSwitching", "SimConfig", "SimLoop", "StoreWriter",
+    "arbitrate", "from_name", "load_for_run", "meta_history", "mj_state", "model_hash", "outcome_of",
 ]

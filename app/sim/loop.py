@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from app.control import ControlState
+from app.sim.arbitration import arbitrate
 from app.sim.checkpoints import CheckpointWatcher, load_for_run
 from app.sim.commands import (
     MODES,
@@ -463,17 +464,11 @@ class SimLoop:
         else:
             proposal = self._proposal(obs)
         sample, fresh = self.control.current()
-        if fresh and sample.sampled < ep.input_since and self.mode is not Modality.DEMONSTRATION:
-            fresh = False  # a take-over read before this episode began: the person has not seen it yet
-        human = fresh and (self.mode is Modality.DEMONSTRATION or sample.takeover)
-        if human:
-            action = np.asarray(sample.axes, dtype=np.float32)
-            if sample.seq != self._last_seq:
-                self.input_latency.append(self.control.clock() - sample.received)
-                self._last_seq = sample.seq
-        else:
-            action = proposal
-        controller = "human" if human else "agent"
+        decision = arbitrate(self.mode, sample, fresh, ep.input_since, proposal)
+        human, action, controller = decision.human, decision.action, decision.controller
+        if human and sample.seq != self._last_seq:
+            self.input_latency.append(self.control.clock() - sample.received)
+            self._last_seq = sample.seq
         handover = ep.controller is not None and controller != ep.controller
         if handover:
             self._flush()  # commit at every hand-over
@@ -498,7 +493,7 @@ class SimLoop:
                 self.viewer.update_many(self.env.frames)
             except Exception:
                 log.exception("viewer update failed")
-        self._publish(obs2, controller, sample, fresh)
+        self._publish(obs2, controller, sample, decision.fresh)
         if terminated or truncated:
             self._end_episode(outcome_of(info, terminated), success=bool(info["success"]))
             if not self._stop.is_set():
