@@ -61,7 +61,7 @@ def test_the_sim_flies_on_the_features_the_worker_rebuilds_from_the_store(store,
             sim.control.submit(human_msg(axes, held(i), seq=seq))
             sim.tick()
             if i % 9 == 8:  # the worker polls while the episode is being written, segment by segment
-                sim._flush()
+                sim.recorder.flush()
                 assert sim.writer.flush()
                 trainer.poll_store()
         sim.command("reset")  # a second episode: the buffer starts again from its first state

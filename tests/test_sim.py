@@ -267,7 +267,7 @@ def test_worker_round_trip_human_samples_to_the_agents_new_proposal(store, tmp_p
         while time.time() < deadline and not (beat.exists() and '"idle"' in beat.read_text()):
             time.sleep(0.1)
         fly_with_pilot(sim, control, 60)
-        sim._flush()  # commit the segment now (as a hand-over or episode end would)
+        sim.recorder.flush()  # commit the segment now (as a hand-over or episode end would)
         assert sim.writer.flush()
         deadline = time.time() + 60
         while sim.policy_version is None and time.time() < deadline:

@@ -52,13 +52,17 @@ episode keeps its committed steps and ends as "aborted", as does one cut by rese
 
 Where things live (every name is also importable from ``app.sim`` itself):
 
-- ``loop.py``: ``SimLoop``, ``SimConfig`` and the env helpers (``model_hash``, ``mj_state``,
-  ``outcome_of``);
+- ``loop.py``: ``SimLoop`` and ``SimConfig``, the agent's proposal (``EXPLORING``,
+  ``EXPLORATION_SIGMA``), listeners, the HUD's ``state()`` and ``stats()``;
+- ``env.py``: ``ENV_ID`` and what a stored step needs to replay (``model_hash``, ``mj_state``),
+  ``outcome_of``;
 - ``arbitration.py``: ``arbitrate``, who flies a step and which action is applied (a pure
   function of the modality, the human's input and the agent's proposal), and its ``Decision``;
 - ``commands.py``: the commands other threads queue for the loop (``Pause``, ``Resume``,
   ``Reset``, ``SetMode``, ``SetSwitching``, ``NewRun``, ``LiveLabel``; ``from_name``), ``MODES``;
-- ``recorder.py``: ``StoreWriter``;
+- ``recorder.py``: ``EpisodeRecorder`` (the open ``Episode``'s bookkeeping, its step buffer
+  and flushes, live labels over ``LIVE_WINDOW_S``) and ``StoreWriter`` (the writer thread);
+- ``timing.py``: ``LoopTimer`` (pacing, jitter, compute, real-time factor);
 - ``checkpoints.py``: ``CheckpointWatcher``, ``load_for_run``, ``meta_history``;
 - ``switching.py``: ``LiveAdvantageSwitching``.
 """
@@ -77,24 +81,16 @@ from app.sim.commands import (
     SetSwitching,
     from_name,
 )
-from app.sim.loop import (
-    ENV_ID,
-    EXPLORATION_SIGMA,
-    EXPLORING,
-    LABELS,
-    LIVE_WINDOW_S,
-    SimConfig,
-    SimLoop,
-    mj_state,
-    model_hash,
-    outcome_of,
-)
-from app.sim.recorder import StoreWriter
+from app.sim.env import ENV_ID, mj_state, model_hash, outcome_of
+from app.sim.loop import EXPLORATION_SIGMA, EXPLORING, LABELS, SimConfig, SimLoop
+from app.sim.recorder import LIVE_WINDOW_S, Episode, EpisodeRecorder, EpisodeRef, StoreWriter, live_window
 from app.sim.switching import LiveAdvantageSwitching
+from app.sim.timing import LoopTimer
 
 __all__ = [
     "ENV_ID", "EXPLORATION_SIGMA", "EXPLORING", "LABELS", "LIVE_WINDOW_S", "MODES",
-    "CheckpointWatcher", "Command", "Decision", "LiveAdvantageSwitching", "LiveLabel", "NewRun",
-    "Pause", "Reset", "Resume", "SetMode", "SetSwitching", "SimConfig", "SimLoop", "StoreWriter",
-    "arbitrate", "from_name", "load_for_run", "meta_history", "mj_state", "model_hash", "outcome_of",
+    "CheckpointWatcher", "Command", "Decision", "Episode", "EpisodeRecorder", "EpisodeRef",
+    "LiveAdvantageSwitching", "LiveLabel", "LoopTimer", "NewRun", "Pause", "Reset", "Resume",
+    "SetMode", "SetSwitching", "SimConfig", "SimLoop", "StoreWriter", "arbitrate", "from_name",
+    "live_window", "load_for_run", "meta_history", "mj_state", "model_hash", "outcome_of",
 ]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import queue
 import threading
@@ -10,9 +9,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from importlib import resources
 
-import mujoco
 import numpy as np
 import torch
 
@@ -31,7 +28,8 @@ from app.sim.commands import (
     SetSwitching,
     from_name,
 )
-from app.sim.recorder import StoreWriter, _EpisodeRef
+from app.sim.env import ENV_ID, mj_state, model_hash, outcome_of
+from app.sim.recorder import Episode, EpisodeRecorder, StoreWriter
 from app.sim.switching import LiveAdvantageSwitching
 from app.sim.timing import STATS_WINDOW, LoopTimer, quantile
 from app.store import StepRecord, Store
@@ -40,42 +38,16 @@ from col_core.cycle import EpisodeOutcome, Modality, make_switching
 from col_core.envs.quadrotor.landing import ACT_DIM, CONTROL_HZ, OBS_DIM, QuadrotorLandingEnv
 from col_core.learn.bc import BC, BCConfig
 from col_core.learn.history import DEFAULT_HISTORY, History, HistoryBuffer, HistoryMismatch
-from col_core.learn.reward import CreditConfig
-from col_core.vocab import ACTOR_CRITIC_MODALITIES, Label, Outcome, values
+from col_core.vocab import ACTOR_CRITIC_MODALITIES, Label, values
 
 log = logging.getLogger("col.sim")
 
-ENV_ID = "col/QuadrotorLanding-v0"
 #: Modalities in which the agent explores: its proposal carries Gaussian noise of this std (the
 #: offline cycle's evaluation and RL stages, ``col_core.cycle.cycle_col``), so the critic sees
 #: actions beside the policy's. The noisy action is the proposal stored and flown.
 EXPLORING = ACTOR_CRITIC_MODALITIES
 EXPLORATION_SIGMA = 0.1
 LABELS = values(Label)
-#: A live good/bad press covers the steps flown between these delays before it: the learning
-#: core's credit window (TAMER's reasoning, ``col_core.learn.reward.CreditConfig``), so stored
-#: labels and the reward model agree on which steps a press judged.
-LIVE_WINDOW_S = (CreditConfig().delay_min, CreditConfig().delay_max)
-
-
-def model_hash() -> str:
-    """Hash of the MJCF the env loads and of the MuJoCo version (steps replay only on both)."""
-    xml = resources.files("col_core.envs.quadrotor").joinpath("assets/quadrotor.xml").read_bytes()
-    return hashlib.sha256(xml + mujoco.__version__.encode()).hexdigest()[:16]
-
-
-def mj_state(env: QuadrotorLandingEnv) -> np.ndarray:
-    """MuJoCo's full integration state (time, qpos, qvel, act, ctrl, ...), float64."""
-    spec = mujoco.mjtState.mjSTATE_INTEGRATION
-    out = np.empty(mujoco.mj_stateSize(env.model, spec), dtype=np.float64)
-    mujoco.mj_getState(env.model, env.data, out, spec)
-    return out
-
-
-def outcome_of(info: dict, terminated: bool) -> str:
-    if info["success"]:
-        return Outcome.LANDED.value
-    return (Outcome.MISSED if terminated else Outcome.TIMEOUT).value
 
 
 @dataclass
@@ -96,25 +68,6 @@ class SimConfig:
     again keeps its own (``app.worker.run_history``)."""
 
 
-
-@dataclass
-class _Episode:
-    ref: _EpisodeRef
-    index: int
-    mode: Modality
-    seed: int
-    obs: np.ndarray
-    segment: list = field(default_factory=list)
-    ret: float = 0.0
-    steps: int = 0
-    human_steps: int = 0
-    interventions: int = 0
-    controller: str | None = None
-    last_flush: float = 0.0
-    input_since: float = -float("inf")
-    """A take-over sampled before this (``ControlState`` clock) does not control the episode."""
-
-
 class SimLoop:
     """The quadrotor task in real time, with a human and an agent sharing the sticks."""
 
@@ -133,6 +86,7 @@ class SimLoop:
         self.env = QuadrotorLandingEnv(gusts=self.config.gusts)
         self.model_hash = model_hash()
         self.writer = StoreWriter(store)
+        self.recorder = EpisodeRecorder(self.writer, clock, self.config.flush_every_s)
         self.loader = loader or load_checkpoint
         self.watcher = CheckpointWatcher(store, self.config.checkpoint_poll_s, self.loader)
         self.mode = Modality(self.config.mode)
@@ -145,7 +99,6 @@ class SimLoop:
         self._thread: threading.Thread | None = None
         self.paused = False
         self.run_id: int | None = None
-        self.episode: _Episode | None = None
         self.history: list[EpisodeOutcome] = []
         self.recent = deque(maxlen=10)
         self.last_outcome: str | None = None
@@ -161,12 +114,15 @@ class SimLoop:
         self._last_seq: int | None = None
         self.input_latency: deque[float] = deque(maxlen=STATS_WINDOW)
         self._snapshot: dict = {}
-        self.labels_live = 0
-        self.labels_dropped = 0
         self._listeners: list[Callable[[dict], None]] = []
         self._noise_rng = np.random.default_rng(self.config.seed)
         self._next_proposal: tuple[int | None, np.ndarray] | None = None
         self.switch_count = 0
+
+    @property
+    def episode(self) -> Episode | None:
+        """The open episode (None between an episode's end and the next one's start)."""
+        return self.recorder.episode
 
     # ------------------------------------------------------------------ lifecycle
     def start(self, run_id: int | None = None, run_name: str | None = None) -> None:
@@ -272,7 +228,7 @@ class SimLoop:
             case SetSwitching(kind):
                 self.switching = self._make_switching(kind)
             case LiveLabel(label, client_id, user_id):
-                self._label(label, client_id, user_id)
+                self.recorder.label(label, client_id, user_id, self.config.control_hz)
             case NewRun(name):
                 self._abort_episode()
                 self._use_run(self._create_run(name))
@@ -286,22 +242,6 @@ class SimLoop:
             raise ValueError(f"label must be one of {LABELS}")
         return self.submit(LiveLabel(label, client_id, user_id), wait)
 
-    def _label(self, label: str, client_id: str | None, user_id: int | None) -> None:
-        ep = self.episode
-        if ep is None or ep.steps == 0:
-            self.labels_dropped += 1
-            return
-        hz = self.config.control_hz
-        last = ep.steps - 1
-        t_end = max(0, last - round(LIVE_WINDOW_S[0] * hz))
-        t_start = max(0, last - round(LIVE_WINDOW_S[1] * hz))
-        ref, store = ep.ref, self.store
-        self._flush()  # the covered steps must be in the store before the label that cites them
-        window = LIVE_WINDOW_S[1] - LIVE_WINDOW_S[0]
-        self.writer.call(lambda: store.add_label(ref.id, user_id, label, t_start, t_end, "live", window,
-                                                 client_id))
-        self.labels_live += 1
-
     # ------------------------------------------------------------------ runs and episodes
     def _create_run(self, name: str | None) -> int:
         name = name or time.strftime("run-%Y%m%d-%H%M%S")
@@ -311,7 +251,6 @@ class SimLoop:
 
     def _use_run(self, run_id: int) -> None:
         self.run_id = run_id
-        self.episode = None
         self.history.clear()
         self.recent.clear()
         self.episode_count = len(self.store.episodes(run_id))
@@ -344,11 +283,9 @@ class SimLoop:
         seed = self.config.seed * 100_003 + index
         obs, _ = self.env.reset(seed=seed)
         self._features.reset(obs)
-        ref = _EpisodeRef()
-        self.writer.start_episode(ref, run_id=self.run_id, index=index, mode=self.mode.value, seed=seed,
-                                  model_hash=self.model_hash, policy_version=self.policy_version)
-        self.episode = _Episode(ref=ref, index=index, mode=self.mode, seed=seed, obs=obs,
-                                last_flush=self.clock(), input_since=self.control.clock())
+        self.recorder.begin(run_id=self.run_id, index=index, mode=self.mode, seed=seed, obs=obs,
+                            model_hash=self.model_hash, policy_version=self.policy_version,
+                            input_since=self.control.clock())
         self.episode_count += 1
         self._noise_rng = np.random.default_rng([self.config.seed, index])
         self._announce(obs, new_episode=True)
@@ -358,24 +295,13 @@ class SimLoop:
             except Exception:
                 log.exception("viewer update failed")
 
-    def _flush(self) -> None:
-        ep = self.episode
-        if ep is not None and ep.segment:
-            self.writer.add_steps(ep.ref, ep.segment)
-            ep.segment = []
-            ep.last_flush = self.clock()
-
     def _abort_episode(self) -> None:
         """End the open episode, if any, as "aborted" (it keeps its steps)."""
         if self.episode is not None:
             self._end_episode("aborted", success=None)
 
     def _end_episode(self, outcome: str, success: bool | None) -> None:
-        ep = self.episode
-        self._flush()
-        self.writer.end_episode(ep.ref, outcome=outcome, success=success, ret=ep.ret, n_steps=ep.steps,
-                                human_steps=ep.human_steps, interventions=ep.interventions)
-        self.episode = None
+        ep = self.recorder.end(outcome, success)
         self.last_outcome = outcome
         self._emit({"type": "episode_end", "episode": ep.index, "mode": ep.mode.value, "outcome": outcome,
                     "success": success, "steps": ep.steps, "episode_id": ep.ref.id})
@@ -465,28 +391,19 @@ class SimLoop:
             proposal = self._proposal(obs)
         sample, fresh = self.control.current()
         decision = arbitrate(self.mode, sample, fresh, ep.input_since, proposal)
-        human, action, controller = decision.human, decision.action, decision.controller
-        if human and sample.seq != self._last_seq:
+        action, controller = decision.action, decision.controller
+        if decision.human and sample.seq != self._last_seq:
             self.input_latency.append(self.control.clock() - sample.received)
             self._last_seq = sample.seq
-        handover = ep.controller is not None and controller != ep.controller
-        if handover:
-            self._flush()  # commit at every hand-over
-        if human and ep.controller != "human" and self.mode is not Modality.DEMONSTRATION:
-            ep.interventions += 1
-        ep.controller = controller
+        handover = self.recorder.hand_to(controller)
         state = mj_state(self.env)
         obs2, reward, terminated, truncated, info = self.env.step(action)
         wall = time.time()
-        ep.segment.append(StepRecord(
+        self.recorder.record(StepRecord(
             t=ep.steps, wall_time=wall, obs=obs, action=action, agent_action=proposal,
             controller=controller, reward=float(reward), terminated=bool(terminated),
             truncated=bool(truncated), handover=handover, mj_state=state,
-            gust=np.asarray(info["gust"], dtype=np.float32)))
-        ep.steps += 1
-        ep.human_steps += human
-        ep.ret += float(reward)
-        ep.obs = obs2
+            gust=np.asarray(info["gust"], dtype=np.float32)), obs2)
         self._features.step(action, obs2)  # the executed action, whoever flew it
         if self.viewer is not None:
             try:
@@ -499,8 +416,7 @@ class SimLoop:
             if not self._stop.is_set():
                 self._start_episode()  # its first state is shown (and announced) before anyone acts
         else:
-            if self.clock() - ep.last_flush >= self.config.flush_every_s:
-                self._flush()
+            self.recorder.flush_if_due()
             self._announce(obs2)
 
     # ------------------------------------------------------------------ state for the HUD

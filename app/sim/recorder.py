@@ -1,5 +1,15 @@
-"""Recording to the store off the loop thread: ``StoreWriter`` commits episode starts, step
-segments, episode ends and other writes in the order the loop queued them."""
+"""Recording to the store, which never blocks the loop.
+
+``EpisodeRecorder`` keeps the open episode's bookkeeping (return, steps, human steps,
+interventions, who flies) and buffers its steps; ``StoreWriter``, a thread, commits episode
+starts, step segments, episode ends, labels and switches in the order the loop queued them.
+Steps are committed at every hand-over, at the end of every episode and at the latest every
+``flush_every_s``, so a crash loses at most the segment in flight; on restart the server marks
+open episodes interrupted (``Store.mark_interrupted``).
+
+A live good / bad press at step k is stored as a label over the steps ``LIVE_WINDOW_S`` before
+it, with its window; the steps it cites are committed before it.
+"""
 
 from __future__ import annotations
 
@@ -9,19 +19,135 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
 
 from app.store import StepRecord, Store
+from col_core.learn.reward import CreditConfig
+from col_core.vocab import Controller, LabelSource, Modality
 
 log = logging.getLogger("col.sim")
 
+#: A live good/bad press covers the steps flown between these delays before it: the learning
+#: core's credit window (TAMER's reasoning, ``col_core.learn.reward.CreditConfig``), so stored
+#: labels and the reward model agree on which steps a press judged.
+LIVE_WINDOW_S = (CreditConfig().delay_min, CreditConfig().delay_max)
 
-class _EpisodeRef:
+
+def live_window(steps: int, hz: float) -> tuple[int, int]:
+    """``(t_start, t_end)``: the steps a press judged when the episode has flown ``steps`` (> 0)."""
+    last = steps - 1
+    return max(0, last - round(LIVE_WINDOW_S[1] * hz)), max(0, last - round(LIVE_WINDOW_S[0] * hz))
+
+
+class EpisodeRef:
     """An episode's store id, filled in by the writer thread when it creates the row."""
 
     __slots__ = ("id",)
 
     def __init__(self):
         self.id: int | None = None
+
+
+@dataclass
+class Episode:
+    ref: EpisodeRef
+    index: int
+    mode: Modality
+    seed: int
+    obs: np.ndarray
+    """The bare observation of the state about to be acted on."""
+    segment: list[StepRecord] = field(default_factory=list)
+    """Steps not yet handed to the writer."""
+    ret: float = 0.0
+    steps: int = 0
+    human_steps: int = 0
+    interventions: int = 0
+    controller: str | None = None
+    last_flush: float = 0.0
+    input_since: float = -float("inf")
+    """A take-over sampled before this (``ControlState`` clock) does not control the episode."""
+
+
+class EpisodeRecorder:
+    """The open episode (``episode``, None between episodes) and the recording of its steps."""
+
+    def __init__(self, writer: StoreWriter, clock: Callable[[], float], flush_every_s: float):
+        self.writer, self.clock, self.flush_every_s = writer, clock, flush_every_s
+        self.episode: Episode | None = None
+        self.labels_live = 0
+        self.labels_dropped = 0
+        """Presses with no step flown yet in the episode to judge."""
+
+    def begin(self, *, run_id: int, index: int, mode: Modality, seed: int, obs: np.ndarray, model_hash: str,
+              policy_version: int | None, input_since: float) -> Episode:
+        """Open episode ``index`` at its first observation ``obs`` (its row is created in order)."""
+        ref = EpisodeRef()
+        self.writer.start_episode(ref, run_id=run_id, index=index, mode=mode.value, seed=seed,
+                                  model_hash=model_hash, policy_version=policy_version)
+        self.episode = Episode(ref=ref, index=index, mode=mode, seed=seed, obs=obs, last_flush=self.clock(),
+                               input_since=input_since)
+        return self.episode
+
+    def hand_to(self, controller: str) -> bool:
+        """``controller`` flies the next step; True at a hand-over, where the segment so far is
+        committed first. A take-over outside Demonstration counts as an intervention."""
+        ep = self.episode
+        handover = ep.controller is not None and controller != ep.controller
+        if handover:
+            self.flush()  # commit at every hand-over
+        human = Controller.HUMAN.value
+        if controller == human and ep.controller != human and ep.mode is not Modality.DEMONSTRATION:
+            ep.interventions += 1
+        ep.controller = controller
+        return handover
+
+    def record(self, step: StepRecord, next_obs: np.ndarray) -> None:
+        """Buffer the step just flown; ``next_obs`` is the state it led to."""
+        ep = self.episode
+        ep.segment.append(step)
+        ep.steps += 1
+        ep.human_steps += step.controller == Controller.HUMAN.value
+        ep.ret += step.reward
+        ep.obs = next_obs
+
+    def flush(self) -> None:
+        """Hand the buffered steps to the writer as one segment."""
+        ep = self.episode
+        if ep is not None and ep.segment:
+            self.writer.add_steps(ep.ref, ep.segment)
+            ep.segment = []
+            ep.last_flush = self.clock()
+
+    def flush_if_due(self) -> None:
+        """Flush if the last flush is ``flush_every_s`` old (what a crash may lose)."""
+        if self.clock() - self.episode.last_flush >= self.flush_every_s:
+            self.flush()
+
+    def end(self, outcome: str, success: bool | None) -> Episode:
+        """Commit the open episode's last steps and its end; the episode that ended."""
+        ep = self.episode
+        self.flush()
+        self.writer.end_episode(ep.ref, outcome=outcome, success=success, ret=ep.ret, n_steps=ep.steps,
+                                human_steps=ep.human_steps, interventions=ep.interventions)
+        self.episode = None
+        return ep
+
+    def label(self, label: str, client_id: str | None, user_id: int | None, hz: float) -> None:
+        """A live press now: a label over ``live_window`` of the open episode (counted as
+        dropped when no step has been flown to judge)."""
+        ep = self.episode
+        if ep is None or ep.steps == 0:
+            self.labels_dropped += 1
+            return
+        t_start, t_end = live_window(ep.steps, hz)
+        ref, store = ep.ref, self.writer.store
+        self.flush()  # the covered steps must be in the store before the label that cites them
+        window = LIVE_WINDOW_S[1] - LIVE_WINDOW_S[0]
+        self.writer.call(lambda: store.add_label(ref.id, user_id, label, t_start, t_end, LabelSource.LIVE.value,
+                                                 window, client_id))
+        self.labels_live += 1
 
 
 class StoreWriter:
@@ -37,14 +163,14 @@ class StoreWriter:
         self._thread = threading.Thread(target=self._run, name="col-store-writer", daemon=True)
         self._thread.start()
 
-    def start_episode(self, ref: _EpisodeRef, **kw) -> None:
+    def start_episode(self, ref: EpisodeRef, **kw) -> None:
         self._q.put(("start", ref, kw))
 
-    def add_steps(self, ref: _EpisodeRef, records: list[StepRecord]) -> None:
+    def add_steps(self, ref: EpisodeRef, records: list[StepRecord]) -> None:
         if records:
             self._q.put(("steps", ref, records))
 
-    def end_episode(self, ref: _EpisodeRef, **kw) -> None:
+    def end_episode(self, ref: EpisodeRef, **kw) -> None:
         self._q.put(("end", ref, kw))
 
     def call(self, fn: Callable[[], object]) -> None:
@@ -79,7 +205,7 @@ class StoreWriter:
                     log.exception("store write failed (attempt %d)", attempt + 1)
                     time.sleep(0.2 * (attempt + 1))
 
-    def _apply(self, op: str, ref: _EpisodeRef | None, arg) -> None:
+    def _apply(self, op: str, ref: EpisodeRef | None, arg) -> None:
         if op == "start":
             ref.id = self.store.start_episode(**arg)
         elif op == "steps":
