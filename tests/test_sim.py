@@ -1,6 +1,7 @@
 """The real-time loop: arbitration, recording, hand-overs, replay, pacing, policy swaps."""
 
 import json
+import logging
 import time
 
 import numpy as np
@@ -8,7 +9,7 @@ import pytest
 import torch
 
 from app.control import ControlState, parse_message
-from app.sim import SimConfig, SimLoop, mj_state
+from app.sim import SimConfig, SimLoop, StoreWriter, mj_state
 from app.store import Store
 from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
 from col_core.pilots import QuadrotorPilot
@@ -186,6 +187,33 @@ def test_budget_switching_moves_from_demonstrations_to_interventions(store):
     sim.stop()
     modes = [e["mode"] for e in store.episodes(sim.run_id) if e["outcome"] != "aborted"]
     assert modes[:2] == ["demonstration", "intervention"]
+
+
+def test_a_store_that_refuses_steps_makes_the_dropped_count_rise_not_vanish(store, monkeypatch, caplog):
+    sim, control = make_sim(store, mode="demonstration")
+    sim.writer.backoff_s = 0.0  # retry at once: the test need not wait out the backoff
+    for i in range(3):
+        control.submit(human_msg([0, 0, 0, 0.5], seq=i))
+        sim.tick()
+
+    def refuse(*args, **kw):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(store, "add_steps", refuse)
+    with caplog.at_level(logging.WARNING, logger="col.sim"):
+        sim.recorder.flush()
+        assert sim.writer.flush()
+    assert sim.writer.errors == StoreWriter.ATTEMPTS and sim.writer.last_error == "RuntimeError: disk full"
+    assert sim.stats()["dropped_writes"] == 1 and sim.state()["dropped_writes"] == 1
+    warning = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert warning == ["dropped a store write after 5 attempts: 3 steps (t = 0..2) of episode id 1 (1 dropped so "
+                       "far; last error RuntimeError: disk full)"]
+    monkeypatch.undo()  # the store is back: later writes go through
+    sim.label("good")
+    sim.stop()
+    ep = store.episodes(sim.run_id)[0]
+    assert ep["outcome"] == "aborted" and ep["n_steps"] == 3 and store.steps(ep["id"]) == []
+    assert len(store.labels(ep["id"])) == 1 and sim.stats()["dropped_writes"] == 1
 
 
 def test_real_time_pacing_and_timing_stats(store):

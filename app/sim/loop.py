@@ -180,7 +180,8 @@ class SimLoop:
         self.switch_count += 1
         store, run_id, index = self.store, self.run_id, self.episode_count
         self.writer.call(lambda: store.add_switch(run_id, episode_index=index, from_mode=old.value,
-                                                  to_mode=new.value, reason=reason))
+                                                  to_mode=new.value, reason=reason),
+                         f"the switch {old.value} -> {new.value} at episode {index} of run {run_id}")
         log.info("run %s: %s -> %s at episode %d (%s)", run_id, old.value, new.value, index, reason)
 
     # ------------------------------------------------------------------ commands (any thread)
@@ -465,6 +466,7 @@ class SimLoop:
             "pad": snap.get("pad", [-1.0, -1.0, 0.0]),
             "position": snap.get("position", [0.0, 0.0, 0.0]),
             "rtf": self.timer.rtf(),
+            "dropped_writes": self.writer.dropped,  # recorded data the store never got
         }
         return out
 
@@ -476,5 +478,6 @@ class SimLoop:
             "policy_latency_median_s": quantile(self.latencies, 0.5),
             "rtf": self.timer.rtf(),
             "store_errors": self.writer.errors,
+            "dropped_writes": self.writer.dropped,
         }
 

@@ -146,19 +146,31 @@ class EpisodeRecorder:
         self.flush()  # the covered steps must be in the store before the label that cites them
         window = LIVE_WINDOW_S[1] - LIVE_WINDOW_S[0]
         self.writer.call(lambda: store.add_label(ref.id, user_id, label, t_start, t_end, LabelSource.LIVE.value,
-                                                 window, client_id))
+                                                 window, client_id),
+                         f"a live {label!r} label of episode {ep.index} (steps {t_start}..{t_end})")
         self.labels_live += 1
 
 
 class StoreWriter:
-    """Commits episode starts, step segments and episode ends in order, off the loop thread."""
+    """Commits episode starts, step segments and episode ends in order, off the loop thread.
 
-    def __init__(self, store: Store):
+    A write that fails is retried ``ATTEMPTS`` times, ``backoff_s`` times the attempt apart (a
+    locked or restarting database); then it is dropped, never silently: ``dropped`` counts it
+    (the HUD's ``dropped_writes``) and a warning says what was lost.
+    """
+
+    ATTEMPTS = 5
+
+    def __init__(self, store: Store, backoff_s: float = 0.2):
         self.store = store
+        self.backoff_s = backoff_s
         self._q: queue.Queue = queue.Queue()
         self.commits: deque[tuple[float, float]] = deque(maxlen=512)
         """(newest step wall_time in the segment, wall time the commit finished)."""
         self.errors = 0
+        """Failed attempts (a write that succeeds on a retry counts its failures)."""
+        self.dropped = 0
+        """Writes given up after ``ATTEMPTS`` failed attempts: their data is lost."""
         self.last_error: str | None = None
         self._thread = threading.Thread(target=self._run, name="col-store-writer", daemon=True)
         self._thread.start()
@@ -173,8 +185,9 @@ class StoreWriter:
     def end_episode(self, ref: EpisodeRef, **kw) -> None:
         self._q.put(("end", ref, kw))
 
-    def call(self, fn: Callable[[], object]) -> None:
-        self._q.put(("call", None, fn))
+    def call(self, fn: Callable[[], object], what: str) -> None:
+        """Run the write ``fn`` in order; ``what`` names it if it is dropped."""
+        self._q.put(("call", None, (fn, what)))
 
     def flush(self, timeout: float = 10.0) -> bool:
         """Wait until everything queued so far is committed."""
@@ -195,15 +208,23 @@ class StoreWriter:
             if op == "mark":
                 arg.set()
                 continue
-            for attempt in range(5):
-                try:
-                    self._apply(op, ref, arg)
-                    break
-                except Exception as exc:  # keep the data in memory and retry; never kill the loop
-                    self.errors += 1
-                    self.last_error = f"{type(exc).__name__}: {exc}"
-                    log.exception("store write failed (attempt %d)", attempt + 1)
-                    time.sleep(0.2 * (attempt + 1))
+            if not self._write(op, ref, arg):
+                self.dropped += 1
+                log.warning("dropped a store write after %d attempts: %s (%d dropped so far; last error %s)",
+                            self.ATTEMPTS, _describe(op, ref, arg), self.dropped, self.last_error)
+
+    def _write(self, op: str, ref: EpisodeRef | None, arg) -> bool:
+        """Apply one write, retrying; False once every attempt has failed."""
+        for attempt in range(self.ATTEMPTS):
+            try:
+                self._apply(op, ref, arg)
+                return True
+            except Exception as exc:  # keep the data in memory and retry; never kill the loop
+                self.errors += 1
+                self.last_error = f"{type(exc).__name__}: {exc}"
+                log.exception("store write failed (attempt %d)", attempt + 1)
+                time.sleep(self.backoff_s * (attempt + 1))
+        return False
 
     def _apply(self, op: str, ref: EpisodeRef | None, arg) -> None:
         if op == "start":
@@ -214,7 +235,7 @@ class StoreWriter:
         elif op == "end":
             self.store.end_episode(ref.id, **arg)
         elif op == "call":
-            arg()
+            arg[0]()
 
     def commit_time_of(self, wall_time: float) -> float | None:
         """When the segment holding the step recorded at ``wall_time`` was committed."""
@@ -223,3 +244,13 @@ class StoreWriter:
                 return committed
         return None
 
+
+def _describe(op: str, ref: EpisodeRef | None, arg) -> str:
+    """What a queued write holds, for the warning that it was dropped."""
+    if op == "start":
+        return f"the start of episode {arg['index']} of run {arg['run_id']}"
+    if op == "steps":
+        return f"{len(arg)} steps (t = {arg[0].t}..{arg[-1].t}) of episode id {ref.id}"
+    if op == "end":
+        return f"the end of episode id {ref.id} ({arg['outcome']})"
+    return arg[1]
