@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from app.control import InputSample
-from app.sim.arbitration import arbitrate
+from app.sim import arbitrate
 from col_core.vocab import Modality
 
 EPISODE_SINCE = 10.0

@@ -229,7 +229,7 @@ def test_real_time_pacing_and_timing_stats(store):
 
 
 def test_loop_timer_keeps_its_deadlines_and_resynchronises_after_an_overrun():
-    from app.sim.timing import LoopTimer
+    from app.sim import LoopTimer
 
     now = [0.0]
     timer = LoopTimer(dt=0.1, sim_dt=0.1, clock=lambda: now[0])

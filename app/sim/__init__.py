@@ -1,25 +1,19 @@
 """The real-time simulation loop: the quadrotor task paced at its 10.5 Hz control rate.
 
 One thread (``SimLoop``) owns the env. Each tick it
-1. runs the commands queued by HTTP routes (pause, reset, mode, new run, ...),
+1. runs the commands queued by HTTP routes (``commands.py``: pause, reset, mode, new run, ...),
 2. swaps in a newly published policy if the checkpoint watcher has loaded one,
 3. asks the agent for its proposal and the control state for the human's input, and picks who
-   flies (the modality's rule below),
+   flies (the modality's rule, below),
 4. steps the env, hands the drone's poses to the viewer, and queues the step for the store.
 
-Who flies, by modality (SPEC §1):
-- Demonstration: the human, whenever their input is fresh (dead-man, ``control.py``); with no
-  fresh input the agent holds the drone (recorded as agent steps, never as human samples).
-  In the other modalities, input read before an episode began never takes it over (a trigger
-  held through a reset or a switch of modality does not carry over into the next episode).
-- Intervention, Autonomous and Evaluation: the agent, unless the human holds the take-over
-  trigger (fresh input with ``takeover``); releasing hands back. A take-over in Autonomous or
-  Evaluation mode is recorded as an intervention, as in Intervention mode.
-- Evaluation: the person judges with good / bad presses (``label()``); a press at step k is
-  stored as a label over the steps ``LIVE_WINDOW_S`` before it, with its window.
-- RL: the agent flies alone and learns from R_H (the worker's actor-critic phase); a take-over
-  is still possible and recorded as an intervention. In Evaluation and RL the agent's action
-  carries exploration noise (``EXPLORATION_SIGMA``).
+Who flies, by modality (SPEC §1), is ``arbitration.arbitrate``: in Demonstration the human
+whenever their input is fresh, otherwise the agent unless the human holds the take-over trigger
+(input from before the episode began never counts). A take-over outside Demonstration is
+recorded as an intervention (``recorder.py``). In Evaluation the person judges with good / bad
+presses (``label()``), stored as labels over the steps ``LIVE_WINDOW_S`` before each press; in
+RL the agent learns from R_H (the worker's actor-critic phase). In Evaluation and RL the agent's
+action carries exploration noise (``EXPLORATION_SIGMA``).
 
 Every change of modality, by hand or by the switching function, is logged in the store
 (``Store.add_switch``) with its reason, and the next episode starts at once (its first
@@ -37,14 +31,9 @@ someone is about to act on (the episode's first, then after every step, with the
 proposal for it) and an ``episode_end`` event: the websocket streams them to clients that ask
 (simulated people, ``app/bench_cycle.py``).
 
-Writes never block the loop: a ``StoreWriter`` thread commits them in order. Steps are committed
-at every hand-over, at the end of every episode and at the latest every ``flush_every_s``, so a
-crash loses at most the segment in flight; on restart the server marks open episodes
-interrupted (``Store.mark_interrupted``).
-
-Pacing: deadlines on ``time.perf_counter`` (no drift: the next deadline is the last one plus the
-period); a tick that overruns by more than one period resynchronises instead of bursting to catch
-up. ``stats()`` gives jitter (start minus deadline), compute time, real-time factor and the
+Writes never block the loop: ``recorder.py`` queues them for a writer thread, which commits
+them in order and counts (``dropped_writes``) and logs any it has to give up. Pacing and its
+stats (jitter, compute time, real-time factor) are ``timing.py``'s; ``stats()`` adds the
 input-to-applied latency of each new human sample.
 
 Changing the modality by hand restarts the episode (an episode has one modality); the cut

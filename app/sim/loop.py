@@ -15,19 +15,8 @@ import torch
 
 from app.control import ControlState
 from app.sim.arbitration import arbitrate
+from app.sim import commands
 from app.sim.checkpoints import CheckpointWatcher, load_for_run
-from app.sim.commands import (
-    MODES,
-    Command,
-    LiveLabel,
-    NewRun,
-    Pause,
-    Reset,
-    Resume,
-    SetMode,
-    SetSwitching,
-    from_name,
-)
 from app.sim.env import ENV_ID, mj_state, model_hash, outcome_of
 from app.sim.recorder import Episode, EpisodeRecorder, StoreWriter
 from app.sim.switching import LiveAdvantageSwitching
@@ -90,8 +79,8 @@ class SimLoop:
         self.loader = loader or load_checkpoint
         self.watcher = CheckpointWatcher(store, self.config.checkpoint_poll_s, self.loader)
         self.mode = Modality(self.config.mode)
-        if self.mode not in MODES:
-            raise ValueError(f"mode must be one of {[m.value for m in MODES]}")
+        if self.mode not in commands.MODES:
+            raise ValueError(f"mode must be one of {[m.value for m in commands.MODES]}")
         self.switching = self._make_switching(self.config.switching)
         self._commands: queue.Queue = queue.Queue()
         self._lock = threading.Lock()
@@ -185,11 +174,11 @@ class SimLoop:
         log.info("run %s: %s -> %s at episode %d (%s)", run_id, old.value, new.value, index, reason)
 
     # ------------------------------------------------------------------ commands (any thread)
-    def submit(self, cmd: Command, wait: float = 2.0) -> dict:
+    def submit(self, cmd: commands.Command, wait: float = 2.0) -> dict:
         """Queue ``cmd`` for the loop thread and wait for it to run; return the new state."""
-        if not isinstance(cmd, Command):
+        if not isinstance(cmd, commands.Command):
             raise TypeError(f"not a sim command: {cmd!r}")
-        if isinstance(cmd, SetSwitching):
+        if isinstance(cmd, commands.SetSwitching):
             self._make_switching(cmd.kind)  # validates
         done = threading.Event()
         self._commands.put((cmd, done))
@@ -200,7 +189,7 @@ class SimLoop:
 
     def command(self, name: str, value=None, wait: float = 2.0) -> dict:
         """``submit`` in the routes' words: ``command("mode", "rl")`` is ``submit(SetMode(Modality.RL))``."""
-        return self.submit(from_name(name, value), wait)
+        return self.submit(commands.from_name(name, value), wait)
 
     def _run_commands(self) -> None:
         while True:
@@ -213,24 +202,24 @@ class SimLoop:
             finally:
                 done.set()
 
-    def _run_command(self, cmd: Command) -> None:
+    def _run_command(self, cmd: commands.Command) -> None:
         match cmd:
-            case Pause():
+            case commands.Pause():
                 self.paused = True
-            case Resume():
+            case commands.Resume():
                 self.paused = False
                 self.timer.clear_rtf()
-            case Reset():
+            case commands.Reset():
                 self._abort_episode()
-            case SetMode(mode):
+            case commands.SetMode(mode):
                 if mode is not self.mode:
                     self._abort_episode()
                 self._set_mode(mode, "manual")
-            case SetSwitching(kind):
+            case commands.SetSwitching(kind):
                 self.switching = self._make_switching(kind)
-            case LiveLabel(label, client_id, user_id):
+            case commands.LiveLabel(label, client_id, user_id):
                 self.recorder.label(label, client_id, user_id, self.config.control_hz)
-            case NewRun(name):
+            case commands.NewRun(name):
                 self._abort_episode()
                 self._use_run(self._create_run(name))
                 if self.on_new_run is not None:
@@ -241,7 +230,7 @@ class SimLoop:
         """A live good / bad press: labels the steps ``LIVE_WINDOW_S`` before now."""
         if label not in LABELS:
             raise ValueError(f"label must be one of {LABELS}")
-        return self.submit(LiveLabel(label, client_id, user_id), wait)
+        return self.submit(commands.LiveLabel(label, client_id, user_id), wait)
 
     # ------------------------------------------------------------------ runs and episodes
     def _create_run(self, name: str | None) -> int:
