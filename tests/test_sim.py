@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from app.control import ControlState, parse_message
-from app.sim import SimConfig, SimLoop, StoreWriter, mj_state
+from app.sim import EpisodeRef, SimConfig, SimLoop, StoreWriter, mj_state
 from app.store import Store
 from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
 from col_core.pilots import QuadrotorPilot
@@ -214,6 +214,24 @@ def test_a_store_that_refuses_steps_makes_the_dropped_count_rise_not_vanish(stor
     ep = store.episodes(sim.run_id)[0]
     assert ep["outcome"] == "aborted" and ep["n_steps"] == 3 and store.steps(ep["id"]) == []
     assert len(store.labels(ep["id"])) == 1 and sim.stats()["dropped_writes"] == 1
+
+
+def test_closing_a_writer_that_is_still_retrying_says_what_is_left(caplog):
+    class Refusing:
+        def end_episode(self, *args, **kw):
+            raise RuntimeError("database is locked")
+
+    writer = StoreWriter(Refusing(), backoff_s=0.05)  # five attempts: 0.75 s
+    ref = EpisodeRef()
+    writer.end_episode(ref, outcome="landed")
+    writer.end_episode(ref, outcome="aborted")
+    while writer.errors == 0:  # the first is being retried
+        time.sleep(0.01)
+    with caplog.at_level(logging.WARNING, logger="col.sim"):
+        writer.close(timeout=0.1)
+    assert "still retrying after 0.1 s: 1 queued writes are lost" in caplog.text  # the second end
+    writer.close()
+    assert writer.dropped == 2 and "dropped a store write after 5 attempts: the end of episode id None" in caplog.text
 
 
 def test_real_time_pacing_and_timing_stats(store):

@@ -156,7 +156,7 @@ class StoreWriter:
 
     A write that fails is retried ``ATTEMPTS`` times, ``backoff_s`` times the attempt apart (a
     locked or restarting database); then it is dropped, never silently: ``dropped`` counts it
-    (the HUD's ``dropped_writes``) and a warning says what was lost.
+    (``dropped_writes`` in ``SimLoop.stats()`` and ``state()``) and a warning says what was lost.
     """
 
     ATTEMPTS = 5
@@ -195,9 +195,15 @@ class StoreWriter:
         self._q.put(("mark", None, done))
         return done.wait(timeout)
 
-    def close(self) -> None:
+    def close(self, timeout: float = 10.0) -> None:
+        """Stop after the writes queued so far; any still queued after ``timeout`` (a store that
+        keeps failing) are lost when the process exits, which a warning says."""
         self._q.put(None)
-        self._thread.join(timeout=10)
+        self._thread.join(timeout=timeout)
+        if self._thread.is_alive():
+            queued = self._q.qsize() - 1  # less the stop itself
+            log.warning("the store writer is still retrying after %g s: %d queued writes are lost if the process "
+                        "exits now", timeout, queued)
 
     def _run(self) -> None:
         while True:
