@@ -3,7 +3,7 @@
 ``create_app(settings)`` wires the parts together in its lifespan: the store (migrated, open
 episodes of a crashed server marked interrupted), the viser viewer on its own port, the sim
 loop thread, and the supervised training worker. Routes only translate HTTP to calls on those
-objects; all rules live in ``control.py``, ``sim/``, ``store/`` and ``worker.py``. Who may call
+objects; all rules live in ``control.py``, ``sim.py``, ``store/`` and ``worker.py``. Who may call
 what is ``auth.py``'s: every route names the least role it needs (viewer, labeler, trainer).
 """
 
