@@ -1,6 +1,7 @@
 """The real-time loop: arbitration, recording, hand-overs, replay, pacing, policy swaps."""
 
 import json
+import logging
 import time
 
 import numpy as np
@@ -8,7 +9,7 @@ import pytest
 import torch
 
 from app.control import ControlState, parse_message
-from app.sim import SimConfig, SimLoop, mj_state
+from app.sim import EpisodeRef, SimConfig, SimLoop, StoreWriter, mj_state
 from app.store import Store
 from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
 from col_core.pilots import QuadrotorPilot
@@ -115,6 +116,29 @@ def test_mode_change_and_reset_abort_the_episode_keeping_its_steps(store):
         ("demonstration", "autonomous", "manual", 1)]
 
 
+def test_commands_are_dataclasses_and_the_routes_words_build_them(store):
+    from app.sim import NewRun, Pause, Reset, Resume, SetMode, SetSwitching, from_name
+    from col_core.vocab import Modality
+
+    assert from_name("mode", "rl") == SetMode(Modality.RL) and from_name("new_run", "x") == NewRun("x")
+    assert [from_name(n, "ignored") for n in ("pause", "resume", "reset")] == [Pause(), Resume(), Reset()]
+    assert from_name("switching", "budget") == SetSwitching("budget")
+    with pytest.raises(ValueError, match="unknown command 'jump'"):
+        from_name("jump")
+    with pytest.raises(ValueError, match=r"mode must be one of \['demonstration', "):
+        from_name("mode", Modality.RL)  # the wire's strings only
+    sim, _ = make_sim(store)
+    sim.tick()
+    assert sim.submit(SetMode(Modality.AUTONOMOUS))["mode"] == "autonomous"
+    assert sim.submit(Pause())["paused"] and not sim.command("resume")["paused"]
+    with pytest.raises(ValueError, match="advantage switching needs a critic"):
+        sim.submit(SetSwitching("advantage"))  # refused before it is queued
+    with pytest.raises(TypeError, match="not a sim command"):
+        sim.submit("reset")
+    sim.stop()
+    assert [(e["mode"], e["outcome"]) for e in store.episodes(sim.run_id)] == [("demonstration", "aborted")]
+
+
 def test_budget_switching_runs_the_whole_cycle_and_logs_each_switch(store):
     sim, control = make_sim(store, mode="demonstration", switching="budget")
     sim.switching = type(sim.switching)(demonstration_episodes=1, intervention_episodes=1, evaluation_episodes=1)
@@ -165,6 +189,51 @@ def test_budget_switching_moves_from_demonstrations_to_interventions(store):
     assert modes[:2] == ["demonstration", "intervention"]
 
 
+def test_a_store_that_refuses_steps_makes_the_dropped_count_rise_not_vanish(store, monkeypatch, caplog):
+    sim, control = make_sim(store, mode="demonstration")
+    sim.writer.backoff_s = 0.0  # retry at once: the test need not wait out the backoff
+    for i in range(3):
+        control.submit(human_msg([0, 0, 0, 0.5], seq=i))
+        sim.tick()
+
+    def refuse(*args, **kw):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(store, "add_steps", refuse)
+    with caplog.at_level(logging.WARNING, logger="col.sim"):
+        sim.recorder.flush()
+        assert sim.writer.flush()
+    assert sim.writer.errors == StoreWriter.ATTEMPTS and sim.writer.last_error == "RuntimeError: disk full"
+    assert sim.stats()["dropped_writes"] == 1 and sim.state()["dropped_writes"] == 1
+    warning = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert warning == ["dropped a store write after 5 attempts: 3 steps (t = 0..2) of episode id 1 (1 dropped so "
+                       "far; last error RuntimeError: disk full)"]
+    monkeypatch.undo()  # the store is back: later writes go through
+    sim.label("good")
+    sim.stop()
+    ep = store.episodes(sim.run_id)[0]
+    assert ep["outcome"] == "aborted" and ep["n_steps"] == 3 and store.steps(ep["id"]) == []
+    assert len(store.labels(ep["id"])) == 1 and sim.stats()["dropped_writes"] == 1
+
+
+def test_closing_a_writer_that_is_still_retrying_says_what_is_left(caplog):
+    class Refusing:
+        def end_episode(self, *args, **kw):
+            raise RuntimeError("database is locked")
+
+    writer = StoreWriter(Refusing(), backoff_s=0.05)  # five attempts: 0.75 s
+    ref = EpisodeRef()
+    writer.end_episode(ref, outcome="landed")
+    writer.end_episode(ref, outcome="aborted")
+    while writer.errors == 0:  # the first is being retried
+        time.sleep(0.01)
+    with caplog.at_level(logging.WARNING, logger="col.sim"):
+        writer.close(timeout=0.1)
+    assert "still retrying after 0.1 s: 1 queued writes are lost" in caplog.text  # the second end
+    writer.close()
+    assert writer.dropped == 2 and "dropped a store write after 5 attempts: the end of episode id None" in caplog.text
+
+
 def test_real_time_pacing_and_timing_stats(store):
     sim, control = make_sim(store, mode="autonomous")
     sim.start()
@@ -175,6 +244,24 @@ def test_real_time_pacing_and_timing_stats(store):
     assert st["rtf"] == pytest.approx(1.0, abs=0.1)
     assert st["jitter_p99_s"] < 0.03, st
     assert st["overruns"] == 0
+
+
+def test_loop_timer_keeps_its_deadlines_and_resynchronises_after_an_overrun():
+    from app.sim import LoopTimer
+
+    now = [0.0]
+    timer = LoopTimer(dt=0.1, sim_dt=0.1, clock=lambda: now[0])
+    start = timer.begin()
+    now[0] = 0.02  # 20 ms of compute
+    assert timer.end(start) == pytest.approx(0.08)  # the next deadline is 0.1, not 0.02 + 0.1
+    now[0] = 0.105  # woke 5 ms late
+    start = timer.begin()
+    now[0] = 0.35  # overran the next deadline (0.2) by more than a period
+    timer.end(start)
+    start = timer.begin()
+    assert timer.overruns == 1 and list(timer.jitter) == pytest.approx([0.0, 0.005, 0.0])
+    assert timer.end(start) == pytest.approx(0.1)  # paced from the late start, no burst
+    assert timer.stats()["ticks"] == 3
 
 
 def test_a_published_checkpoint_changes_the_agents_proposal(store, tmp_path):
@@ -226,7 +313,7 @@ def test_worker_round_trip_human_samples_to_the_agents_new_proposal(store, tmp_p
         while time.time() < deadline and not (beat.exists() and '"idle"' in beat.read_text()):
             time.sleep(0.1)
         fly_with_pilot(sim, control, 60)
-        sim._flush()  # commit the segment now (as a hand-over or episode end would)
+        sim.recorder.flush()  # commit the segment now (as a hand-over or episode end would)
         assert sim.writer.flush()
         deadline = time.time() + 60
         while sim.policy_version is None and time.time() < deadline:
