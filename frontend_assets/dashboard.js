@@ -219,7 +219,10 @@ function renderTable(eps) {
       cell(duration(e.started_at, e.ended_at)), cell(e.outcome ?? "…", "text outcome"),
       cell(e.success == null ? "–" : e.success ? "yes" : "no"), cell(fmt(e.ret)),
       cell(String(e.n_steps ?? "–")), cell(String(e.human_steps ?? "–")),
-      cell(String(e.interventions ?? "–")), cell(e.label ?? "", "text"),
+      cell(String(e.interventions ?? "–")),
+      // steps the agent flew while the person's input was stalled: a demonstration with agent steps
+      cell(e.stalled_steps ? String(e.stalled_steps) : "", e.stalled_steps ? "stalled" : ""),
+      cell(e.label ?? "", "text"),
     );
     return tr;
   });

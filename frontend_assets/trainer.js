@@ -311,7 +311,8 @@ function renderState(s) {
   setText("hud-mode", `${s.mode ?? "–"}${s.switching ? ` · switching: ${s.switching}` : ""}`);
   const ctl = $("hud-controller");
   const human = s.controller === "human";
-  setText("hud-controller", human ? "YOU HAVE CONTROL" : s.controller === "agent" ? "AGENT FLYING" : "–");
+  setText("hud-controller", s.waiting_for_person ? "MOVE A STICK TO START RECORDING"
+    : human ? "YOU HAVE CONTROL" : s.controller === "agent" ? "AGENT FLYING" : "–");
   ctl.classList.toggle("human", human);
   ctl.classList.toggle("agent", s.controller === "agent");
   $("hud-paused").hidden = !s.paused;

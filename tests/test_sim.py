@@ -99,6 +99,7 @@ def test_stale_input_hands_control_back_to_the_agent(store):
 
 def test_mode_change_and_reset_abort_the_episode_keeping_its_steps(store):
     sim, control = make_sim(store)
+    control.submit(human_msg([0.0, 0.0, 0.0, -0.5]))  # the person's first move starts the demonstration
     for _ in range(5):
         sim.tick()
     sim.command("mode", "autonomous")

@@ -463,9 +463,9 @@ def test_export_csv_header_and_rows(store, monkeypatch):
     f.seek(0)
     rows = list(csv.DictReader(f))
     header = list(rows[0])
-    assert header[:9] == ["episode", "mode", "t", "wall_time", "controller", "reward", "terminated", "truncated",
-                          "handover"]  # fmt: skip
-    assert header[9:] == [f"obs_{i}" for i in range(15)] + [f"action_{i}" for i in range(4)] + [
+    assert header[:10] == ["episode", "mode", "t", "wall_time", "controller", "reward", "terminated", "truncated",
+                           "handover", "stalled"]  # fmt: skip
+    assert header[10:] == [f"obs_{i}" for i in range(15)] + [f"action_{i}" for i in range(4)] + [
         f"agent_action_{i}" for i in range(4)
     ]
     assert len(rows) == 8
@@ -473,7 +473,7 @@ def test_export_csv_header_and_rows(store, monkeypatch):
                                                                       ("1", "intervention", "0")]  # fmt: skip
     assert rows[0]["agent_action_0"] == "" and np.float32(rows[5]["agent_action_0"]) == agent[0]
     assert np.float32(rows[7]["obs_14"]) == _rec(2).obs[14] and rows[7]["controller"] == "agent"
-    assert rows[0]["handover"] == "0" and float(rows[1]["wall_time"]) == 1001.0
+    assert rows[0]["handover"] == "0" and rows[0]["stalled"] == "0" and float(rows[1]["wall_time"]) == 1001.0
 
 
 # ----------------------------------------------------------------------------- two processes

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from app.control import ControlState
-from app.sim.arbitration import arbitrate
+from app.sim.arbitration import acts, arbitrate
 from app.sim import commands
 from app.sim.checkpoints import CheckpointWatcher, load_for_run
 from app.sim.env import ENV_ID, mj_state, model_hash, outcome_of
@@ -359,13 +359,15 @@ class SimLoop:
         return a.astype(np.float32)
 
     def _announce(self, obs: np.ndarray, new_episode: bool = False) -> None:
-        """Compute the proposal for the state about to be acted on and tell the listeners."""
+        """Compute the proposal for the state about to be acted on and tell the listeners (also
+        at every control tick while a demonstration waits for the person, who watches that state:
+        ``waiting``)."""
         ep = self.episode
         proposal = self._proposal(obs)
         self._next_proposal = (self.policy_version, proposal)
         if self._listeners:
             self._emit({"type": "obs", "episode": ep.index, "seed": ep.seed, "t": ep.steps, "mode": ep.mode.value,
-                        "new_episode": new_episode, "obs": [float(x) for x in obs],
+                        "new_episode": new_episode, "waiting": ep.waiting, "obs": [float(x) for x in obs],
                         "proposal": [float(x) for x in proposal], "policy_version": self.policy_version})
 
     def _tick(self, now: float) -> None:
@@ -373,6 +375,13 @@ class SimLoop:
         if self.episode is None:
             self._start_episode()
         ep = self.episode
+        if ep.waiting:  # a demonstration no one has flown yet: no step until the person acts
+            sample, fresh = self.control.current()
+            if not (fresh and acts(sample)):
+                self._publish(ep.obs, None, sample, fresh)
+                self._announce(ep.obs)
+                return
+            ep.waiting = False
         obs = ep.obs
         cached, self._next_proposal = self._next_proposal, None
         if cached is not None and cached[0] == self.policy_version:
@@ -385,7 +394,7 @@ class SimLoop:
         if decision.human and sample.seq != self._last_seq:
             self.input_latency.append(self.control.clock() - sample.received)
             self._last_seq = sample.seq
-        handover = self.recorder.hand_to(controller)
+        handover = self.recorder.hand_to(controller, stalled=decision.stalled)
         state = mj_state(self.env)
         obs2, reward, terminated, truncated, info = self.env.step(action)
         wall = time.time()
@@ -393,7 +402,7 @@ class SimLoop:
             t=ep.steps, wall_time=wall, obs=obs, action=action, agent_action=proposal,
             controller=controller, reward=float(reward), terminated=bool(terminated),
             truncated=bool(truncated), handover=handover, mj_state=state,
-            gust=np.asarray(info["gust"], dtype=np.float32)), obs2)
+            gust=np.asarray(info["gust"], dtype=np.float32), stalled=decision.stalled), obs2)
         self._features.step(action, obs2)  # the executed action, whoever flew it
         if self.viewer is not None:
             try:
@@ -456,6 +465,9 @@ class SimLoop:
             "position": snap.get("position", [0.0, 0.0, 0.0]),
             "rtf": self.timer.rtf(),
             "dropped_writes": self.writer.dropped,  # recorded data the store never got
+            # a demonstration that waits for the person's first move (nothing is recorded yet)
+            "waiting_for_person": bool(ep is not None and ep.waiting),
+            "stalled_steps": ep.stalled_steps if ep else 0,
         }
         return out
 

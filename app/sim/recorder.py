@@ -64,10 +64,18 @@ class Episode:
     steps: int = 0
     human_steps: int = 0
     interventions: int = 0
+    stalled_steps: int = 0
+    """Steps the agent flew only because the person's held input went stale (``Decision.stalled``)."""
+    in_stall: bool = False
+    """The agent has flown since the person last had control only because of a stall: their
+    return is not a new intervention."""
     controller: str | None = None
     last_flush: float = 0.0
     input_since: float = -float("inf")
     """A take-over sampled before this (``ControlState`` clock) does not control the episode."""
+    waiting: bool = False
+    """A demonstration that no one has flown yet: it does not step until the person acts
+    (``arbitration.acts``), so an idle page records nothing."""
 
 
 class EpisodeRecorder:
@@ -82,24 +90,30 @@ class EpisodeRecorder:
 
     def begin(self, *, run_id: int, index: int, mode: Modality, seed: int, obs: np.ndarray, model_hash: str,
               policy_version: int | None, input_since: float) -> Episode:
-        """Open episode ``index`` at its first observation ``obs`` (its row is created in order)."""
+        """Open episode ``index`` at its first observation ``obs`` (its row is created in order);
+        a demonstration waits for the person (``Episode.waiting``)."""
         ref = EpisodeRef()
         self.writer.start_episode(ref, run_id=run_id, index=index, mode=mode.value, seed=seed,
                                   model_hash=model_hash, policy_version=policy_version)
         self.episode = Episode(ref=ref, index=index, mode=mode, seed=seed, obs=obs, last_flush=self.clock(),
-                               input_since=input_since)
+                               input_since=input_since, waiting=mode is Modality.DEMONSTRATION)
         return self.episode
 
-    def hand_to(self, controller: str) -> bool:
-        """``controller`` flies the next step; True at a hand-over, where the segment so far is
-        committed first. A take-over outside Demonstration counts as an intervention."""
+    def hand_to(self, controller: str, stalled: bool = False) -> bool:
+        """``controller`` flies the next step (``stalled``: the agent, only because the person's
+        held input went stale); True at a hand-over, where the segment so far is committed first.
+        A take-over outside Demonstration counts as an intervention, except the person's return
+        after a stall (the same intervention, with steps lost to the stall)."""
         ep = self.episode
         handover = ep.controller is not None and controller != ep.controller
         if handover:
             self.flush()  # commit at every hand-over
         human = Controller.HUMAN.value
-        if controller == human and ep.controller != human and ep.mode is not Modality.DEMONSTRATION:
+        if (controller == human and ep.controller != human and ep.mode is not Modality.DEMONSTRATION
+                and not ep.in_stall):
             ep.interventions += 1
+        ep.in_stall = stalled and controller != human
+        ep.stalled_steps += ep.in_stall
         ep.controller = controller
         return handover
 
@@ -130,7 +144,8 @@ class EpisodeRecorder:
         ep = self.episode
         self.flush()
         self.writer.end_episode(ep.ref, outcome=outcome, success=success, ret=ep.ret, n_steps=ep.steps,
-                                human_steps=ep.human_steps, interventions=ep.interventions)
+                                human_steps=ep.human_steps, interventions=ep.interventions,
+                                stalled_steps=ep.stalled_steps)
         self.episode = None
         return ep
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 from sqlalchemy import JSON, BigInteger, Double, ForeignKey, Integer, Index, LargeBinary, MetaData, String, UniqueConstraint, column
+from sqlalchemy import false as sa_false
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
 # Deterministic constraint names, so that PostgreSQL and SQLite get the same schema as the migration.
@@ -63,6 +64,8 @@ class Episode(Base):
     n_steps: Mapped[int] = mapped_column(default=0, server_default="0")
     human_steps: Mapped[int] = mapped_column(default=0, server_default="0")
     interventions: Mapped[int] = mapped_column(default=0, server_default="0")
+    stalled_steps: Mapped[int] = mapped_column(default=0, server_default="0")
+    """Steps the agent flew only because the person's held input went stale (``Step.stalled``)."""
     label: Mapped[str | None] = mapped_column(String)
 
 
@@ -86,6 +89,9 @@ class Step(Base):
     terminated: Mapped[bool]
     truncated: Mapped[bool]
     handover: Mapped[bool]  # the controller changed at this step
+    stalled: Mapped[bool] = mapped_column(default=False, server_default=sa_false())
+    """The agent flew this step only because the person's held input went stale (dead-man: a page
+    stall, a dropped connection); not a hand-back by the person."""
     mj_state: Mapped[bytes]  # float64[any]
     gust: Mapped[bytes | None]  # float32[3]
 

@@ -45,7 +45,7 @@ from sqlalchemy import (Double, Engine, and_, case, cast, create_engine, event, 
                         update)
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import IntegrityError, SQLAlchemyError
-from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.orm import Session, aliased, sessionmaker
 from sqlalchemy.pool import StaticPool
 
 from col_core import vocab
@@ -106,6 +106,8 @@ class StepRecord:
     """float64 MuJoCo state vector (any length)."""
     gust: ArrayLike | None
     """float32[3] wind gust, or None."""
+    stalled: bool = False
+    """The agent flew it only because the person's held input went stale (a page stall)."""
 
 
 # ----------------------------------------------------------------------------- serialisation
@@ -157,7 +159,7 @@ def _encode_steps(steps: Sequence[StepRecord]) -> list[dict[str, Any]]:
         rows.append({
             "t": t, "wall_time": wall, "controller": r.controller, "reward": reward,
             "terminated": bool(r.terminated), "truncated": bool(r.truncated), "handover": bool(r.handover),
-            "obs": obs[-1].tobytes(), "action": act[-1].tobytes(),
+            "stalled": bool(r.stalled), "obs": obs[-1].tobytes(), "action": act[-1].tobytes(),
             "agent_action": None if a is None else a.tobytes(),
             "mj_state": _vector(r.mj_state, _F64, None, "mj_state", i).tobytes(), "gust": gust,
         })  # fmt: skip
@@ -363,6 +365,7 @@ class Store:
         n_steps: int,
         human_steps: int,
         interventions: int,
+        stalled_steps: int = 0,
     ) -> None:
         """Close an episode with its summary; an unknown or already-ended episode raises StoreError."""
         if outcome not in OUTCOMES:
@@ -370,7 +373,7 @@ class Store:
         values = dict(
             outcome=outcome, success=None if success is None else bool(success),
             ret=None if ret is None else float(ret), n_steps=int(n_steps), human_steps=int(human_steps),
-            interventions=int(interventions), ended_at=time.time(),
+            interventions=int(interventions), stalled_steps=int(stalled_steps), ended_at=time.time(),
         )  # fmt: skip
         with self._write("end_episode") as s:
             q = update(Episode).where(Episode.id == episode_id, Episode.ended_at.is_(None)).values(**values)
@@ -382,10 +385,12 @@ class Store:
         """Close every episode never ended as "interrupted"; return how many.
 
         Meant for start-up, before the sim writes: an episode left open by a process that died.
-        Its n_steps, human_steps and interventions (take-overs: handover steps flown by the human)
-        and ret (sum of rewards) are recomputed from the steps that were committed.
+        Its n_steps, human_steps, interventions (take-overs: handover steps flown by the human,
+        except the person's return after steps lost to a stall), stalled_steps and ret (sum of
+        rewards) are recomputed from the steps that were committed.
         """
         human = Step.controller == "human"
+        before = aliased(Step)
         with self._write("mark_interrupted") as s:
             open_ids = s.scalars(select(Episode.id).where(Episode.ended_at.is_(None))).all()
             if not open_ids:
@@ -394,18 +399,23 @@ class Store:
                 select(
                     Step.episode_id, func.count(), func.sum(case((human, 1), else_=0)),
                     func.sum(case((human & Step.handover, 1), else_=0)), func.sum(Step.reward),
+                    func.sum(case((Step.stalled, 1), else_=0)),
                 )
                 .where(Step.episode_id.in_(open_ids))
                 .group_by(Step.episode_id)
             )  # fmt: skip
-            stats = {e: (n, h, i, r) for e, n, h, i, r in s.execute(q)}
+            stats = {e: (n, h, i, r, st) for e, n, h, i, r, st in s.execute(q)}
+            resumed = select(Step.episode_id, func.count()).join(  # a take-over right after a stall
+                before, (before.episode_id == Step.episode_id) & (before.t == Step.t - 1)
+            ).where(Step.episode_id.in_(open_ids), human, Step.handover, before.stalled).group_by(Step.episode_id)
+            resumes = dict(s.execute(resumed).all())
             now = time.time()
             rows = []
             for ep_id in open_ids:
-                n, h, i, r = stats.get(ep_id, (0, 0, 0, None))
+                n, h, i, r, st = stats.get(ep_id, (0, 0, 0, None, 0))
                 rows.append(dict(
                     id=ep_id, outcome="interrupted", ended_at=now, n_steps=n, human_steps=h,
-                    interventions=i, ret=r,
+                    interventions=i - resumes.get(ep_id, 0), ret=r, stalled_steps=st or 0,
                 ))  # fmt: skip
             s.execute(update(Episode), rows)
             return len(rows)
@@ -509,7 +519,8 @@ class Store:
 
     def export_steps_csv(self, run_id: int, file: TextIO) -> int:
         """Write a run's steps as CSV to a text file, streamed in chunks; return the row count."""
-        cols = ["episode", "mode", "t", "wall_time", "controller", "reward", "terminated", "truncated", "handover"]
+        cols = ["episode", "mode", "t", "wall_time", "controller", "reward", "terminated", "truncated", "handover",
+                "stalled"]
         writer = csv.writer(file)
         writer.writerow(
             cols + [f"obs_{i}" for i in range(OBS_DIM)] + [f"action_{i}" for i in range(ACT_DIM)]
@@ -518,7 +529,8 @@ class Store:
         q = (
             select(
                 Episode.index, Episode.mode, Step.t, Step.wall_time, Step.controller, Step.reward,
-                Step.terminated, Step.truncated, Step.handover, Step.obs, Step.action, Step.agent_action,
+                Step.terminated, Step.truncated, Step.handover, Step.stalled, Step.obs, Step.action,
+                Step.agent_action,
             )
             .join(Episode, Step.episode_id == Episode.id)
             .where(Step.run_id == run_id)
@@ -831,13 +843,15 @@ class Store:
 def _csv_rows(chunk: Sequence[Any]) -> list[list[Any]]:
     """Rows of export_steps_csv for one chunk; arrays written as shortest float32 strings."""
     # Rows are unpacked by position: Row.index and Row.t are taken by the tuple/Row API.
-    obs = _decode_many([r[9] for r in chunk], OBS_DIM).astype(str).tolist()
-    act = _decode_many([r[10] for r in chunk], ACT_DIM).astype(str).tolist()
+    obs = _decode_many([r[10] for r in chunk], OBS_DIM).astype(str).tolist()
+    act = _decode_many([r[11] for r in chunk], ACT_DIM).astype(str).tolist()
     none = [""] * ACT_DIM
     out = []
-    for (index, mode, t, wall, who, reward, term, trunc, hand, _, _, agent), o, a in zip(chunk, obs, act, strict=True):
+    for (index, mode, t, wall, who, reward, term, trunc, hand, stall, _, _, agent), o, a in zip(chunk, obs, act,
+                                                                                              strict=True):
         agent = none if agent is None else np.frombuffer(agent, _F32).astype(str).tolist()
-        out.append([index, mode, t, wall, who, reward, int(term), int(trunc), int(hand), *o, *a, *agent])
+        out.append([index, mode, t, wall, who, reward, int(term), int(trunc), int(hand), int(stall), *o, *a,
+                    *agent])
     return out
 
 
