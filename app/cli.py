@@ -86,6 +86,10 @@ def _train(args: argparse.Namespace) -> int:
         overrides["noise"] = args.noise
     if args.pretrain_loss is not None:
         overrides["pretrain_loss"] = args.pretrain_loss
+    if args.ensemble is not None:
+        if args.algo != "bc":
+            raise SystemExit("--ensemble is a BC setting (--algo bc)")
+        overrides["ensemble"] = args.ensemble
     train = TrainConfig(env_steps=args.env_steps, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
                         final_eval_episodes=args.final_eval_episodes, seed=args.seed)
     config = RunConfig(env_id=args.env, algo=args.algo, demos=args.demos, demonstrator=args.demonstrator,
@@ -457,6 +461,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--eval-episodes", type=int, default=20)
     tr.add_argument("--final-eval-episodes", type=int, default=100)
     tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--ensemble", type=int, default=None, metavar="N",
+                    help="BC only: the mean action of N networks trained independently (default 1)")
     tr.add_argument("--history", type=int, default=None, metavar="K",
                     help=f"observation history: the last K observations and actions besides the current one "
                          f"(default: {DEFAULT_HISTORY} on the quadrotor tasks, 0 elsewhere)")

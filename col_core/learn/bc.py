@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from col_core.learn.algorithm import Metrics, from_state_dict
-from col_core.learn.networks import Actor
+from col_core.learn.networks import make_actor
 from col_core.learn.types import Batch
 
 
@@ -45,12 +45,15 @@ class BCConfig:
     """Passes over the data for ``fit`` (the baseline's offline training)."""
     obs_scaling: bool = True
     """Scale inputs by the data's mean and std (see networks.py)."""
+    ensemble: int = 1
+    """Networks trained independently (own initialisation, own minibatches) whose mean action
+    is the policy (``EnsembleActor``); 1: one network, the seed's BC."""
 
     def __post_init__(self) -> None:
         if self.optimizer not in ("rmsprop", "adam"):
             raise ValueError('optimizer must be "rmsprop" or "adam"')
-        if self.lr <= 0 or self.batch_size < 1 or self.max_updates < 1 or self.epochs < 1:
-            raise ValueError("lr > 0, batch_size, max_updates and epochs >= 1 required")
+        if self.lr <= 0 or self.batch_size < 1 or self.max_updates < 1 or self.epochs < 1 or self.ensemble < 1:
+            raise ValueError("lr > 0, batch_size, max_updates, epochs and ensemble >= 1 required")
 
     @classmethod
     def realtime(cls) -> BCConfig:
@@ -75,7 +78,7 @@ class BC:
         c = self.config
         torch.manual_seed(seed)
         self.rng = np.random.default_rng(seed)
-        self.actor = Actor(obs_dim, act_dim, c.hidden, c.activation, init_std=c.init_std)
+        self.actor = make_actor(obs_dim, act_dim, c.hidden, c.activation, c.init_std, c.ensemble)
         opt = torch.optim.RMSprop if c.optimizer == "rmsprop" else torch.optim.Adam
         self.opt = opt(self.actor.parameters(), lr=c.lr)
         self.updates = 0
@@ -90,12 +93,22 @@ class BC:
 
     def update(self, batch: Batch) -> Metrics:
         """One minibatch step of the MSE loss (every sample is a demonstration)."""
-        loss = mse(self.actor(batch.obs), batch.action)
+        loss, report = self._loss(batch.obs, batch.action)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         self.opt.step()
         self.updates += 1
-        return Metrics({"loss_bc": float(loss.detach())})
+        return Metrics({"loss_bc": float(report.detach())})
+
+    def _loss(self, obs: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(the loss to step on, the loss to report): the policy's MSE; for an ensemble the
+        members' own MSEs summed (each member's gradient is its own loss's), reported as their
+        mean."""
+        if self.config.ensemble == 1:
+            loss = mse(self.actor(obs), action)
+            return loss, loss
+        per = ((self.actor.member_outputs(obs) - action) ** 2).sum(-1).mean(-1)
+        return per.sum(), per.mean()
 
     def _minibatch(self, obs: torch.Tensor, act: torch.Tensor) -> Batch:
         idx = torch.as_tensor(self.rng.integers(0, len(obs), size=self.config.batch_size))
@@ -113,20 +126,22 @@ class BC:
         return {"loss_bc": loss, "updates": n}
 
     def fit(self, obs, actions) -> dict[str, float]:
-        """Offline training: ``epochs`` shuffled passes over the data (the BC baseline)."""
+        """Offline training: ``epochs`` shuffled passes over the data (the BC baseline); each
+        member of an ensemble takes its own shuffle."""
         o, a = _tensors(obs, actions)
-        last = float("nan")
-        for _ in range(self.config.epochs):
-            perm = torch.as_tensor(self.rng.permutation(len(o)))
-            for start in range(0, len(o), self.config.batch_size):
-                idx = perm[start : start + self.config.batch_size]
-                last = mse(self.actor(o[idx]), a[idx])
+        c = self.config
+        members = [self.actor] if c.ensemble == 1 else list(self.actor.members)
+        for _ in range(c.epochs):
+            perms = [torch.as_tensor(self.rng.permutation(len(o))) for _ in members]
+            for start in range(0, len(o), c.batch_size):
+                loss = sum(mse(m(o[p[start : start + c.batch_size]]), a[p[start : start + c.batch_size]])
+                           for m, p in zip(members, perms))
                 self.opt.zero_grad(set_to_none=True)
-                last.backward()
+                loss.backward()
                 self.opt.step()
                 self.updates += 1
         with torch.no_grad():
-            full = float(mse(self.actor(o), a))
+            full = float(self._loss(o, a)[1])
         return {"loss_bc": full, "updates": self.updates}
 
     def state_dict(self) -> dict:

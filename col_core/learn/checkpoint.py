@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 
 from col_core.learn.history import History, HistoryMismatch
-from col_core.learn.networks import Actor
+from col_core.learn.networks import Actor, EnsembleActor, make_actor
 
 ALGOS = ("BC", "CoL", "DDPG")
 
@@ -85,7 +85,7 @@ def require_history(state: dict, want: History, where: str = "checkpoint") -> Hi
     return got
 
 
-def actor_of(state: dict, where: str = "checkpoint") -> Actor:
+def actor_of(state: dict, where: str = "checkpoint") -> Actor | EnsembleActor:
     """The checkpoint's actor alone (eval mode), for flying."""
     validate(state, where)
     try:
@@ -93,7 +93,8 @@ def actor_of(state: dict, where: str = "checkpoint") -> Actor:
         hidden, activation = tuple(int(h) for h in cfg["hidden"]), str(cfg["activation"])
     except (KeyError, TypeError, ValueError) as e:
         raise CheckpointError(f"{where}: no network sizes in its config ({e!r})") from e
-    actor = Actor(int(state["obs_dim"]), int(state["act_dim"]), hidden, activation)
+    actor = make_actor(int(state["obs_dim"]), int(state["act_dim"]), hidden, activation,
+                       ensemble=int(cfg.get("ensemble", 1)))
     try:
         actor.load_state_dict(state["actor"])
     except RuntimeError as e:

@@ -70,6 +70,45 @@ class Actor(_Scaled):
         return self(o)[0].numpy()
 
 
+class EnsembleActor(nn.Module):
+    """The mean action of ``n`` actors trained independently on the same data (``BCConfig.ensemble``).
+
+    On a few demonstrations one network's errors are partly the luck of its initialisation and
+    its minibatches; averaging independently trained members cancels that part (measured on the
+    quadrotor in gusts: docs/learning.md, "Observation history")."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (128, 128, 128),
+                 activation: str = "elu", init_std: float | None = None, n: int = 2):
+        super().__init__()
+        if n < 2:
+            raise ValueError("an ensemble has at least 2 members (use Actor for one)")
+        self.members = nn.ModuleList(Actor(obs_dim, act_dim, hidden, activation, init_std) for _ in range(n))
+
+    def member_outputs(self, obs: torch.Tensor) -> torch.Tensor:
+        """Each member's action, ``[n, B, act_dim]``."""
+        return torch.stack([m(obs) for m in self.members])
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.member_outputs(obs).mean(0)
+
+    def set_obs_scaling(self, mean, std, min_std: float = 1e-3) -> None:
+        for m in self.members:
+            m.set_obs_scaling(mean, std, min_std)
+
+    @torch.no_grad()
+    def act(self, obs) -> np.ndarray:
+        o = torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(1, -1)
+        return self(o)[0].numpy()
+
+
+def make_actor(obs_dim: int, act_dim: int, hidden: Sequence[int], activation: str, init_std: float | None = None,
+               ensemble: int = 1) -> Actor | EnsembleActor:
+    """One actor, or the mean of ``ensemble`` of them."""
+    if ensemble == 1:
+        return Actor(obs_dim, act_dim, hidden, activation, init_std=init_std)
+    return EnsembleActor(obs_dim, act_dim, hidden, activation, init_std, n=ensemble)
+
+
 class PairNet(_Scaled):
     """A scalar of a state-action pair, ``f(s, a)``: the observation (scaled) and the action are
     concatenated into one MLP. The one network of every (s, a) -> scalar learner: the critic's

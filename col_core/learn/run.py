@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import gymnasium as gym
@@ -38,7 +38,8 @@ class RunConfig:
     """"clean" (scripted pilot / heuristic) or "human" (the simulated human)."""
     train: TrainConfig = field(default_factory=TrainConfig)
     algo_overrides: dict = field(default_factory=dict)
-    """Fields of the algorithm's config to change, e.g. {"pretrain_steps": 5000}."""
+    """Fields of the algorithm's config to change, e.g. {"pretrain_steps": 5000} (BC: of
+    ``BCConfig.baseline()``, e.g. {"ensemble": 5})."""
     checkpoint_every: int = 10_000
     """Environment steps between checkpoints (and one at the end)."""
     history: int | None = None
@@ -129,7 +130,7 @@ def run(config: RunConfig, out: Path | None = None, progress=None) -> dict:
                                    log=_with_checkpoints(log, algo, out, config, progress, history))
         final = trainer.run()
     else:
-        algo = BC(obs_dim, act_dim, BCConfig.baseline(), seed=config.train.seed)
+        algo = BC(obs_dim, act_dim, replace(BCConfig.baseline(), **config.algo_overrides), seed=config.train.seed)
         algo.set_obs_scaling(expert.obs.mean(0), expert.obs.std(0))
         fit = algo.fit(expert.obs, expert.action)
         res = evaluate(eval_env, algo, config.train.final_eval_episodes, seed=config.train.eval_seed)
