@@ -222,7 +222,8 @@ function renderTable(eps) {
       cell(String(e.interventions ?? "–")),
       // steps the agent flew while the person's input was stalled: a demonstration with agent steps
       cell(e.stalled_steps ? String(e.stalled_steps) : "", e.stalled_steps ? "stalled" : ""),
-      cell(e.label ?? "", "text"),
+      // the episode's own label, else its labels' counts (live presses and replay labels)
+      cell(e.label ?? (e.good || e.bad ? `${e.good} good / ${e.bad} bad` : ""), "text"),
     );
     return tr;
   });

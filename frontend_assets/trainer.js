@@ -321,7 +321,9 @@ function renderState(s) {
   setText("hud-episode", `${s.episode ?? "–"}${s.episode_id != null ? ` (id ${s.episode_id})` : ""} · run ${s.run_id ?? "–"}`);
   setText("hud-step", String(s.step ?? "–"));
   const version = s.policy_version == null ? "no policy yet" : `v${s.policy_version}`;
-  const latency = s.policy_latency_s == null ? "" : ` · ${fmt(s.policy_latency_s)} s from data to flight`;
+  // the latency of a version is shown while it is new (30 s), not for as long as no newer one arrives
+  const fresh = s.policy_age_s != null && s.policy_age_s <= 30;
+  const latency = s.policy_latency_s == null || !fresh ? "" : ` · ${fmt(s.policy_latency_s)} s from data to flight`;
   // the observation history the version flies with (the run's k; a version of another k is refused)
   const k = s.policy_history ?? s.history;
   const hist = k == null ? "" : ` · history k=${k}`;

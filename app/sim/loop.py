@@ -94,6 +94,8 @@ class SimLoop:
         self.episode_count = 0
         self.policy_version: int | None = None
         self.policy_latency_s: float | None = None
+        self._policy_since: float | None = None
+        """When the flying version arrived (monotonic; None: none has arrived for this run)."""
         self.latencies: deque[float] = deque(maxlen=100)
         self.run_history = History(self.config.history, OBS_DIM, ACT_DIM)
         """The observation history of the run flown (its config; ``_use_run``)."""
@@ -260,6 +262,8 @@ class SimLoop:
                 rejected = (ck["version"], ck["path"], str(e))
             except Exception:
                 log.exception("could not load checkpoint %s", ck["path"])
+        # the latency of the last run's last version says nothing about this one
+        self.policy_latency_s, self._policy_since = None, None
         self.watcher.watch(run_id, self.policy_version if self.policy_version is not None else -1, self.run_history)
         if rejected is not None:
             self.watcher.reject(*rejected)
@@ -337,6 +341,7 @@ class SimLoop:
             return
         self._actor, meta = new
         self.policy_version = meta["version"]
+        self._policy_since = time.monotonic()
         data_time = meta.get("data_time")
         if data_time is not None:
             committed = self.writer.commit_time_of(data_time)
@@ -451,6 +456,8 @@ class SimLoop:
             "step": ep.steps if ep else 0,
             "policy_version": self.policy_version,
             "policy_latency_s": self.policy_latency_s,
+            # how long the flying version has flown: a latency is news only just after it arrived
+            "policy_age_s": None if self._policy_since is None else time.monotonic() - self._policy_since,
             "history": self.run_history.k,
             "policy_history": self.run_history.k,  # a version of another k is never flown
             "policy_error": rejected["error"] if rejected else None,

@@ -421,10 +421,17 @@ class Store:
             return len(rows)
 
     def episodes(self, run_id: int) -> list[dict[str, Any]]:
-        """A run's episodes in index order."""
+        """A run's episodes in index order, each with its ``good`` and ``bad`` label counts (live
+        presses, replay labels and simulated ones alike)."""
+        votes = _votes().subquery()
+        q = (
+            select(Episode, func.coalesce(votes.c.good, 0), func.coalesce(votes.c.bad, 0))
+            .outerjoin(votes, votes.c.episode_id == Episode.id)
+            .where(Episode.run_id == run_id)
+            .order_by(Episode.index)
+        )
         with self._read() as s:
-            q = select(Episode).where(Episode.run_id == run_id).order_by(Episode.index)
-            return [_as_dict(e) for e in s.scalars(q)]
+            return [_as_dict(e) | {"good": int(g), "bad": int(b)} for e, g, b in s.execute(q)]
 
     def get_episode(self, episode_id: int) -> dict[str, Any] | None:
         with self._read() as s:
