@@ -27,6 +27,10 @@ import viser
 Pose = tuple[float, float, float, float, float, float, float]  # x, y, z, qw, qx, qy, qz
 
 TRAIL_COLOR = (255, 200, 40)
+#: The trail's colour by who flew that stretch (the HUD's colours: the person green, the agent blue).
+TRAIL_COLORS = {"human": (47, 191, 113), "agent": (61, 139, 253), None: TRAIL_COLOR}
+FOLLOW_HZ = 10.0
+"""Camera moves per second per browser while following the drone."""
 FRUSTUM_COLOR = (90, 170, 255)
 #: Initial camera: behind the van (its nose points to +x) and above, looking at the space between
 #: the pad and the start height (8 m above it), so that both are in view.
@@ -83,30 +87,46 @@ class FramePlayer:
         return len(self._pending)
 
 
+def follow(camera_position, look_at, target) -> tuple[np.ndarray, np.ndarray]:
+    """The camera moved so that it looks at ``target`` from where it looked at ``look_at``: the
+    person's orbit and zoom are kept, only the whole view is carried along."""
+    delta = np.asarray(target, np.float64) - np.asarray(look_at, np.float64)
+    return np.asarray(camera_position, np.float64) + delta, np.asarray(target, np.float64)
+
+
 class Trail:
-    """The drone's path in this episode: points at least ``spacing`` apart, the last ``cap``."""
+    """The drone's path in this episode: points at least ``spacing`` apart, the last ``cap``,
+    each with the colour of who flew to it (``TRAIL_COLORS``)."""
 
     def __init__(self, cap: int = 600, spacing: float = 0.05):
         self._points: deque[tuple[float, float, float]] = deque(maxlen=cap)
+        self._colors: deque[tuple[int, int, int]] = deque(maxlen=cap)
         self._spacing2 = spacing * spacing
         self.version = 0  # bumped on every change, so the pusher redraws only when needed
 
-    def add(self, x: float, y: float, z: float) -> None:
+    def add(self, x: float, y: float, z: float, color: tuple[int, int, int] = TRAIL_COLOR) -> None:
         if self._points:
             px, py, pz = self._points[-1]
             if (x - px) ** 2 + (y - py) ** 2 + (z - pz) ** 2 < self._spacing2:
                 return
         self._points.append((x, y, z))
+        self._colors.append(color)
         self.version += 1
 
     def clear(self) -> None:
         self._points.clear()
+        self._colors.clear()
         self.version += 1
 
     def segments(self) -> np.ndarray:
         """(N - 1, 2, 3) float32 line segments joining consecutive points."""
         p = np.asarray(self._points, dtype=np.float32).reshape(-1, 3)
         return np.stack([p[:-1], p[1:]], axis=1)
+
+    def colors(self) -> np.ndarray:
+        """(N - 1, 2, 3) uint8: each segment in the colour of its end point (who flew there)."""
+        c = np.asarray(self._colors, dtype=np.uint8).reshape(-1, 3)[1:]
+        return np.stack([c, c], axis=1)
 
     def __len__(self) -> int:
         return len(self._points)
@@ -163,6 +183,10 @@ class Viewer:
         self._trail_pushes = 0
         self._push_times: deque[float] = deque()
         self._started_at = 0.0
+        self.follow = True
+        """The camera follows the drone (the default: an untrained agent flies out of a fixed
+        view); the "follow the drone" checkbox in the view's panel turns it off and on."""
+        self.follow_moves = 0
 
     # ---------------------------------------------------------------- lifecycle
     def start(self) -> Viewer:
@@ -199,17 +223,20 @@ class Viewer:
         """Queue one drone pose (world position, quaternion w x y z). Cheap and non-blocking."""
         self.update_many([(*position, *wxyz)], new_episode=new_episode)
 
-    def update_many(self, frames: Iterable[Sequence[float]], new_episode: bool = False) -> None:
-        """Queue the poses ``(x, y, z, qw, qx, qy, qz)`` of one control step (``env.frames``).
+    def update_many(self, frames: Iterable[Sequence[float]], new_episode: bool = False,
+                    controller: str | None = None) -> None:
+        """Queue the poses ``(x, y, z, qw, qx, qy, qz)`` of one control step (``env.frames``),
+        flown by ``controller`` ("human", "agent"; None: unknown), whose colour the trail takes.
 
         ``new_episode=True`` clears the trail and shows the first pose at once.
         """
         poses = [tuple(float(v) for v in f) for f in frames]
         if any(len(p) != 7 for p in poses):
             raise ValueError("each frame must be (x, y, z, qw, qx, qy, qz)")
+        color = TRAIL_COLORS.get(controller, TRAIL_COLOR)
         with self._lock:
             self._frames_in += len(poses)
-            shown = self._player.push(poses, reset=new_episode)
+            shown = self._player.push([(p, color) for p in poses], reset=new_episode)
             if new_episode:
                 self._trail.clear()
             self._show(shown)
@@ -235,18 +262,19 @@ class Viewer:
         return out
 
     # ---------------------------------------------------------------- push thread
-    def _show(self, poses: list[Pose]) -> None:
-        """Make the newest of ``poses`` the one to display and add them all to the trail (locked)."""
-        for p in poses:
-            self._trail.add(p[0], p[1], p[2])
+    def _show(self, poses: list[tuple[Pose, tuple[int, int, int]]]) -> None:
+        """Make the newest of ``poses`` (each with its trail colour) the one to display and add
+        them all to the trail (locked)."""
+        for p, color in poses:
+            self._trail.add(p[0], p[1], p[2], color)
         if poses:
-            self._latest = poses[-1]
+            self._latest = poses[-1][0]
             self._pose_version += 1
 
     def _run(self) -> None:
         period = 1.0 / self.rate_hz
         last = next_tick = time.monotonic()
-        pushed_pose, pushed_trail, last_trail = 0, 0, -math.inf
+        pushed_pose, pushed_trail, last_trail, last_follow = 0, 0, -math.inf, -math.inf
         while not self._stop.wait(max(0.0, next_tick - time.monotonic())):
             now = time.monotonic()
             next_tick += period
@@ -258,7 +286,8 @@ class Viewer:
                 pushed_pose = self._pose_version
                 trail = None
                 if self._trail.version != pushed_trail and now - last_trail >= 1.0 / self.trail_hz:
-                    trail, pushed_trail, last_trail = self._trail.segments(), self._trail.version, now
+                    trail = (self._trail.segments(), self._trail.colors())
+                    pushed_trail, last_trail = self._trail.version, now
             last = now
             if pose is not None or trail is not None:
                 self._push(pose, trail)
@@ -268,8 +297,29 @@ class Viewer:
                     self._push_times.append(now)
                     while self._push_times and self._push_times[0] < now - 2.0:
                         self._push_times.popleft()
+            if self.follow and self._latest is not None and now - last_follow >= 1.0 / FOLLOW_HZ:
+                last_follow = now
+                self._follow(self._latest[:3])
 
-    def _push(self, pose: Pose | None, trail: np.ndarray | None) -> None:
+    def _follow(self, target) -> None:
+        """Carry every browser's camera along with the drone (``follow``), keeping its orbit."""
+        server = self.server
+        if server is None:
+            return
+        for client in list(server.get_clients().values()):
+            cam = client.camera
+            try:
+                position, look_at = follow(cam.position, cam.look_at, target)
+            except AssertionError:  # the browser has not reported its camera yet
+                continue
+            if np.allclose(look_at, cam.look_at, atol=1e-3):
+                continue
+            with client.atomic():
+                cam.position = position  # moves the look-at point along (viser keeps the orientation)
+                cam.look_at = look_at
+            self.follow_moves += 1
+
+    def _push(self, pose: Pose | None, trail: tuple[np.ndarray, np.ndarray] | None) -> None:
         """One tick's changes, as one atomic message burst."""
         server, drone, trail_node = self.server, self.drone_node, self.nodes["/trail"]
         if server is None:  # stop() gave up waiting for this thread
@@ -279,9 +329,11 @@ class Viewer:
                 drone.position = pose[:3]
                 drone.wxyz = pose[3:]
             if trail is not None:
-                if len(trail):
-                    trail_node.points = trail
-                trail_node.visible = len(trail) > 0
+                segments, colors = trail
+                if len(segments):
+                    trail_node.points = segments
+                    trail_node.colors = colors
+                trail_node.visible = len(segments) > 0
 
     # ---------------------------------------------------------------- scene
     def _build_scene(self) -> None:
@@ -313,6 +365,8 @@ class Viewer:
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
         # the trainer page has its own HUD: keep viser's panel out of the way (collapsed)
         self.server.gui.configure_theme(control_width="small", show_logo=False, show_share_button=False)
+        box = self.server.gui.add_checkbox("follow the drone", initial_value=self.follow)
+        box.on_update(lambda _: setattr(self, "follow", bool(box.value)))
         self.server.gui.main_panel.minimize()
 
     def _add_geom(self, g: int, parent: str) -> None:

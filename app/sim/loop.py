@@ -411,7 +411,7 @@ class SimLoop:
         self._features.step(action, obs2)  # the executed action, whoever flew it
         if self.viewer is not None:
             try:
-                self.viewer.update_many(self.env.frames)
+                self.viewer.update_many(self.env.frames, controller=controller)
             except Exception:
                 log.exception("viewer update failed")
         self._publish(obs2, controller, sample, decision.fresh)
