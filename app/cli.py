@@ -220,6 +220,7 @@ def _serve(args: argparse.Namespace) -> int:
     import torch
     import uvicorn
 
+    from app.control import MAX_MESSAGE_BYTES
     from app.main import Settings, create_app
 
     if auth == "on" and not args.no_viewer:
@@ -236,9 +237,10 @@ def _serve(args: argparse.Namespace) -> int:
 
     store = make_url(settings.db_url()).render_as_string(hide_password=True)
     print(f"col trainer on http://{args.host}:{args.port}/  (store: {store}, sign-in {auth})", flush=True)
-    # No access log: its lines carry query strings, and the websocket may pass ?token=.
+    # No access log: its lines carry query strings, and the websocket may pass ?token=. A frame over
+    # the message limit closes the connection (1009) before it is ever buffered whole.
     uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="warning", access_log=False,
-                ws_max_size=1 << 16, ws_ping_interval=20)
+                ws_max_size=MAX_MESSAGE_BYTES, ws_ping_interval=20)
     return 0
 
 

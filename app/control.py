@@ -1,8 +1,11 @@
 """The human's input: websocket message rules, the latest sample, the dead-man rule.
 
 Nothing from a browser is trusted. ``parse_message`` refuses anything that is not a small JSON
-object of a known type with fields of the right type and range (finite numbers only), and the
-websocket route answers a refused message with an ``error`` message instead of crashing.
+object of a known type with fields of the right type and range (finite numbers of a bounded size
+only: a 400-digit integer is refused like NaN), and the websocket route answers a refused message
+with an ``error`` message instead of crashing. A frame over ``MAX_MESSAGE_BYTES`` is the one
+exception: it closes the connection (1009), as uvicorn's frame limit, set to the same number by
+``col serve``, does before the route sees it.
 ``FloodGuard`` closes a connection that sends more than ``FLOOD_LIMIT`` messages in a second.
 
 Dead-man rule: a sample counts from ``received - age_ms`` (the browser says how old the state it
@@ -28,6 +31,7 @@ from col_core.envs.quadrotor.landing import ACT_DIM
 from col_core.vocab import Label, values
 
 MAX_MESSAGE_BYTES = 1024
+"""Largest websocket frame: ``parse_message``'s limit and uvicorn's ``ws_max_size`` (``col serve``)."""
 FLOOD_LIMIT = 200
 """Messages per second above which a connection is closed."""
 DEADMAN_S = 0.25
@@ -38,6 +42,10 @@ MAX_AGE_MS = 60_000.0
 
 class InputError(ValueError):
     """A refused browser message (the text is safe to send back)."""
+
+
+class MessageTooLarge(InputError):
+    """A frame over ``MAX_MESSAGE_BYTES``: the websocket closes with 1009, as uvicorn would."""
 
 
 @dataclass(frozen=True)
@@ -53,22 +61,23 @@ class InputSample:
 
 
 def _finite_number(value, name: str, lo: float, hi: float) -> float:
+    """``value`` as a float in [lo, hi]. The range is checked before the conversion: Python compares
+    an int with a float exactly, while ``float(10**400)`` raises OverflowError."""
     # bool is an int subclass: refuse it explicitly
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InputError(f"{name} must be a number")
-    v = float(value)
-    if not math.isfinite(v):
+    if isinstance(value, float) and not math.isfinite(value):
         raise InputError(f"{name} must be finite")
-    if not lo <= v <= hi:
+    if not lo <= value <= hi:
         raise InputError(f"{name} must be in [{lo:g}, {hi:g}]")
-    return v
+    return float(value)
 
 
 def parse_message(raw: str | bytes) -> dict:
     """Validate one websocket frame; return a normalised message dict or raise ``InputError``."""
     if isinstance(raw, bytes):
         if len(raw) > MAX_MESSAGE_BYTES:
-            raise InputError(f"message larger than {MAX_MESSAGE_BYTES} bytes")
+            raise MessageTooLarge(f"message larger than {MAX_MESSAGE_BYTES} bytes")
         try:
             raw = raw.decode("utf-8")
         except UnicodeDecodeError:
@@ -76,7 +85,7 @@ def parse_message(raw: str | bytes) -> dict:
     if not isinstance(raw, str):
         raise InputError("message must be text")
     if len(raw) > MAX_MESSAGE_BYTES or len(raw.encode("utf-8")) > MAX_MESSAGE_BYTES:
-        raise InputError(f"message larger than {MAX_MESSAGE_BYTES} bytes")
+        raise MessageTooLarge(f"message larger than {MAX_MESSAGE_BYTES} bytes")
     try:
         msg = json.loads(raw, parse_constant=_refuse_constant)
     except InputError:

@@ -85,7 +85,7 @@ def test_malformed_frames_on_a_real_server_are_refused_and_the_sim_keeps_its_rat
                 ws.send(bad)
                 while (m := json.loads(ws.recv(timeout=5)))["type"] != "error":
                     pass
-        # 1 MB: uvicorn's frame limit (64 KiB) closes the connection before we parse it
+        # 1 MB: uvicorn's frame limit (MAX_MESSAGE_BYTES) closes the connection before we parse it
         with connect(ws_url, max_size=None) as ws:
             ws.send("x" * (1 << 20))
             with pytest.raises(ConnectionClosed):

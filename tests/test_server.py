@@ -98,10 +98,9 @@ def test_step_stream_announces_each_state_with_the_proposal(client):
     assert [(s["from_mode"], s["to_mode"], s["reason"]) for s in switches] == [("demonstration", "rl", "manual")]
 
 
-@pytest.mark.parametrize("bad", [
+@pytest.mark.parametrize("bad", [  # a frame over 1024 bytes closes the connection: tests/test_hardening.py
     "not json", inp(axes=[0, 0, 0]), inp(axes=["a", 0, 0, 0]), inp(takeover="yes"),
-    '{"type": "input", "seq": 1, "axes": [NaN, 0, 0, 0], "takeover": false}', "x" * (1 << 20),
-    json.dumps({"type": "input", "axes": [0, 0, 0, 0], "pad": "y" * 2000}),
+    '{"type": "input", "seq": 1, "axes": [NaN, 0, 0, 0], "takeover": false}',
 ])
 def test_malformed_messages_are_refused_and_the_connection_survives(client, bad):
     with client.websocket_connect("/ws/control") as ws:

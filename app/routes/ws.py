@@ -1,8 +1,9 @@
 """The input websocket ``/ws/control``: the page's sticks, live labels, pings and the step stream.
 
 Every frame is checked by ``control.parse_message`` (size, type, range, NaN) before it reaches
-the sim; more than ``FLOOD_LIMIT`` messages a second close the connection. The HUD state goes
-out at ``STATE_HZ``.
+the sim; a refused one gets an ``error`` reply, except a frame over ``MAX_MESSAGE_BYTES``, which
+closes the connection with 1009 (as uvicorn's frame limit does on a real server); more than
+``FLOOD_LIMIT`` messages a second close it with 1008. The HUD state goes out at ``STATE_HZ``.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import time
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from app import auth
-from app.control import FLOOD_LIMIT, FloodGuard, InputError, parse_message
+from app.control import FLOOD_LIMIT, FloodGuard, InputError, MessageTooLarge, parse_message
 from app.services import Services
 from app.sim import SimLoop
 
@@ -48,6 +49,10 @@ async def control_ws(ws: WebSocket):
             raw = frame.get("text") if frame.get("text") is not None else frame.get("bytes")
             try:
                 msg = parse_message(raw if raw is not None else "")
+            except MessageTooLarge as exc:
+                s.control.note_refused()
+                await ws.close(code=1009, reason=str(exc))
+                break
             except InputError as exc:
                 s.control.note_refused()
                 await ws.send_text(json.dumps({"type": "error", "error": str(exc)}))

@@ -1,0 +1,138 @@
+"""The security review's findings, each with a test that failed before its fix: huge numbers in a
+websocket frame get the documented error reply; one websocket frame limit. In-process (TestClient)
+and on real servers (``app.serverproc``, loopback only).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import pytest
+from fastapi.testclient import TestClient
+from starlette.websockets import WebSocketDisconnect
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
+
+from app.control import MAX_MESSAGE_BYTES, InputError, parse_message
+from app.main import Settings, create_app
+from app.serverproc import Server
+from app.store import Store, default_url
+
+HUGE = "1" + "0" * 400  # a 401-digit integer, as JSON text
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory):
+    """The app as `col serve` runs it by default: loopback, sign-in off."""
+    settings = Settings(data_dir=tmp_path_factory.mktemp("open"), viewer=False, worker=False)
+    with TestClient(create_app(settings), raise_server_exceptions=False) as c:
+        yield c
+
+
+def ws_messages_until_close(ws, seconds: float) -> tuple[int | None, float]:
+    """Read a TestClient websocket until the server closes it: (close code, seconds it took)."""
+    t0 = time.monotonic()
+    try:
+        for _ in range(int(seconds * 50) + 50):  # the state comes at 10 Hz
+            ws.receive_text()
+            if time.monotonic() - t0 > seconds:
+                return None, time.monotonic() - t0
+    except WebSocketDisconnect as exc:
+        return exc.code, time.monotonic() - t0
+    return None, time.monotonic() - t0
+
+
+def next_of(ws, kind: str) -> dict:
+    """The next message of ``kind`` on a TestClient websocket (state messages come between)."""
+    for _ in range(60):
+        if (m := json.loads(ws.receive_text()))["type"] == kind:
+            return m
+    raise AssertionError(f"no {kind} message")
+
+
+def error_then_pong(ws) -> dict:
+    """The error reply to the frame just sent, then proof that the connection still answers a ping."""
+    error = next_of(ws, "error")
+    ws.send_text(json.dumps({"type": "ping", "t": 7}))
+    next_of(ws, "pong")
+    return error
+
+
+@pytest.fixture(scope="module")
+def signed_server(tmp_path_factory):
+    """A real `col serve` with sign-in on and two trainers; their tokens."""
+    data = tmp_path_factory.mktemp("signed-srv")
+    with Store(default_url(data)) as store:
+        tokens = {name: store.create_user(name, "trainer")[1] for name in ("tess", "rex")}
+    srv = Server(data, "--auth", "on", "--no-viewer", "--no-worker", "--no-gusts", token=tokens["tess"]).start()
+    yield srv, tokens
+    srv.stop()
+
+
+# ----------------------------------------------------------------------------- 6. huge numbers on the websocket
+
+
+@pytest.mark.parametrize("raw", [
+    '{"type": "input", "seq": 1, "axes": [%s, 0, 0, 0]}' % HUGE,
+    '{"type": "input", "seq": 1, "axes": [0, 0, 0, -%s]}' % HUGE,
+    '{"type": "input", "seq": 1, "axes": [0, 0, 0, 0], "age_ms": %s}' % HUGE,
+    '{"type": "ping", "t": %s}' % HUGE,
+    '{"type": "ping", "t": -%s}' % HUGE,
+    '{"type": "input", "seq": %s, "axes": [0, 0, 0, 0]}' % HUGE,
+    '{"type": "ping", "t": 1e999}',
+])
+def test_huge_numbers_get_the_error_reply_and_the_connection_stays(client, raw):
+    with pytest.raises(InputError, match="must be"):
+        parse_message(raw)
+    with client.websocket_connect("/ws/control") as ws:
+        ws.send_text(raw)
+        assert "must be" in error_then_pong(ws)["error"]
+
+
+def test_numbers_in_range_still_parse():
+    assert parse_message('{"type": "ping", "t": 1734150000000}')["t"] == 1734150000000.0
+    m = parse_message('{"type": "input", "seq": 3, "axes": [1, -1, 0, 0.5], "age_ms": 60000}')
+    assert m["axes"] == (1.0, -1.0, 0.0, 0.5) and isinstance(m["axes"][0], float) and m["age_ms"] == 60000.0
+
+
+# ----------------------------------------------------------------------------- 7. one frame limit
+
+
+def _frame(size: int) -> str:
+    """An invalid input frame of exactly ``size`` bytes (its padding field is unknown, its axes short)."""
+    head = '{"type": "input", "axes": [0], "pad": "'
+    return head + "y" * (size - len(head) - 2) + '"}'
+
+
+def test_one_frame_limit_in_process(client):
+    assert len(_frame(MAX_MESSAGE_BYTES).encode()) == MAX_MESSAGE_BYTES
+    with client.websocket_connect("/ws/control") as ws:
+        ws.send_text(_frame(MAX_MESSAGE_BYTES))  # at the limit: refused with a reason, the connection stays
+        assert "axes" in error_then_pong(ws)["error"]
+        ws.send_text(_frame(MAX_MESSAGE_BYTES + 1))
+        code, _ = ws_messages_until_close(ws, 2.0)
+    assert code == 1009
+    with client.websocket_connect("/ws/control") as ws:
+        ws.send_text(_frame(64 * 1024 + 10))  # what uvicorn's old limit let through to an error reply
+        assert ws_messages_until_close(ws, 2.0)[0] == 1009
+    with client.websocket_connect("/ws/control") as ws:
+        ws.send_bytes(b"x" * (MAX_MESSAGE_BYTES + 1))
+        assert ws_messages_until_close(ws, 2.0)[0] == 1009
+
+
+def test_one_frame_limit_on_a_real_server(signed_server):
+    srv, tokens = signed_server
+    for size, between_64k_and_1mb in ((MAX_MESSAGE_BYTES + 1, False), (100_000, True)):
+        with connect(f"ws://127.0.0.1:{srv.port}/ws/control?token={tokens['tess']}", open_timeout=5) as ws:
+            ws.send(_frame(MAX_MESSAGE_BYTES))
+            while (m := json.loads(ws.recv(timeout=5)))["type"] != "error":
+                pass
+            assert "axes" in m["error"]
+            ws.send(_frame(size))
+            with pytest.raises(ConnectionClosed) as closed:
+                for _ in range(100):
+                    ws.recv(timeout=5)
+        assert closed.value.rcvd.code == 1009, (size, closed.value.rcvd)
+
+
