@@ -1,11 +1,13 @@
-"""The security review's findings, each with a test that failed before its fix: huge numbers in a
-websocket frame get the documented error reply; one websocket frame limit. In-process (TestClient)
-and on real servers (``app.serverproc``, loopback only).
+"""The security review's findings, each with a test that failed before its fix: ids beyond the
+store's range are a 422; huge numbers in a websocket frame get the documented error reply; one
+websocket frame limit; run names are bounded. In-process (TestClient) and on real servers
+(``app.serverproc``, loopback only).
 """
 
 from __future__ import annotations
 
 import json
+import re
 import time
 
 import pytest
@@ -68,6 +70,43 @@ def signed_server(tmp_path_factory):
     srv = Server(data, "--auth", "on", "--no-viewer", "--no-worker", "--no-gusts", token=tokens["tess"]).start()
     yield srv, tokens
     srv.stop()
+
+
+# ----------------------------------------------------------------------------- 5. ids out of range
+
+
+def _int_params(spec: dict) -> list[tuple[str, str, str, str]]:
+    """(method, path, where, name) of every integer path or query parameter of the API."""
+    out = []
+    for path, ops in spec["paths"].items():
+        for method, op in ops.items():
+            for p in op.get("parameters", []):
+                schemas = [p["schema"], *p["schema"].get("anyOf", [])]
+                if any(s.get("type") == "integer" for s in schemas):
+                    out.append((method.upper(), path, p["in"], p["name"]))
+    return out
+
+
+def _call(client, method: str, path: str, where: str, name: str, value: int):
+    url = re.sub(r"\{[^}]+\}", "1", path.replace("{" + name + "}", str(value)) if where == "path" else path)
+    params = {name: str(value)} if where == "query" else None
+    body = {"label": "good", "t_start": 0, "t_end": 0, "client_id": "c-1"} if method == "POST" else None
+    return client.request(method, url, params=params, json=body)
+
+
+def test_ids_beyond_the_stores_range_are_422_on_every_route(store_url, tmp_path):
+    settings = Settings(db=store_url, data_dir=tmp_path, viewer=False, worker=False)
+    with TestClient(create_app(settings), raise_server_exceptions=False) as c:
+        params = _int_params(c.get("/openapi.json").json())
+        assert len(params) >= 11, params  # run_id x6, after, episode_id x3, queue's run_id and limit
+        for method, path, where, name in params:
+            for value in (2**63, 2**64, -(2**63) - 1, 10**30, 2**31):  # SQLite: OverflowError; PostgreSQL: int4
+                r = _call(c, method, path, where, name, value)
+                assert r.status_code == 422, (method, path, name, value, r.status_code)
+            if name != "limit":
+                for value in (2**31 - 1, -(2**31), 0):  # in range: an unknown id, never a 500
+                    r = _call(c, method, path, where, name, value)
+                    assert r.status_code < 500, (method, path, name, value, r.status_code, r.text)
 
 
 # ----------------------------------------------------------------------------- 6. huge numbers on the websocket
@@ -135,4 +174,15 @@ def test_one_frame_limit_on_a_real_server(signed_server):
                     ws.recv(timeout=5)
         assert closed.value.rcvd.code == 1009, (size, closed.value.rcvd)
 
+
+# ----------------------------------------------------------------------------- 8. run names and headers
+
+
+def test_run_names_are_limited_to_200_characters(client):
+    runs = len(client.get("/api/runs").json())
+    r = client.post("/api/sim/new-run", json={"name": "n" * 201})
+    assert r.status_code == 422 and "200" in json.dumps(r.json())
+    assert len(client.get("/api/runs").json()) == runs
+    assert client.post("/api/sim/new-run", json={"name": "n" * 200}).status_code == 200
+    assert client.get("/api/runs").json()[-1]["name"] == "n" * 200
 

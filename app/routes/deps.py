@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
+from annotated_types import Ge, Le
 from fastapi import Depends, HTTPException, Request
 
 from app.auth import require
@@ -15,6 +16,10 @@ def get_services(request: Request) -> Services:
 
 
 ServicesDep = Annotated[Services, Depends(get_services)]
+StoreId = Annotated[int, Ge(-(2**31)), Le(2**31 - 1)]
+"""An id from a path or query, in the range of the store's id columns (INTEGER: 32 bits on
+PostgreSQL, which refuses a larger bound value; SQLite raises OverflowError past 64 bits): a 500
+either way, so an id outside it is a 422 like any other malformed value."""
 VIEWER, TRAINER = [require("viewer")], [require("trainer")]
 """``dependencies=`` of routes that any signed-in user may call / that only a trainer may call."""
 

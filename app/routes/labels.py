@@ -28,6 +28,7 @@ from pydantic import BaseModel, Field, StrictInt
 from app import auth
 from app.auth import Labeler, Principal, page_user
 from app.control import InputError, parse_client_id
+from app.routes.deps import StoreId
 from app.store import Store, StoreError
 from col_core import vocab
 
@@ -170,7 +171,7 @@ def label_page(request: Request, user: PageLabeler):
 
 
 @router.get("/api/label/queue", summary="Ended episodes this user has not labelled, the most useful first")
-def queue(user: Labeler, store: StoreDep, run_id: int | None = None,
+def queue(user: Labeler, store: StoreDep, run_id: StoreId | None = None,
           limit: Annotated[int, Query(ge=1, le=QUEUE_LIMIT_MAX)] = 20) -> list[dict]:  # fmt: skip
     rows = store.label_queue(run_id, user.user_id, limit)
     for r in rows:
@@ -181,7 +182,7 @@ def queue(user: Labeler, store: StoreDep, run_id: int | None = None,
 
 @router.get("/api/episodes/{episode_id}/replay", summary="An ended episode's flight, for the 3D replay",
             response_class=Response, responses={200: {"content": {"application/json": {}}}})  # fmt: skip
-def episode_replay(episode_id: int, request: Request, user: Labeler, store: StoreDep) -> Response:
+def episode_replay(episode_id: StoreId, request: Request, user: Labeler, store: StoreDep) -> Response:
     ep = _ended_or_409(_episode_or_404(store, episode_id))
     body = replay(ep, _replays(request).get(store, episode_id), request.app.state.col.sim.config.control_hz)
     return Response(json.dumps(body, separators=(",", ":")), media_type="application/json")  # C encoder: ~0.3 ms
@@ -189,7 +190,7 @@ def episode_replay(episode_id: int, request: Request, user: Labeler, store: Stor
 
 @router.post("/api/episodes/{episode_id}/labels", status_code=201, summary="Label steps of an ended episode",
              responses={200: {"description": "a retry: the label stored under this client_id"}})  # fmt: skip
-def add_label(episode_id: int, body: ReplayLabelCreate, response: Response, user: Labeler,
+def add_label(episode_id: StoreId, body: ReplayLabelCreate, response: Response, user: Labeler,
               store: StoreDep) -> LabelCreated:  # fmt: skip
     try:
         parse_client_id(body.client_id)
@@ -210,6 +211,6 @@ def add_label(episode_id: int, body: ReplayLabelCreate, response: Response, user
 
 
 @router.get("/api/episodes/{episode_id}/labels", summary="An episode's labels (with user names) and agreement")
-def episode_labels(episode_id: int, user: Labeler, store: StoreDep) -> dict:
+def episode_labels(episode_id: StoreId, user: Labeler, store: StoreDep) -> dict:
     _episode_or_404(store, episode_id)
     return {"episode_id": episode_id, "labels": store.labels(episode_id), "agreement": store.agreement(episode_id)}

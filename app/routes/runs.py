@@ -7,7 +7,7 @@ import tempfile
 from fastapi import APIRouter
 from fastapi.responses import StreamingResponse
 
-from app.routes.deps import VIEWER, ServicesDep, run_or_404
+from app.routes.deps import VIEWER, ServicesDep, StoreId, run_or_404
 
 router = APIRouter(dependencies=VIEWER)
 
@@ -18,36 +18,36 @@ def runs(s: ServicesDep) -> list[dict]:
 
 
 @router.get("/api/runs/{run_id}", summary="One run")
-def run(s: ServicesDep, run_id: int) -> dict:
+def run(s: ServicesDep, run_id: StoreId) -> dict:
     return run_or_404(s, run_id)
 
 
 @router.get("/api/runs/{run_id}/episodes", summary="A run's episodes")
-def episodes(s: ServicesDep, run_id: int) -> list[dict]:
+def episodes(s: ServicesDep, run_id: StoreId) -> list[dict]:
     run_or_404(s, run_id)
     return s.store.episodes(run_id)
 
 
 @router.get("/api/runs/{run_id}/metrics", summary="A run's training metrics after an id")
-def metrics(s: ServicesDep, run_id: int, after: int = 0) -> list[dict]:
+def metrics(s: ServicesDep, run_id: StoreId, after: StoreId = 0) -> list[dict]:
     run_or_404(s, run_id)
     return s.store.metrics(run_id, after_id=after)
 
 
 @router.get("/api/runs/{run_id}/switches", summary="A run's modality switches (stages), in order")
-def switches(s: ServicesDep, run_id: int) -> list[dict]:
+def switches(s: ServicesDep, run_id: StoreId) -> list[dict]:
     run_or_404(s, run_id)
     return s.store.switches(run_id)
 
 
 @router.get("/api/runs/{run_id}/checkpoints", summary="A run's policy versions")
-def checkpoints(s: ServicesDep, run_id: int) -> list[dict]:
+def checkpoints(s: ServicesDep, run_id: StoreId) -> list[dict]:
     run_or_404(s, run_id)
     return s.store.checkpoints(run_id)
 
 
 @router.get("/api/runs/{run_id}/export.csv", summary="Every step of a run as CSV", response_class=StreamingResponse)
-def export(s: ServicesDep, run_id: int):
+def export(s: ServicesDep, run_id: StoreId):
     run_or_404(s, run_id)
     tmp = tempfile.SpooledTemporaryFile(max_size=8 << 20, mode="w+", newline="")
     s.store.export_steps_csv(run_id, tmp)

@@ -6,9 +6,12 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
 
 from col_core import vocab
+
+MAX_RUN_NAME = 200
+"""Characters of a run's name (the dashboard shows it in a select; nothing needs more)."""
 
 
 class ModeBody(BaseModel):
@@ -25,7 +28,7 @@ class SwitchingBody(BaseModel):
 
 
 class NewRunBody(BaseModel):
-    name: str | None = None
+    name: str | None = Field(None, max_length=MAX_RUN_NAME)
 
 
 class LabelAckPublic(BaseModel):
