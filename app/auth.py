@@ -8,7 +8,11 @@ or in the ``col_token`` cookie that ``POST /api/auth/login`` sets (HttpOnly, Sam
 the websocket may also pass ``?token=``. Tokens live in the store as SHA-256 only
 (``Store.user_for_token``); nothing here logs one, and uvicorn's log lines have ``token=`` query
 values redacted (``install_log_redaction``). Unknown or revoked tokens count as failed sign-ins:
-after ``FAILED_LIMIT`` in ``FAILED_WINDOW_S`` from one client address, that address gets 429.
+after ``FAILED_LIMIT`` in ``FAILED_WINDOW_S`` from one client address, its further *failures* get
+429; a valid token always passes (else anyone could lock the trainer out with a few bad requests,
+and tokens are 256 random bits: the limit curbs noise, it is not what stops guessing). A revoked
+token stops working at once on HTTP, and its open websockets are closed within
+``REVALIDATE_S`` (``close_when_revoked``).
 
 Routes use ``require(role)`` as a dependency (``Annotated[Principal, require("labeler")]`` to get
 the user, or ``dependencies=[require("trainer")]``); pages use ``page_user`` and ``page_response``;
@@ -17,6 +21,8 @@ a websocket handler calls ``await websocket_user(ws, role)`` before ``accept``.
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import ipaddress
 import logging
 import math
@@ -46,6 +52,7 @@ FAILED_LIMIT = 10  # failed sign-ins per client address ...
 FAILED_WINDOW_S = 60.0  # ... in this sliding window, then 429
 MAX_TRACKED_CLIENTS = 10_000
 WS_CLOSE = {401: 4401, 403: 4403, 429: 4429}  # websocket close codes of a refused handshake
+REVALIDATE_S = 0.5  # an open websocket re-checks its token this often (revoked: closed with 4401)
 LOGIN_PAGE = Path(__file__).resolve().parent.parent / "frontend_assets" / "login.html"
 
 _BEARER = HTTPBearer(auto_error=False, scheme_name="bearer", description="A token from `col users add`.")
@@ -147,21 +154,22 @@ class Authenticator:
         self.limiter = limiter or FailureLimiter()
 
     def identify(self, token: str | None, client: str) -> Principal | None:
-        """The token's user; None without a token. Raises 401 (bad token) or 429 (too many bad ones)."""
+        """The token's user; None without a token. Raises 401 (bad token) or 429 (a bad token from
+        an address over its failure limit: a good one passes whatever others sent from there)."""
         if self.mode == "off":
             return LOCAL_TRAINER
         if not token:
             return None
+        user = self.lookup(token)
+        if user is not None:
+            return Principal(user["user_id"], user["name"], user["role"], user["token_id"])
         wait = self.limiter.retry_after(client)
-        if wait > 0:
+        if wait > 0:  # neither counted nor logged: a flood of bad tokens adds no lines and no memory
             raise HTTPException(429, "too many failed sign-ins from this address; try again later",
                                 headers={"Retry-After": str(math.ceil(wait))})  # fmt: skip
-        user = self.lookup(token)
-        if user is None:
-            self.limiter.fail(client)
-            log.info("refused an unknown or revoked token from %s", client)
-            raise HTTPException(401, "unknown or revoked token", headers={"WWW-Authenticate": "Bearer"})
-        return Principal(user["user_id"], user["name"], user["role"], user["token_id"])
+        self.limiter.fail(client)
+        log.info("refused an unknown or revoked token from %s", client)
+        raise HTTPException(401, "unknown or revoked token", headers={"WWW-Authenticate": "Bearer"})
 
     def check(self, token: str | None, client: str, role: str) -> Principal:
         """The token's user if their role reaches ``role``; else 401 (no or bad token) or 403."""
@@ -255,14 +263,42 @@ async def websocket_user(ws: WebSocket, role: str) -> Principal | None:
     auth = _authenticator(ws)
     if auth.mode == "off":
         return LOCAL_TRAINER
-    header = ws.headers.get("authorization", "")
-    bearer = header[7:].strip() if header[:7].lower() == "bearer " else None
-    token = bearer or ws.query_params.get("token") or ws.cookies.get(COOKIE)
     try:
-        return await run_in_threadpool(auth.check, token, client_address(ws), role)
+        return await run_in_threadpool(auth.check, _websocket_token(ws), client_address(ws), role)
     except HTTPException as exc:
         await ws.close(code=WS_CLOSE.get(exc.status_code, 4403), reason=str(exc.detail)[:120])
         return None
+
+
+def _websocket_token(ws: WebSocket) -> str | None:
+    header = ws.headers.get("authorization", "")
+    bearer = header[7:].strip() if header[:7].lower() == "bearer " else None
+    return bearer or ws.query_params.get("token") or ws.cookies.get(COOKIE)
+
+
+async def close_when_revoked(ws: WebSocket, every_s: float = REVALIDATE_S) -> None:
+    """Run beside an accepted websocket: close it with 4401 once its token no longer signs in.
+
+    A revoke comes from ``col users revoke`` in another process, so only the store knows: the
+    token is looked up again every ``every_s`` (one indexed select). A store that cannot answer
+    leaves the connection open (the next look-up decides), as it would not refuse a request.
+    """
+    auth = _authenticator(ws)
+    if auth.mode == "off":
+        return
+    token = _websocket_token(ws)
+    while True:
+        await asyncio.sleep(every_s)
+        try:
+            user = await run_in_threadpool(auth.lookup, token)
+        except Exception:
+            log.warning("could not re-check a websocket's token", exc_info=True)
+            continue
+        if user is None:
+            log.info("closing the websocket of a revoked token from %s", client_address(ws))
+            with contextlib.suppress(RuntimeError):  # closed meanwhile by its handler
+                await ws.close(code=WS_CLOSE[401], reason="the token was revoked")
+            return
 
 
 # ----------------------------------------------------------------------------- sign-in routes

@@ -225,8 +225,8 @@ def test_failed_sign_ins_are_rate_limited_per_address(client, tokens):
     assert r.status_code == 429 and 1 <= int(r.headers["retry-after"]) <= 60
     assert client.post("/api/auth/login", json={"token": "wrong"}).status_code == 429
     assert ws_refused(client, headers=bearer("wrong")) == 4429
-    # a locked-out address is locked out, even with a good token; without any token it is simply unsigned
-    assert client.get("/api/state", headers=bearer(tokens["trainer"])).status_code == 429
+    # only further failures are refused: a good token passes (tests/test_hardening.py); none is unsigned
+    assert client.get("/api/state", headers=bearer(tokens["trainer"])).status_code == 200
     assert client.get("/api/state").status_code == 401
 
 

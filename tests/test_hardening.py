@@ -1,7 +1,8 @@
-"""The security review's findings, each with a test that failed before its fix: ids beyond the
-store's range are a 422; huge numbers in a websocket frame get the documented error reply; one
-websocket frame limit; run names are bounded. In-process (TestClient) and on real servers
-(``app.serverproc``, loopback only).
+"""The security review's findings, each with a test that failed before its fix (``app/auth.py``,
+``app/control.py``): failed sign-ins never lock out a valid token; a revoked token's open websocket
+is closed; ids beyond the store's range are a 422; huge numbers in a websocket frame get the
+documented error reply; one websocket frame limit; run names are bounded. In-process (TestClient)
+and on real servers (``app.serverproc``, loopback only).
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ from starlette.websockets import WebSocketDisconnect
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
+from app.auth import Authenticator, FailureLimiter
+from app.cli import main
 from app.control import MAX_MESSAGE_BYTES, InputError, parse_message
 from app.main import Settings, create_app
 from app.serverproc import Server
@@ -24,12 +27,26 @@ from app.store import Store, default_url
 HUGE = "1" + "0" * 400  # a 401-digit integer, as JSON text
 
 
+def bearer(token: str) -> dict[str, str]:
+    return {"Authorization": f"Bearer {token}"}
+
+
 @pytest.fixture(scope="module")
 def client(tmp_path_factory):
     """The app as `col serve` runs it by default: loopback, sign-in off."""
     settings = Settings(data_dir=tmp_path_factory.mktemp("open"), viewer=False, worker=False)
     with TestClient(create_app(settings), raise_server_exceptions=False) as c:
         yield c
+
+
+@pytest.fixture(scope="module")
+def signed(tmp_path_factory):
+    """The app with sign-in on; its tokens by user name (all trainers)."""
+    data = tmp_path_factory.mktemp("signed")
+    with Store(default_url(data)) as store:
+        tokens = {name: store.create_user(name, "trainer")[1] for name in ("tess", "rita", "toby")}
+    with TestClient(create_app(Settings(data_dir=data, viewer=False, worker=False, auth="on"))) as c:
+        yield c, tokens
 
 
 def ws_messages_until_close(ws, seconds: float) -> tuple[int | None, float]:
@@ -61,6 +78,67 @@ def error_then_pong(ws) -> dict:
     return error
 
 
+# ----------------------------------------------------------------------------- 3. failed sign-ins
+
+
+def test_failed_sign_ins_never_lock_out_a_valid_token(signed):
+    client, tokens = signed
+    client.app.state.auth.limiter = FailureLimiter(limit=3, window_s=60.0)
+    try:
+        for i in range(3):
+            assert client.get("/api/state", headers=bearer(f"wrong-{i}")).status_code == 401
+        assert client.get("/api/state", headers=bearer("wrong")).status_code == 429
+        assert client.post("/api/auth/login", json={"token": "wrong"}).status_code == 429
+        # someone else's failures from the same address change nothing for a valid token
+        assert client.get("/api/state", headers=bearer(tokens["tess"])).status_code == 200
+        assert client.post("/api/auth/login", json={"token": tokens["tess"]}).status_code == 200
+        client.cookies.clear()
+        with client.websocket_connect("/ws/control", headers=bearer(tokens["tess"])) as ws:
+            assert json.loads(ws.receive_text())["type"] == "state"
+        assert client.get("/api/state", headers=bearer("wrong-again")).status_code == 429
+        with pytest.raises(WebSocketDisconnect) as refused, client.websocket_connect(
+                "/ws/control", headers=bearer("wrong")) as ws:  # fmt: skip
+            ws.receive_text()
+        assert refused.value.code == 4429
+    finally:
+        client.app.state.auth.limiter = FailureLimiter()
+
+
+def test_throttled_failures_are_not_counted_and_a_valid_token_always_passes():
+    users = {"good": {"user_id": 1, "name": "tess", "role": "trainer", "token_id": 1}}
+    auth = Authenticator("on", users.get, FailureLimiter(limit=2, window_s=60.0))
+    codes = []
+    for token in ("bad", "bad", "bad", "good", "bad") + ("bad",) * 100:
+        try:
+            codes.append(auth.identify(token, "10.0.0.1").name)
+        except Exception as exc:
+            codes.append(exc.status_code)
+    assert codes[:6] == [401, 401, 429, "tess", 429, 429] and set(codes[6:]) == {429}
+    assert len(auth.limiter._fails["10.0.0.1"]) == 2  # a flood of bad tokens adds no memory
+    assert auth.identify("good", "10.0.0.2").name == "tess" and auth.identify(None, "10.0.0.1") is None
+
+
+# ----------------------------------------------------------------------------- 4. revoked users
+
+
+def test_revoking_a_user_or_a_token_closes_their_open_websocket_within_a_second(signed):
+    client, tokens = signed
+    store = client.app.state.col.store
+    with client.websocket_connect("/ws/control", headers=bearer(tokens["rita"])) as ws:
+        assert json.loads(ws.receive_text())["type"] == "state"
+        store.revoke_user("rita")
+        code, took = ws_messages_until_close(ws, 2.0)
+    assert code == 4401 and took < 1.0, (code, took)
+    with client.websocket_connect(f"/ws/control?token={tokens['toby']}") as ws:
+        ws.receive_text()
+        store.revoke_token(tokens["toby"][:6])
+        code, took = ws_messages_until_close(ws, 2.0)
+    assert code == 4401 and took < 1.0, (code, took)
+    with client.websocket_connect("/ws/control", headers=bearer(tokens["tess"])) as ws:  # others keep theirs
+        code, _ = ws_messages_until_close(ws, 1.2)
+    assert code is None
+
+
 @pytest.fixture(scope="module")
 def signed_server(tmp_path_factory):
     """A real `col serve` with sign-in on and two trainers; their tokens."""
@@ -70,6 +148,19 @@ def signed_server(tmp_path_factory):
     srv = Server(data, "--auth", "on", "--no-viewer", "--no-worker", "--no-gusts", token=tokens["tess"]).start()
     yield srv, tokens
     srv.stop()
+
+
+def test_col_users_revoke_closes_the_websocket_on_a_real_server(signed_server):
+    srv, tokens = signed_server
+    with connect(f"ws://127.0.0.1:{srv.port}/ws/control?token={tokens['rex']}", open_timeout=5) as ws:
+        assert json.loads(ws.recv(timeout=5))["type"] == "state"
+        assert main(["users", "revoke", "rex", "--db", srv.db]) == 0  # another process, as a person would
+        t0 = time.monotonic()
+        with pytest.raises(ConnectionClosed) as closed:
+            for _ in range(100):
+                ws.recv(timeout=3)
+        took = time.monotonic() - t0
+    assert closed.value.rcvd.code == 4401 and took < 1.0, (closed.value.rcvd, took)
 
 
 # ----------------------------------------------------------------------------- 5. ids out of range

@@ -3,7 +3,8 @@
 Every frame is checked by ``control.parse_message`` (size, type, range, NaN) before it reaches
 the sim; a refused one gets an ``error`` reply, except a frame over ``MAX_MESSAGE_BYTES``, which
 closes the connection with 1009 (as uvicorn's frame limit does on a real server); more than
-``FLOOD_LIMIT`` messages a second close it with 1008. The HUD state goes out at ``STATE_HZ``.
+``FLOOD_LIMIT`` messages a second close it with 1008. The HUD state goes out at ``STATE_HZ``. A
+signed-in connection is closed with 4401 within ``auth.REVALIDATE_S`` of its token's revoke.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ async def control_ws(ws: WebSocket):
     s = ws.app.state.col
     guard = FloodGuard()
     sender = asyncio.create_task(_send_state(ws, s))
+    watcher = asyncio.create_task(auth.close_when_revoked(ws))
     stream: StepStream | None = None
     try:
         while True:
@@ -74,6 +76,7 @@ async def control_ws(ws: WebSocket):
         pass
     finally:
         sender.cancel()
+        watcher.cancel()
         if stream is not None:
             stream.close()
 
