@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import ipaddress
 import logging
 import math
 import re
@@ -40,6 +39,8 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse
 from fastapi.security import APIKeyCookie, HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import BaseModel, Field
+
+from app.security import is_loopback
 
 log = logging.getLogger("col.auth")
 
@@ -58,17 +59,6 @@ LOGIN_PAGE = Path(__file__).resolve().parent.parent / "frontend_assets" / "login
 _BEARER = HTTPBearer(auto_error=False, scheme_name="bearer", description="A token from `col users add`.")
 _COOKIE = APIKeyCookie(name=COOKIE, auto_error=False, scheme_name="cookie",
                        description="Set by POST /api/auth/login.")  # fmt: skip
-
-
-def is_loopback(host: str) -> bool:
-    """True for ``localhost`` and loopback addresses (127.0.0.0/8, ::1); False for 0.0.0.0 and names."""
-    host = host.strip().strip("[]")
-    if host.lower() == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 def resolve_mode(auth: str, host: str) -> str:

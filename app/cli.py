@@ -210,12 +210,14 @@ def _serve(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from app.auth import resolve_mode
+    from app.security import allowed_hosts
 
     if not 0 < args.port < 65536 or not 0 < args.viser_port < 65536:
         raise ValueError("ports must be in 1..65535")
     if not 0 < args.pace <= 100:
         raise ValueError("--pace must be in (0, 100]")
     auth = resolve_mode(args.auth, args.host)  # refuses auth off on a non-loopback host, before any import
+    allowed_hosts(args.host, args.allowed_host)  # refuses a malformed --allowed-host
 
     import torch
     import uvicorn
@@ -229,7 +231,8 @@ def _serve(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     settings = Settings(db=args.db or "", data_dir=Path(args.data_dir), host=args.host,
-                        viser_port=args.viser_port, viewer=not args.no_viewer, worker=not args.no_worker,
+                        allowed_hosts=tuple(args.allowed_host), viser_port=args.viser_port,
+                        viewer=not args.no_viewer, worker=not args.no_worker,
                         new_run=args.new_run, run_name=args.run_name, gusts=not args.no_gusts,
                         history=args.history, seed=args.seed, mode=args.mode, switching=args.switching, pace=args.pace, auth=auth,
                         budget=_budget(args.budget), worker_args=tuple(shlex.split(args.worker_args)))
@@ -328,6 +331,9 @@ def build_parser() -> argparse.ArgumentParser:
     srv = sub.add_parser("serve", help="the trainer web app")
     srv.add_argument("--host", default="127.0.0.1", help="bind address (default: loopback only)")
     srv.add_argument("--port", type=int, default=8000)
+    srv.add_argument("--allowed-host", action="append", default=[], metavar="NAME[:PORT]",
+                     help="another name the Host header may carry (a reverse proxy's, a LAN name); "
+                          "repeatable. The bound names always are (loopback: 127.0.0.1, localhost, [::1])")
     srv.add_argument("--viser-port", type=int, default=8080, help="the 3D view's port (moves up if taken)")
     srv.add_argument("--db", default=None, help="SQLAlchemy URL (default: SQLite file data/col.db)")
     srv.add_argument("--data-dir", default="data", help="where the store, checkpoints and logs go")

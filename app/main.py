@@ -4,7 +4,8 @@ The lifespan starts ``Services`` (``services.py``: store, viewer, sim loop, work
 and stops it. Routes (``routes/``: ``pages``, ``sim``, ``runs``, ``ws``, ``labels``, and
 ``auth``'s) only translate HTTP to calls on those objects; all rules live in ``control.py``,
 ``sim``, ``store/`` and ``worker/``. Who may call what is ``auth.py``'s: every route names the
-least role it needs (viewer, labeler, trainer).
+least role it needs (viewer, labeler, trainer). Before any route, ``security``'s middlewares
+check the Host, the Origin of state-changing requests and websockets, and the body's size.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
-from app import auth
+from app import auth, security
 from app.routes import labels, pages, runs, sim, ws
 from app.services import ASSETS, ROOT, Services, Settings
 
@@ -42,4 +43,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.auth = auth.Authenticator(settings.auth, lambda token: app.state.col.store.user_for_token(token))
     for module in (auth, labels, pages, sim, runs, ws):
         app.include_router(module.router)
+    # Outermost last: Host and Origin first, then the body.
+    app.add_middleware(security.BodyLimit)
+    app.add_middleware(security.RequestGuard, hosts=settings.host_rule())
     return app

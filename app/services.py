@@ -10,7 +10,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from app import auth
+from app import auth, security
 from app.control import ControlState
 from app.sim import SimConfig, SimLoop
 from app.store import Store, default_url
@@ -30,6 +30,10 @@ class Settings:
     """SQLAlchemy URL; empty = SQLite file ``<data_dir>/col.db``."""
     data_dir: Path = ROOT / "data"
     host: str = "127.0.0.1"
+    allowed_hosts: tuple[str, ...] = ()
+    """More names a Host header may carry (``col serve --allowed-host``, e.g. a reverse proxy's
+    ``col.example.org``), as "name" (any port) or "name:port"; the bound ones, on the server's
+    port, always may (``security.allowed_hosts``)."""
     viser_port: int = 8080
     viewer: bool = True
     worker: bool = True
@@ -55,6 +59,12 @@ class Settings:
 
     def __post_init__(self) -> None:
         self.auth = auth.resolve_mode(self.auth, self.host)
+        self.allowed_hosts = tuple(self.allowed_hosts)
+        self.host_rule()  # ValueError for a name that is not a host[:port], before anything starts
+
+    def host_rule(self) -> security.HostRule:
+        """The Host names this server answers to (``security.RequestGuard``)."""
+        return security.allowed_hosts(self.host, self.allowed_hosts)
 
     def db_url(self) -> str:
         return self.db or default_url(self.data_dir)

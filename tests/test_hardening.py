@@ -1,20 +1,25 @@
-"""The security review's findings, each with a test that failed before its fix (``app/auth.py``,
-``app/control.py``): failed sign-ins never lock out a valid token; a revoked token's open websocket
-is closed; ids beyond the store's range are a 422; huge numbers in a websocket frame get the
-documented error reply; one websocket frame limit; run names are bounded. In-process (TestClient)
-and on real servers (``app.serverproc``, loopback only).
+"""The security review's findings, each with a test that failed before its fix (``app/security.py``,
+``app/auth.py``, ``app/control.py``): request bodies are limited before any route runs; Host and
+Origin are checked (DNS rebinding, cross-site requests and websockets); failed sign-ins never lock
+out a valid token; a revoked token's open websocket is closed; ids beyond the store's range are a
+422; huge numbers in a websocket frame get the documented error reply; one websocket frame limit;
+run names are bounded. In-process (TestClient) and on real servers (``app.serverproc``, loopback
+only). What a browser does is tests/test_browser_origin.py.
 """
 
 from __future__ import annotations
 
 import json
 import re
+import socket
 import time
+import urllib.error
+import urllib.request
 
 import pytest
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
-from websockets.exceptions import ConnectionClosed
+from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
 from app.auth import Authenticator, FailureLimiter
@@ -24,7 +29,16 @@ from app.main import Settings, create_app
 from app.serverproc import Server
 from app.store import Store, default_url
 
+LIMIT = 16 * 1024  # docs/api.md: the request body limit
+EVIL = "http://evil.example"
 HUGE = "1" + "0" * 400  # a 401-digit integer, as JSON text
+
+
+def inp(**kw) -> str:
+    m = {"type": "input", "seq": 1, "axes": [0.0, 0.0, 0.0, 0.0], "takeover": False, "source": "keyboard",
+         "age_ms": 0}  # fmt: skip
+    m.update(kw)
+    return json.dumps(m)
 
 
 def bearer(token: str) -> dict[str, str]:
@@ -76,6 +90,194 @@ def error_then_pong(ws) -> dict:
     ws.send_text(json.dumps({"type": "ping", "t": 7}))
     next_of(ws, "pong")
     return error
+
+
+# ----------------------------------------------------------------------------- 1. request bodies
+
+
+def test_a_body_over_the_limit_is_refused_before_the_route_runs(client):
+    from app import security
+
+    assert security.MAX_BODY_BYTES == LIMIT
+    client.post("/api/sim/resume")
+    runs = len(client.get("/api/runs").json())
+    big = json.dumps({"name": "x" * LIMIT}).encode()
+    for path in ("/api/sim/new-run", "/api/sim/pause", "/api/auth/login"):
+        r = client.post(path, content=big, headers={"Content-Type": "application/json"})
+        assert r.status_code == 413 and r.json() == {"detail": f"request body larger than {LIMIT} bytes"}, path
+
+    def chunks():  # no Content-Length: Transfer-Encoding chunked
+        for _ in range(4):
+            yield b"x" * (LIMIT // 2)
+
+    r = client.post("/api/sim/pause", content=chunks(), headers={"Content-Type": "application/json"})
+    assert r.status_code == 413
+    assert len(client.get("/api/runs").json()) == runs and client.get("/api/state").json()["paused"] is False
+    # the largest legitimate bodies fit: a 200-character name, every character escaped
+    assert len(json.dumps({"name": "\u00e9" * 200})) < LIMIT
+    assert client.post("/api/sim/new-run", json={"name": "\u00e9" * 200}).status_code == 200
+
+
+async def _probe(body_messages, limit=100):
+    """Run ``BodyLimit`` over a fake app: (app called?, what it received, what was sent, reads)."""
+    from app.security import BodyLimit
+
+    called, got, sent, reads = [], [], [], [0]
+    pending = list(body_messages)
+
+    async def receive():
+        reads[0] += 1
+        return pending.pop(0) if pending else {"type": "http.disconnect"}
+
+    async def send(message):
+        sent.append(message)
+
+    async def app(scope, receive, send):
+        called.append(True)
+        got.append(await receive())
+
+    scope = {"type": "http", "method": "POST", "path": "/", "headers": []}
+    await BodyLimit(app, max_bytes=limit)(scope, receive, send)
+    return bool(called), got, sent, reads[0]
+
+
+def test_the_body_limit_stops_reading_at_the_limit_and_never_calls_the_app():
+    import asyncio
+
+    stream = [{"type": "http.request", "body": b"x" * 40, "more_body": True} for _ in range(1000)]
+    called, _, sent, reads = asyncio.run(_probe(stream))
+    assert not called and sent[0]["status"] == 413 and reads == 3  # 120 bytes > 100: the rest is never read
+    called, got, _, _ = asyncio.run(_probe(stream[:2] + [{"type": "http.request", "body": b"y"}]))
+    assert called and got == [{"type": "http.request", "body": b"x" * 80 + b"y", "more_body": False}]
+
+
+def _raw_request(port: int, head: str, body_parts=(), timeout=10.0) -> str:
+    """Send a hand-made HTTP request to 127.0.0.1:port; the status line of the answer."""
+    with socket.create_connection(("127.0.0.1", port), timeout=timeout) as sock:
+        sock.sendall(head.encode())
+        try:
+            for part in body_parts:
+                sock.sendall(part)
+        except OSError:  # the server answered and closed while we sent: fine
+            pass
+        data = b""
+        while b"\r\n" not in data:
+            chunk = sock.recv(4096)
+            if not chunk:
+                break
+            data += chunk
+    return data.split(b"\r\n", 1)[0].decode()
+
+
+# ----------------------------------------------------------------------------- 2. Host and Origin
+
+
+def test_same_origin_compares_scheme_host_and_port():
+    from app.security import same_origin
+
+    assert same_origin("http://127.0.0.1:8000", "127.0.0.1:8000")
+    assert same_origin("http://LOCALHOST:8000", "localhost:8000") and same_origin("http://[::1]:80", "[::1]")
+    assert same_origin("https://col.example.org", "col.example.org")  # behind a TLS proxy
+    assert not same_origin("http://127.0.0.1:9000", "127.0.0.1:8000")  # another loopback port: another site
+    assert not same_origin("http://localhost:8000", "127.0.0.1:8000")
+    assert not same_origin("null", "127.0.0.1:8000") and not same_origin(EVIL, "127.0.0.1:8000")
+    assert not same_origin("http://127.0.0.1:8000/x", "127.0.0.1:8000") and not same_origin("", "")
+
+
+def test_the_allowed_hosts_are_the_bound_names_on_the_servers_port():
+    from app.security import allowed_hosts
+
+    loop = allowed_hosts("127.0.0.1")
+    server = ("127.0.0.1", 8000)
+    for host in ("127.0.0.1:8000", "localhost:8000", "[::1]:8000", "LocalHost:8000"):
+        assert loop.allows(host, server), host
+    for host in ("evil.example:8000", "127.0.0.1:8001", "localhost", "", None, "127.0.0.1:x", "[::1"):
+        assert not loop.allows(host, server), host
+    lan = allowed_hosts("192.168.1.5", ("col.lan", "proxy.example:443"))
+    assert lan.allows("192.168.1.5:8000", ("192.168.1.5", 8000)) and lan.allows("col.lan:1234", None)
+    assert lan.allows("proxy.example", ("192.168.1.5", 8000), "https")
+    assert not lan.allows("localhost:8000", ("192.168.1.5", 8000)) and not lan.allows("proxy.example:80", None)
+    assert allowed_hosts("0.0.0.0").allows("anything.example:1", ("10.0.0.2", 8000))
+    assert Settings(host="10.1.2.3", allowed_hosts=["col.lan"]).allowed_hosts == ("col.lan",)
+    with pytest.raises(ValueError):
+        Settings(allowed_hosts=("col.lan:http",))
+
+
+def test_col_serve_refuses_a_malformed_allowed_host(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["serve", "--allowed-host", "col.lan", "--allowed-host", "col.lan:99999", "--no-viewer"])
+    assert exc.value.code == 2 and "not a host[:port]: 'col.lan:99999'" in capsys.readouterr().err
+
+
+def test_cross_origin_commands_and_websockets_are_refused(client):
+    runs, inputs = len(client.get("/api/runs").json()), client.get("/api/stats").json()["input_messages"]
+    client.post("/api/sim/resume")
+    # what a foreign page can send: a no-cors text/plain POST, a form POST, an opaque origin
+    for origin in (EVIL, "http://127.0.0.1:9", "null"):
+        r = client.post("/api/sim/new-run", content='{"name": "pwned"}',
+                        headers={"Content-Type": "text/plain", "Origin": origin})  # fmt: skip
+        assert r.status_code == 403 and "cross-origin" in r.json()["detail"], origin
+        assert client.post("/api/sim/pause", headers={"Origin": origin}).status_code == 403
+        with pytest.raises(WebSocketDisconnect) as refused, client.websocket_connect(
+                "/ws/control", headers={"Origin": origin}) as ws:  # fmt: skip
+            ws.send_text(inp(takeover=True))
+            ws.receive_text()
+        assert refused.value.code == 4403
+    assert len(client.get("/api/runs").json()) == runs and client.get("/api/state").json()["paused"] is False
+    assert client.get("/api/stats").json()["input_messages"] == inputs
+    # the page itself (same origin), scripts (no Origin) and reads from anywhere pass
+    assert client.post("/api/sim/pause", headers={"Origin": "http://testserver"}).status_code == 200
+    assert client.post("/api/sim/resume").status_code == 200
+    assert client.get("/api/state", headers={"Origin": EVIL}).status_code == 200
+    with client.websocket_connect("/ws/control", headers={"Origin": "http://testserver"}) as ws:
+        assert json.loads(ws.receive_text())["type"] == "state"
+
+
+def test_a_foreign_host_header_is_refused(client):
+    for host in ("evil.example", "evil.example:80", "127.0.0.1.nip.io"):
+        r = client.get("/api/state", headers={"Host": host})
+        assert r.status_code == 400 and "--allowed-host" in r.json()["detail"], host
+        with pytest.raises(WebSocketDisconnect) as refused, client.websocket_connect(
+                "/ws/control", headers={"Host": host}) as ws:  # fmt: skip
+            ws.receive_text()
+        assert refused.value.code == 4400
+    assert client.get("/").status_code == 200  # the test client's own name: the address it "connected" to
+
+
+@pytest.fixture(scope="module")
+def open_server(tmp_path_factory):
+    """A real `col serve` as by default: loopback, sign-in off."""
+    srv = Server(tmp_path_factory.mktemp("open-srv"), "--no-viewer", "--no-worker", "--no-gusts").start()
+    yield srv
+    srv.stop()
+
+
+def _status(url: str, headers: dict[str, str], method: str = "GET") -> int:
+    req = urllib.request.Request(url, headers=headers, method=method, data=b"" if method == "POST" else None)
+    try:
+        with urllib.request.urlopen(req, timeout=5) as r:
+            return r.status
+    except urllib.error.HTTPError as e:
+        return e.code
+
+
+def test_a_real_server_checks_host_and_origin(open_server):
+    srv, port = open_server, open_server.port
+    for host, status in ((f"127.0.0.1:{port}", 200), (f"localhost:{port}", 200), (f"[::1]:{port}", 200),
+                         (f"evil.example:{port}", 400), ("127.0.0.1:1", 400), ("localhost", 400)):
+        assert _status(srv.url + "/api/state", {"Host": host}) == status, host
+    assert _status(srv.url + "/api/sim/pause", {"Origin": EVIL}, "POST") == 403
+    assert _status(srv.url + "/api/sim/pause", {"Origin": f"http://127.0.0.1:{port}"}, "POST") == 200
+    srv.post("/api/sim/resume")
+    ws_url = f"ws://127.0.0.1:{port}/ws/control"
+    for url, origin in ((ws_url, EVIL), (ws_url, f"http://localhost:{port}"),
+                        (f"ws://evil.example:{port}/ws/control", None)):  # DNS rebinding: sent to 127.0.0.1
+        with pytest.raises(InvalidStatus) as refused:
+            connect(url, origin=origin, open_timeout=5, sock=socket.create_connection(("127.0.0.1", port), 5))
+        assert refused.value.response.status_code == 403, (url, origin)
+    with connect(ws_url, origin=f"http://127.0.0.1:{port}", open_timeout=5) as ws:
+        assert json.loads(ws.recv(timeout=5))["type"] == "state"
+    assert srv.get("/api/stats")["input_messages"] == 0
 
 
 # ----------------------------------------------------------------------------- 3. failed sign-ins
@@ -161,6 +363,18 @@ def test_col_users_revoke_closes_the_websocket_on_a_real_server(signed_server):
                 ws.recv(timeout=3)
         took = time.monotonic() - t0
     assert closed.value.rcvd.code == 4401 and took < 1.0, (closed.value.rcvd, took)
+
+
+def test_a_real_server_refuses_huge_bodies_at_once(signed_server):
+    srv, _ = signed_server
+    head = f"POST /api/auth/login HTTP/1.1\r\nHost: 127.0.0.1:{srv.port}\r\nContent-Type: application/json\r\n"
+    t0 = time.monotonic()
+    assert _raw_request(srv.port, head + "Content-Length: 100000000\r\n\r\n").startswith("HTTP/1.1 413 ")
+    assert time.monotonic() - t0 < 3.0  # answered without waiting for (or holding) the 100 MB
+    chunk = b"2000\r\n" + b"x" * 0x2000 + b"\r\n"
+    status = _raw_request(srv.port, head + "Transfer-Encoding: chunked\r\n\r\n", [chunk] * 4 + [b"0\r\n\r\n"])
+    assert status.startswith("HTTP/1.1 413 ")
+    assert srv.get("/api/auth/me")["name"] == "tess"
 
 
 # ----------------------------------------------------------------------------- 5. ids out of range
