@@ -40,6 +40,7 @@ from fastapi.responses import FileResponse
 from fastapi.security import APIKeyCookie, HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import BaseModel, Field
 
+from app import security
 from app.security import is_loopback
 
 log = logging.getLogger("col.auth")
@@ -230,11 +231,14 @@ PageViewer = Annotated[Principal | None, page_user("viewer")]
 
 
 def page_response(request: Request, user: Principal | None, file: Path) -> Response:
-    """``file`` for a signed-in user; otherwise the sign-in form, with status 401 (or 403: wrong role)."""
+    """``file`` for a signed-in user; otherwise the sign-in form, with status 401 (or 403: wrong role).
+    Either with its Content-Security-Policy (``security.page_csp``)."""
+    viewer = getattr(getattr(request.app.state, "col", None), "viewer", None)
+    viser_port = viewer.port if viewer is not None else None
     if user is not None:
-        return FileResponse(file)
+        return FileResponse(file, headers=security.page_headers(file, viser_port))
     resp = FileResponse(LOGIN_PAGE, status_code=getattr(request.state, "signin_status", 401),
-                        headers={"Cache-Control": "no-store"})  # fmt: skip
+                        headers={"Cache-Control": "no-store", **security.page_headers(LOGIN_PAGE, viser_port)})
     if getattr(request.state, "bad_cookie", False):
         resp.delete_cookie(COOKIE, path="/", httponly=True, samesite="strict")
     return resp

@@ -43,7 +43,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.auth = auth.Authenticator(settings.auth, lambda token: app.state.col.store.user_for_token(token))
     for module in (auth, labels, pages, sim, runs, ws):
         app.include_router(module.router)
-    # Outermost last: Host and Origin first, then the body.
+    # Outermost last: headers on every reply (refusals too), then Host and Origin, then the body.
     app.add_middleware(security.BodyLimit)
     app.add_middleware(security.RequestGuard, hosts=settings.host_rule())
+    app.add_middleware(security.SecurityHeaders)
     return app

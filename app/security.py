@@ -1,4 +1,4 @@
-"""What every request passes before a route sees it.
+"""What every request passes before a route sees it, and the headers every response carries.
 
 Why: the trainer runs on the person's own machine, by default on loopback with sign-in off, so
 any web page their browser opens can send it requests: a form or ``fetch(..., {mode: "no-cors"})``
@@ -9,6 +9,9 @@ curl and the test client send no ``Origin``; they are not a browser being misuse
 
 The ASGI middlewares, in the order a request meets them (``create_app`` installs them):
 
+- ``SecurityHeaders``: ``X-Content-Type-Options: nosniff``, ``Referrer-Policy: same-origin`` and
+  ``X-Frame-Options: DENY`` on every response (no page of ours is ever framed; the 3D view that
+  the trainer page frames is viser's own server). HTML pages add ``page_csp``'s policy.
 - ``RequestGuard``: 400 for a ``Host`` the server does not answer to (DNS rebinding), 403 for a
   cross-origin state-changing request; a websocket handshake with either is refused before it is
   accepted (close 4400 / 4403; uvicorn answers HTTP 403).
@@ -19,12 +22,17 @@ The ASGI middlewares, in the order a request meets them (``create_app`` installs
 
 from __future__ import annotations
 
+import base64
+import functools
+import hashlib
 import ipaddress
 import json
+import re
 from collections.abc import Iterable
 from dataclasses import dataclass
+from pathlib import Path
 
-from starlette.datastructures import Headers
+from starlette.datastructures import Headers, MutableHeaders
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 MAX_BODY_BYTES = 16 * 1024
@@ -36,6 +44,7 @@ LOOPBACK_NAMES = ("127.0.0.1", "localhost", "[::1]")
 """The names of a loopback bind (the trainer page's 3D view uses the twin name: docs/api.md)."""
 WILDCARD_BINDS = frozenset({"0.0.0.0", "::", "[::]", ""})
 DEFAULT_PORTS = {"http": 80, "ws": 80, "https": 443, "wss": 443}
+HEADERS = {"X-Content-Type-Options": "nosniff", "Referrer-Policy": "same-origin", "X-Frame-Options": "DENY"}
 WS_REFUSED = {400: 4400, 403: 4403}  # websocket close codes of a handshake refused here
 
 
@@ -228,3 +237,64 @@ async def send_json(send: Send, status: int, detail: str, headers: dict[str, str
     raw += [(k.lower().encode(), v.encode()) for k, v in (headers or {}).items()]
     await send({"type": "http.response.start", "status": status, "headers": raw})
     await send({"type": "http.response.body", "body": body})
+
+
+# ----------------------------------------------------------------------------- response headers
+
+
+class SecurityHeaders:
+    """Adds ``HEADERS`` to every HTTP response that does not set them itself."""
+
+    def __init__(self, app: ASGIApp):
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+
+        async def send_with_headers(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                headers = MutableHeaders(scope=message)
+                for name, value in HEADERS.items():
+                    headers.setdefault(name, value)
+            await send(message)
+
+        await self.app(scope, receive, send_with_headers)
+
+
+_INLINE_SCRIPT = re.compile(r"<script\b(?![^>]*\bsrc\s*=)[^>]*>(.*?)</script>", re.S | re.I)
+
+
+def inline_script_hashes(html: str) -> list[str]:
+    """CSP sources (``'sha256-...'``) of the page's inline scripts (the label page's import map,
+    the sign-in form's script): exactly these may run, nothing injected."""
+    return [f"'sha256-{base64.b64encode(hashlib.sha256(m.encode()).digest()).decode()}'"
+            for m in _INLINE_SCRIPT.findall(html)]  # fmt: skip
+
+
+def page_csp(html: str, viser_port: int | None) -> str:
+    """The Content-Security-Policy of one of our HTML pages.
+
+    Scripts: ``/static`` and the page's own inline scripts by hash. Styles may be inline (the pages
+    have style attributes; a style cannot run code). ``connect-src 'self'`` covers the page's own
+    websocket. Frames: only the 3D view, viser on its own port, on any host (the page picks the
+    loopback twin name or ``?view_host=``, docs/api.md "The 3D view"). Nobody may frame the page.
+    """
+    frames = f"http://*:{viser_port} https://*:{viser_port}" if viser_port else "'none'"
+    return "; ".join([
+        "default-src 'self'", "script-src " + " ".join(["'self'", *inline_script_hashes(html)]),
+        "style-src 'self' 'unsafe-inline'", "img-src 'self' data: blob:", "connect-src 'self'",
+        "worker-src 'self'", f"frame-src {frames}", "object-src 'none'", "base-uri 'none'",
+        "form-action 'self'", "frame-ancestors 'none'",
+    ])  # fmt: skip
+
+
+@functools.lru_cache(maxsize=32)
+def _page_text(path: str, mtime_ns: int) -> str:
+    return Path(path).read_text(encoding="utf-8")
+
+
+def page_headers(file: Path, viser_port: int | None) -> dict[str, str]:
+    """The headers of an HTML page served from ``file`` (re-read only when the file changes)."""
+    html = _page_text(str(file), file.stat().st_mtime_ns)
+    return {"Content-Security-Policy": page_csp(html, viser_port)}

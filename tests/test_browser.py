@@ -76,7 +76,8 @@ def test_fly_a_demonstration_and_an_intervention_from_the_browser(server, tmp_pa
             "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
             "--disable-background-networking", "--disable-component-update", "--disable-sync"])
         try:
-            page = browser.new_page(viewport={"width": 1100, "height": 700})
+            # wait_for_function evals its predicate, which the pages' CSP forbids: tests/test_browser_origin.py
+            page = browser.new_page(viewport={"width": 1100, "height": 700}, bypass_csp=True)
             page.add_init_script(FAKE_PAD)
             page.goto(server.url + "/")
             page.wait_for_function("window.colTrainer && window.colTrainer.wsOpen", timeout=30_000)

@@ -53,7 +53,8 @@ def test_a_labeler_replays_and_labels_recorded_episodes(setup, tmp_path):
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
         try:
-            page = browser.new_page(viewport={"width": 1280, "height": 760})
+            # wait_for_function evals its predicate, which the pages' CSP forbids: tests/test_browser_origin.py
+            page = browser.new_page(viewport={"width": 1280, "height": 760}, bypass_csp=True)
             errors = []
             page.on("pageerror", lambda e: errors.append(str(e)))
             # ---------------- sign in on the page's own form

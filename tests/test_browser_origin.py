@@ -3,17 +3,20 @@
 A page served from another loopback port (any site the trainer visits could do the same) tries to
 fly the drone over ``/ws/control`` with take-over held, a ``no-cors`` ``text/plain`` POST that
 starts a new run, and a form POST that pauses the sim: nothing of it may reach the sim or the
-store (``app/security.py``'s Origin check).
+store (``app/security.py``'s Origin check). And the pages themselves (trainer with its 3D view,
+dashboard, labeling, sign-in) work under their Content-Security-Policy: no violation reported.
 """
 
 from __future__ import annotations
 
 import threading
+import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
 
 from app.serverproc import Server, free_port
+from app.store import Store, default_url
 
 CHROMIUM = "/usr/bin/chromium"  # Debian's package, as in tests/test_browser.py
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
@@ -41,6 +44,31 @@ fetch("http://127.0.0.1:{port}/api/sim/new-run", {{method: "POST", mode: "no-cor
 document.getElementById("f").submit();
 setTimeout(() => {{ attack.done = true; }}, 3000);
 </script>"""
+
+# Collects every CSP violation of a page (and its console's "Refused to ..." lines, below).
+CSP_WATCH = """
+window.__csp = [];
+document.addEventListener("securitypolicyviolation",
+  (e) => window.__csp.push(`${e.violatedDirective} ${e.blockedURI} ${e.sourceFile}:${e.lineNumber}`));
+"""
+
+
+def wait_js(page, expression: str, timeout: float = 30.0):
+    """Poll a page until ``expression`` is truthy. Not ``page.wait_for_function``: that evals its
+    predicate in the page, which the pages' policy (no 'unsafe-eval') rightly refuses."""
+    from playwright.sync_api import Error
+
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        try:
+            if v := page.evaluate(expression):
+                return v
+        except Error as exc:  # the page navigated (the sign-in form reloads it): ask the new one
+            if "context was destroyed" not in str(exc):
+                raise
+        time.sleep(0.2)
+    raise AssertionError(f"timed out waiting for {expression}")
+
 
 @pytest.fixture
 def browser():
@@ -89,7 +117,7 @@ def test_a_page_on_another_loopback_port_can_neither_fly_nor_command(tmp_path, b
         page_state["html"] = ATTACK.format(port=srv.port)
         page = browser.new_page()
         page.goto(url)
-        page.wait_for_function("window.attack && window.attack.done", timeout=20_000)
+        wait_js(page, "window.attack && window.attack.done", 20)
         attack = page.evaluate("window.attack")
         assert attack["ws"] == "refused 1006" and attack["sent"] == 0, attack  # refused in the handshake
         assert attack["post"] == "sent", attack  # the browser sent it (no-cors hides the answer) ...
@@ -99,5 +127,44 @@ def test_a_page_on_another_loopback_port_can_neither_fly_nor_command(tmp_path, b
         assert st["paused"] is False and st["controller"] != "human" and st["run_id"] == run_id
         assert srv.get("/api/stats")["input_messages"] == 0
         assert sum(e["human_steps"] for e in srv.get(f"/api/runs/{run_id}/episodes")) == 0
+    finally:
+        srv.stop()
+
+
+def test_the_pages_work_under_their_content_security_policy(tmp_path, browser):
+    with Store(default_url(tmp_path)) as store:
+        token = store.create_user("tess", "trainer")[1]
+    srv = Server(tmp_path, "--auth", "on", "--no-worker", "--no-gusts", "--new-run", token=token).start()
+    try:
+        # an ended episode with steps, for the labeling page's replay
+        srv.post("/api/sim/resume")
+        srv.wait(lambda s: s["step"] >= 5, timeout=20)
+        srv.post("/api/sim/reset")
+        page = browser.new_page(viewport={"width": 1100, "height": 700})
+        page.add_init_script(CSP_WATCH)
+        refused, errors = [], []
+        page.on("console", lambda m: refused.append(m.text) if "Content Security Policy" in m.text else None)
+        page.on("pageerror", lambda e: errors.append(str(e)))
+
+        # the sign-in form (an inline script, allowed by its hash) signs in and reloads the trainer page
+        first = page.goto(srv.url + "/")
+        assert first.status == 401 and "content-security-policy" in first.headers
+        violations = page.evaluate("window.__csp")
+        page.fill("#signin-token", token)
+        page.click("#signin-form button[type=submit]")
+        wait_js(page, "window.colTrainer && window.colTrainer.wsOpen")
+        page.frame_locator("#view").locator("canvas").first.wait_for(timeout=60_000)  # viser, framed
+        violations += page.evaluate("window.__csp")
+
+        page.goto(srv.url + "/dashboard")
+        wait_js(page, "document.querySelectorAll('#episodes-table tbody tr').length >= 1", 20)
+        page.locator("#plot-return canvas").first.wait_for(timeout=10_000)  # uPlot
+        violations += page.evaluate("window.__csp")
+
+        page.goto(srv.url + "/label")
+        wait_js(page, "window.colLabel && window.colLabel.loaded")  # three.js, through the import map
+        assert page.evaluate("window.colLabel.webgl") is True
+        violations += page.evaluate("window.__csp")
+        assert violations == [] and refused == [] and errors == [], (violations, refused, errors)
     finally:
         srv.stop()

@@ -2,13 +2,15 @@
 ``app/auth.py``, ``app/control.py``): request bodies are limited before any route runs; Host and
 Origin are checked (DNS rebinding, cross-site requests and websockets); failed sign-ins never lock
 out a valid token; a revoked token's open websocket is closed; ids beyond the store's range are a
-422; huge numbers in a websocket frame get the documented error reply; one websocket frame limit;
-run names are bounded. In-process (TestClient) and on real servers (``app.serverproc``, loopback
-only). What a browser does is tests/test_browser_origin.py.
+422; huge numbers in a websocket frame get the documented error reply; one websocket frame limit; run
+names are bounded; every response carries the security headers. In-process (TestClient) and on
+real servers (``app.serverproc``, loopback only). What a browser does is tests/test_browser_origin.py.
 """
 
 from __future__ import annotations
 
+import base64
+import hashlib
 import json
 import re
 import socket
@@ -25,7 +27,7 @@ from websockets.sync.client import connect
 from app.auth import Authenticator, FailureLimiter
 from app.cli import main
 from app.control import MAX_MESSAGE_BYTES, InputError, parse_message
-from app.main import Settings, create_app
+from app.main import ASSETS, Settings, create_app
 from app.serverproc import Server
 from app.store import Store, default_url
 
@@ -491,3 +493,36 @@ def test_run_names_are_limited_to_200_characters(client):
     assert client.post("/api/sim/new-run", json={"name": "n" * 200}).status_code == 200
     assert client.get("/api/runs").json()[-1]["name"] == "n" * 200
 
+
+def _sha256_source(script: str) -> str:
+    return f"'sha256-{base64.b64encode(hashlib.sha256(script.encode()).digest()).decode()}'"
+
+
+def test_every_response_carries_the_security_headers(client, signed):
+    responses = {path: client.get(path) for path in ("/", "/dashboard", "/label", "/api/state", "/api/runs/999",
+                                                     "/static/trainer.js", "/openapi.json", "/nowhere")}
+    responses["413"] = client.post("/api/sim/pause", content=b"x" * (LIMIT + 1))
+    responses["403"] = client.post("/api/sim/pause", headers={"Origin": EVIL})
+    responses["400"] = client.get("/api/state", headers={"Host": "evil.example"})
+    responses["401 page"] = signed[0].get("/")
+    for what, r in responses.items():
+        assert r.headers["x-content-type-options"] == "nosniff", what
+        assert r.headers["referrer-policy"] == "same-origin", what
+        assert r.headers["x-frame-options"] == "DENY", what
+    for page in ("/", "/dashboard", "/label", "401 page"):
+        csp = responses[page].headers["content-security-policy"]
+        assert "script-src 'self'" in csp and "frame-ancestors 'none'" in csp and "object-src 'none'" in csp
+        assert "unsafe-eval" not in csp and "script-src 'self' 'unsafe-inline'" not in csp
+    assert "content-security-policy" not in responses["/api/state"].headers
+    # inline scripts are allowed by their hash: the label page's import map, the sign-in form's script
+    for page, file in (("/label", "label.html"), ("401 page", "login.html")):
+        inline = re.findall(r"<script(?![^>]*src=)[^>]*>(.*?)</script>", (ASSETS / file).read_text(), re.S)
+        assert inline and all(_sha256_source(s) in responses[page].headers["content-security-policy"]
+                              for s in inline), page  # fmt: skip
+
+
+def test_the_page_policy_frames_only_the_3d_view():
+    from app.security import page_csp
+
+    assert "frame-src http://*:8081 https://*:8081;" in page_csp("<p>", 8081)
+    assert "frame-src 'none'" in page_csp("<p>", None)
