@@ -1,8 +1,10 @@
 """The input websocket ``/ws/control``: the page's sticks, live labels, pings and the step stream.
 
 Every frame is checked by ``control.parse_message`` (size, type, range, NaN) before it reaches
-the sim; more than ``FLOOD_LIMIT`` messages a second close the connection. The HUD state goes
-out at ``STATE_HZ``.
+the sim; a refused one gets an ``error`` reply, except a frame over ``MAX_MESSAGE_BYTES``, which
+closes the connection with 1009 (as uvicorn's frame limit does on a real server); more than
+``FLOOD_LIMIT`` messages a second close it with 1008. The HUD state goes out at ``STATE_HZ``. A
+signed-in connection is closed with 4401 within ``auth.REVALIDATE_S`` of its token's revoke.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import time
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from app import auth
-from app.control import FLOOD_LIMIT, FloodGuard, InputError, parse_message
+from app.control import FLOOD_LIMIT, FloodGuard, InputError, MessageTooLarge, parse_message
 from app.services import Services
 from app.sim import SimLoop
 
@@ -33,6 +35,7 @@ async def control_ws(ws: WebSocket):
     s = ws.app.state.col
     guard = FloodGuard()
     sender = asyncio.create_task(_send_state(ws, s))
+    watcher = asyncio.create_task(auth.close_when_revoked(ws))
     stream: StepStream | None = None
     try:
         while True:
@@ -48,6 +51,10 @@ async def control_ws(ws: WebSocket):
             raw = frame.get("text") if frame.get("text") is not None else frame.get("bytes")
             try:
                 msg = parse_message(raw if raw is not None else "")
+            except MessageTooLarge as exc:
+                s.control.note_refused()
+                await ws.close(code=1009, reason=str(exc))
+                break
             except InputError as exc:
                 s.control.note_refused()
                 await ws.send_text(json.dumps({"type": "error", "error": str(exc)}))
@@ -69,6 +76,7 @@ async def control_ws(ws: WebSocket):
         pass
     finally:
         sender.cancel()
+        watcher.cancel()
         if stream is not None:
             stream.close()
 
