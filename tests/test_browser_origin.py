@@ -134,9 +134,11 @@ def test_a_page_on_another_loopback_port_can_neither_fly_nor_command(tmp_path, b
 def test_the_pages_work_under_their_content_security_policy(tmp_path, browser):
     with Store(default_url(tmp_path)) as store:
         token = store.create_user("tess", "trainer")[1]
-    srv = Server(tmp_path, "--auth", "on", "--no-worker", "--no-gusts", "--new-run", token=token).start()
+    srv = Server(tmp_path, "--auth", "on", "--no-worker", "--no-gusts", "--new-run", "--mode", "autonomous",
+                 token=token).start()
     try:
-        # an ended episode with steps, for the labeling page's replay
+        # an ended episode with steps (the agent flies; a demonstration would wait for a person),
+        # for the labeling page's replay
         srv.post("/api/sim/resume")
         srv.wait(lambda s: s["step"] >= 5, timeout=20)
         srv.post("/api/sim/reset")
