@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from sqlalchemy import false
 
-from app.store import StepRecord, Store, StoreError, hash_token, repo
+from app.store import StepRecord, Store, StoreError, hash_token, labels, repo, users
 
 
 @pytest.fixture
@@ -84,7 +84,7 @@ def test_revoking_a_token_or_a_user(store):
 
 def test_a_prefix_shared_by_two_active_tokens_is_refused(store, monkeypatch):
     made = iter(["samepfxAAAA", "samepfxBBBB"])
-    monkeypatch.setattr(repo, "_new_token", lambda: (t := next(made), hash_token(t)))
+    monkeypatch.setattr(users, "_new_token", lambda: (t := next(made), hash_token(t)))
     uid, a = store.create_user("lee", "labeler")
     b = store.add_token(uid)
     with pytest.raises(StoreError, match="revoke one by id"):
@@ -103,7 +103,7 @@ def test_last_used_at_is_written_at_most_once_a_minute(store, monkeypatch):
     assert first is not None
     store.user_for_token(token)
     assert used() == first
-    monkeypatch.setattr(repo, "LAST_USED_EVERY_S", 0.0)
+    monkeypatch.setattr(users, "LAST_USED_EVERY_S", 0.0)
     store.user_for_token(token)
     assert used() > first
 
@@ -166,8 +166,8 @@ def test_a_lost_race_is_caught_and_answers_the_winner(store, monkeypatch):
     uid, _ = store.create_user("lee", "labeler")
     ep = _ended(store, store.create_run("r", "quad", {}), 0)
     winner, _ = store.add_label(ep, uid, "good", 0, 9, "live", 2.0, "k")
-    real, misses = repo._label_key, iter([True, True])
-    monkeypatch.setattr(repo, "_label_key", lambda u, c: false() if next(misses, False) else real(u, c))
+    real, misses = labels._label_key, iter([True, True])
+    monkeypatch.setattr(labels, "_label_key", lambda u, c: false() if next(misses, False) else real(u, c))
     assert store.add_label(ep, uid, "good", 0, 9, "live", 2.0, "k") == (winner, False)
     assert len(store.labels(ep)) == 1
 
@@ -241,6 +241,6 @@ def test_agreement_is_the_majority_share(store):
 
 
 def test_tokens_never_start_with_a_dash_so_their_prefix_works_on_a_command_line():
-    from app.store.repo import _new_token
+    from app.store.users import _new_token
 
     assert not any(_new_token()[0].startswith("-") for _ in range(2000))  # ~1 in 64 would without the rule
