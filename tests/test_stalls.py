@@ -134,3 +134,41 @@ def test_an_interrupted_episode_recounts_stalls_and_interventions(store):
     row = store.episodes(run)[0]
     # take-overs at t = 1, 4 (the return after the stall at 2-3 is not one) and 6
     assert row["stalled_steps"] == 2 and row["interventions"] == 2 and row["human_steps"] == 3
+
+
+def test_a_resent_live_label_is_stored_once_and_never_holds_up_the_steps(store):
+    sim, control, clock = _sim(store, "evaluation")
+    for _ in range(10):
+        _tick(sim, clock, control)
+    sim.label("good", "press-1")
+    for _ in range(5):
+        _tick(sim, clock, control)
+    t0 = clock.t
+    for _ in range(20):  # an HTTP retry storm of the same press, after the sim has stepped
+        sim.label("good", "press-1")
+    for _ in range(5):
+        _tick(sim, clock, control)
+    assert sim.writer.flush(timeout=5.0)  # nothing waits on retries of a refused write
+    st = sim.state()
+    assert st["dropped_writes"] == 0 and st["store_queue"] == 0 and sim.recorder.labels_repeated == 20
+    ep_id = st["episode_id"]
+    sim.stop()
+    assert len(store.labels(ep_id)) == 1 and clock.t - t0 < 1.0
+
+
+def test_a_write_the_store_refuses_is_dropped_at_once_not_retried(store):
+    from app.sim.recorder import StoreWriter
+    from app.store import StoreError
+
+    class Refusing:
+        calls = 0
+
+        def add_label(self, *a, **k):
+            self.calls += 1
+            raise StoreError("conflicts with the stored label")
+
+    refusing = Refusing()
+    w = StoreWriter(refusing, backoff_s=5.0)  # a retry would take seconds
+    w.call(lambda: refusing.add_label(), "a live label")
+    assert w.flush(timeout=2.0) and refusing.calls == 1 and w.dropped == 1
+    w.close()

@@ -472,6 +472,7 @@ class SimLoop:
             "position": snap.get("position", [0.0, 0.0, 0.0]),
             "rtf": self.timer.rtf(),
             "dropped_writes": self.writer.dropped,  # recorded data the store never got
+            "store_queue": self.writer.pending,  # writes queued for the store, not yet committed
             # a demonstration that waits for the person's first move (nothing is recorded yet)
             "waiting_for_person": bool(ep is not None and ep.waiting),
             "stalled_steps": ep.stalled_steps if ep else 0,

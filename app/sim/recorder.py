@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from app.store import StepRecord, Store
+from app.store import StepRecord, Store, StoreError
 from col_core.learn.reward import CreditConfig
 from col_core.vocab import Controller, LabelSource, Modality
 
@@ -33,6 +33,10 @@ log = logging.getLogger("col.sim")
 #: core's credit window (TAMER's reasoning, ``col_core.learn.reward.CreditConfig``), so stored
 #: labels and the reward model agree on which steps a press judged.
 LIVE_WINDOW_S = (CreditConfig().delay_min, CreditConfig().delay_max)
+
+
+LIVE_KEYS_KEPT = 4096
+"""Idempotency keys of live presses remembered (a retry comes within seconds)."""
 
 
 def live_window(steps: int, hz: float) -> tuple[int, int]:
@@ -87,6 +91,9 @@ class EpisodeRecorder:
         self.labels_live = 0
         self.labels_dropped = 0
         """Presses with no step flown yet in the episode to judge."""
+        self.labels_repeated = 0
+        """Presses resent with a key already taken (answered, stored once)."""
+        self._live_keys: dict[tuple[int | None, str], None] = {}  # insertion-ordered, the newest kept
 
     def begin(self, *, run_id: int, index: int, mode: Modality, seed: int, obs: np.ndarray, model_hash: str,
               policy_version: int | None, input_since: float) -> Episode:
@@ -151,11 +158,21 @@ class EpisodeRecorder:
 
     def label(self, label: str, client_id: str | None, user_id: int | None, hz: float) -> None:
         """A live press now: a label over ``live_window`` of the open episode (counted as
-        dropped when no step has been flown to judge)."""
+        dropped when no step has been flown to judge). A press resent with a ``client_id`` this
+        recorder has already taken (a retry after a lost acknowledgement) is the same label:
+        answered, not stored again (its window, a few steps later, would conflict)."""
         ep = self.episode
         if ep is None or ep.steps == 0:
             self.labels_dropped += 1
             return
+        if client_id is not None:
+            key = (user_id, client_id)
+            if key in self._live_keys:
+                self.labels_repeated += 1
+                return
+            self._live_keys[key] = None
+            while len(self._live_keys) > LIVE_KEYS_KEPT:
+                self._live_keys.pop(next(iter(self._live_keys)))
         t_start, t_end = live_window(ep.steps, hz)
         ref, store = ep.ref, self.writer.store
         self.flush()  # the covered steps must be in the store before the label that cites them
@@ -172,6 +189,9 @@ class StoreWriter:
     A write that fails is retried ``ATTEMPTS`` times, ``backoff_s`` times the attempt apart (a
     locked or restarting database); then it is dropped, never silently: ``dropped`` counts it
     (``dropped_writes`` in ``SimLoop.stats()`` and ``state()``) and a warning says what was lost.
+    A write the store refuses (``StoreError``: invalid or conflicting data, which no retry
+    changes) is dropped at once, so one bad item never holds up the steps queued behind it.
+    ``pending`` is the queue's depth (``store_queue`` in the HUD state).
     """
 
     ATTEMPTS = 5
@@ -240,6 +260,10 @@ class StoreWriter:
             try:
                 self._apply(op, ref, arg)
                 return True
+            except StoreError as exc:  # refused as invalid or conflicting: a retry would be refused too
+                self.errors += 1
+                self.last_error = f"StoreError: {exc}"
+                return False
             except Exception as exc:  # keep the data in memory and retry; never kill the loop
                 self.errors += 1
                 self.last_error = f"{type(exc).__name__}: {exc}"
@@ -257,6 +281,11 @@ class StoreWriter:
             self.store.end_episode(ref.id, **arg)
         elif op == "call":
             arg[0]()
+
+    @property
+    def pending(self) -> int:
+        """Writes queued and not yet committed."""
+        return self._q.qsize()
 
     def commit_time_of(self, wall_time: float) -> float | None:
         """When the segment holding the step recorded at ``wall_time`` was committed."""
