@@ -294,3 +294,16 @@ def main_cmd(args) -> int:
     lab = r["labeling"]
     return 0 if lab["labels_sent"] == lab["labels_stored"] and not lab["duplicated"] and not lab["lost"] else 1
 
+
+def main(argv: list[str] | None = None) -> int:
+    """``col bench label ARGS``."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog="col bench label", description=__doc__.splitlines()[0])
+    p.add_argument("--seconds", type=float, default=30.0, help="length of each phase (baseline, labeling)")
+    p.add_argument("--labelers", type=int, default=20)
+    p.add_argument("--think-s", type=float, default=0.5, help="each labeler's pause between two labels")
+    p.add_argument("--episodes", type=int, default=12, help="episodes recorded before the server starts")
+    p.add_argument("--no-worker", action="store_true", help="serve without the training worker")
+    p.add_argument("--no-baseline", action="store_true", help="skip the phase with the trainer flying alone")
+    return main_cmd(p.parse_args(argv))

@@ -161,3 +161,14 @@ def main_cmd(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     (out / time.strftime("serve-%Y%m%d-%H%M%S.json")).write_text(json.dumps(r, indent=1))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``col bench serve ARGS``."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog="col bench serve", description=__doc__.splitlines()[0])
+    p.add_argument("--seconds", type=float, default=60.0, help="real-time phase")
+    p.add_argument("--hour-seconds", type=float, default=180.0, help="accelerated phase (0: skip)")
+    p.add_argument("--pace", type=float, default=20.0, help="speed-up of the accelerated phase")
+    return main_cmd(p.parse_args(argv))

@@ -52,24 +52,6 @@ def _fly(args: argparse.Namespace) -> int:
     return 0
 
 
-def _bench_env(args: argparse.Namespace) -> int:
-    import torch
-
-    from col_core.bench import env_speed
-
-    torch.set_num_threads(1)
-    result = env_speed.run(env_speed.EnvBenchConfig(steps=args.steps, rounds=args.rounds))
-    print(env_speed.report(result, "col " + shlex.join(sys.argv[1:])))
-    return 0
-
-
-def _bench_pilots(args: argparse.Namespace) -> int:
-    from col_core.bench import pilots
-
-    print(pilots.report(pilots.run(args.episodes, args.seed), "col " + shlex.join(sys.argv[1:])))
-    return 0
-
-
 def _train(args: argparse.Namespace) -> int:
     import time
     from pathlib import Path
@@ -149,55 +131,19 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def _bench_learn(args: argparse.Namespace) -> int:
-    from col_core.bench import learn, throughput
-    from col_core.learn.history import DEFAULT_HISTORY
-
-    cmd = "col " + shlex.join(sys.argv[1:])
-    cfg = learn.LearnBenchConfig(env_steps=args.env_steps, pretrain_steps=args.pretrain_steps, seeds=args.seeds,
-                                 eval_every=args.eval_every, eval_episodes=args.eval_episodes,
-                                 final_eval_episodes=args.final_eval_episodes, workers=args.workers,
-                                 history=args.history)
-    if args.table in ("throughput", "all"):
-        print(throughput.report(throughput.run()), flush=True)
-    if args.table in ("lunar", "all"):
-        for reward in args.reward:
-            res = learn.run_lunar(cfg, reward, args.methods, args.demonstrators, td3=not args.no_td3)
-            title = (f"LunarLanderContinuous {reward}, {cfg.demos} demonstrations, {cfg.env_steps} env steps, "
-                     f"{cfg.pretrain_steps} pre-training updates, {cfg.seeds} seeds (mean +- s.e. across seeds)")
-            print(learn.table(res, cmd, title, cfg.final_eval_episodes), flush=True)
-            print(f"  results: {learn.save(res, f'lunar-{reward}')}", flush=True)
-    if args.table in ("quadrotor", "all"):
-        from col_core.learn.registry import ALGORITHMS
-
-        chosen = args.methods if args.methods != list(ALGORITHMS) else None  # None: the table's default
-        res = learn.run_quadrotor(cfg, **({"methods": tuple(chosen)} if chosen else {}))
-        k = DEFAULT_HISTORY if cfg.history is None else cfg.history
-        title = (f"Quadrotor landing (sparse, gusts), 5 pilot demonstrations, history k={k}, {cfg.env_steps} env "
-                 f"steps, {cfg.pretrain_steps} pre-training updates, {cfg.seeds} seeds")
-        # the seed reports no such table for its quadrotor task: no reference column
-        print(learn.table(res, cmd, title, cfg.final_eval_episodes, success=True, reference={}), flush=True)
-        print(f"  results: {learn.save(res, 'quadrotor')}", flush=True)
-    if args.table in ("protocol", "all"):
-        from col_core.bench import protocol
-
-        import time
-
-        t0 = time.perf_counter()
-        k = DEFAULT_HISTORY if args.history is None else args.history
-        rows = protocol.run(participants=args.participants, episode_counts=tuple(args.episode_counts),
-                            workers=args.workers, eval_episodes=args.final_eval_episodes, gusts=not args.calm,
-                            history=k)
-        print(protocol.report(rows, cmd, time.perf_counter() - t0, history=k), flush=True)
-    return 0
-
-
-#: Benches with their own argument parser: ``col bench NAME ARGS`` calls ``main(ARGS)`` of the module.
-FORWARDED = {
-    "cycle-live": ("app.bench_cycle", "the whole cycle through a real server, flown by simulated people"),
+#: Every ``col bench NAME``: a module whose ``main(ARGS)`` parses its own arguments (``col bench NAME
+#: --help``) and runs it; registered here and only here.
+BENCHES = {
+    "env": ("col_core.bench.env_speed", "simulation speed of the quadrotor task"),
+    "pilots": ("col_core.bench.pilots", "success rates and returns of the pilots and simulated humans"),
+    "learn": ("col_core.bench.learn", "the seed's learning comparisons at a budget that runs here"),
+    "cycle": ("col_core.bench.cycle", "the whole cycle (demos, interventions, evaluations, RL) offline"),
+    "selection": ("col_core.bench.selection", "how often version selection keeps the worse version"),
     "cybersteer": ("col_core.bench.cybersteer", "CyberSteer #1 / #2 vs DDPG on the avoidance task"),
     "onpolicy": ("col_core.bench.onpolicy", "DAPG, PPO, TRPO, GAIL and GCL tables"),
-    "selection": ("col_core.bench.selection", "how often version selection keeps the worse version"),
+    "serve": ("app.bench_serve", "the web app's latency, jitter, real-time factor and memory"),
+    "label": ("app.bench_label", "many remote labelers at once while the trainer flies (auth on)"),
+    "cycle-live": ("app.bench_cycle", "the whole cycle through a real server, flown by simulated people"),
 }
 
 
@@ -291,40 +237,6 @@ def _users_table(users: list[dict]) -> str:
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(r[:4], widths, strict=True)) + "  " + r[4] for r in rows)
 
 
-def _bench_cycle(args: argparse.Namespace) -> int:
-    import math
-    import time
-
-    from col_core.cycle import FULL_PROGRESSION, FullCycleConfig, run_full_cycles
-
-    cfgs = [FullCycleConfig(participant=p, gusts=args.gusts, demo_episodes=args.demo_episodes,
-                            intervention_episodes=args.intervention_episodes,
-                            evaluation_episodes=args.evaluation_episodes, rl_episodes=args.rl_episodes,
-                            eval_episodes=args.eval_episodes, history=args.history) for p in range(args.participants)]
-    t0 = time.perf_counter()
-    rows = run_full_cycles(cfgs, workers=args.workers)
-    stages = tuple(m.value for m in FULL_PROGRESSION)
-
-    def ms(values):
-        v = [100 * x for x in values]
-        m = sum(v) / len(v)
-        se = math.sqrt(sum((x - m) ** 2 for x in v) / (len(v) - 1) / len(v)) if len(v) > 1 else 0.0
-        return f"{m:5.1f} +- {se:4.1f}"
-
-    print(f"$ col {shlex.join(sys.argv[1:])}")
-    print(f"full Cycle-of-Learning with simulated people, gusts {'on' if args.gusts else 'off'}, history "
-          f"k={args.history}: success % over "
-          f"{args.eval_episodes} landings after each stage ({time.perf_counter() - t0:.0f} s)")
-    print("  participant  " + "  ".join(f"{s:>13}" for s in stages) + "  rl - intervention")
-    for r in rows:
-        s = r["success"]
-        print(f"  {r['participant']:>11}  " + "  ".join(f"{100 * s[k]:13.1f}" for k in stages)
-              + f"  {100 * (s['rl'] - s['intervention']):+17.1f}")
-    print("  mean +- s.e. " + "  ".join(f"{ms([r['success'][k] for r in rows]):>13}" for k in stages)
-          + f"  {ms([r['success']['rl'] - r['success']['intervention'] for r in rows]):>17}")
-    return 0
-
-
 def build_parser() -> argparse.ArgumentParser:
     from col_core import vocab
     from col_core.learn.history import DEFAULT_HISTORY
@@ -392,68 +304,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks")
     bench_sub = bench.add_subparsers(dest="bench", required=True)
-    env = bench_sub.add_parser("env", help="simulation speed of the quadrotor task")
-    env.add_argument("--steps", type=int, default=3000, help="control steps per round")
-    env.add_argument("--rounds", type=int, default=5)
-    env.set_defaults(func=_bench_env)
-    pil = bench_sub.add_parser("pilots", help="success rates and returns of the pilots and simulated humans")
-    pil.add_argument("--episodes", type=int, default=100)
-    pil.add_argument("--seed", type=int, default=0)
-    pil.set_defaults(func=_bench_pilots)
-
-    from col_core.learn.registry import ALGORITHMS
-
-    bs = bench_sub.add_parser("serve", help="the web app's latency, jitter, real-time factor and memory")
-    bs.add_argument("--seconds", type=float, default=60.0, help="real-time phase")
-    bs.add_argument("--hour-seconds", type=float, default=180.0, help="accelerated phase (0: skip)")
-    bs.add_argument("--pace", type=float, default=20.0, help="speed-up of the accelerated phase")
-    bs.set_defaults(func=lambda a: __import__("app.bench_serve", fromlist=["main_cmd"]).main_cmd(a))
-
-    bl = bench_sub.add_parser("label", help="many remote labelers at once while the trainer flies (auth on)")
-    bl.add_argument("--seconds", type=float, default=30.0, help="length of each phase (baseline, labeling)")
-    bl.add_argument("--labelers", type=int, default=20)
-    bl.add_argument("--think-s", type=float, default=0.5, help="each labeler's pause between two labels")
-    bl.add_argument("--episodes", type=int, default=12, help="episodes recorded before the server starts")
-    bl.add_argument("--no-worker", action="store_true", help="serve without the training worker")
-    bl.add_argument("--no-baseline", action="store_true", help="skip the phase with the trainer flying alone")
-    bl.set_defaults(func=lambda a: __import__("app.bench_label", fromlist=["main_cmd"]).main_cmd(a))
-
-    cyc = bench_sub.add_parser("cycle", help="the whole cycle (demos, interventions, evaluations, RL) offline")
-    cyc.add_argument("--participants", type=int, default=5)
-    cyc.add_argument("--gusts", action="store_true")
-    cyc.add_argument("--demo-episodes", type=int, default=2)
-    cyc.add_argument("--intervention-episodes", type=int, default=2)
-    cyc.add_argument("--evaluation-episodes", type=int, default=10)
-    cyc.add_argument("--rl-episodes", type=int, default=20)
-    cyc.add_argument("--eval-episodes", type=int, default=100, help="landings evaluated after each stage")
-    cyc.add_argument("--workers", type=int, default=2)
-    cyc.add_argument("--history", type=int, default=DEFAULT_HISTORY, metavar="K", help="observation history k")
-    cyc.set_defaults(func=_bench_cycle)
-
-    for name, (_, text) in FORWARDED.items():  # listed here; main() hands their arguments over
+    for name, (_, text) in BENCHES.items():  # listed here; main() hands their arguments over
         bench_sub.add_parser(name, help=text + " (--help: its options)")
 
-    lrn = bench_sub.add_parser("learn", help="the seed's learning comparisons at a budget that runs here")
-    lrn.add_argument("table", choices=("lunar", "quadrotor", "protocol", "throughput", "all"))
-    lrn.add_argument("--env-steps", type=int, default=20_000, help="env steps per run after pre-training")
-    lrn.add_argument("--pretrain-steps", type=int, default=5_000)
-    lrn.add_argument("--seeds", type=int, default=3)
-    lrn.add_argument("--eval-every", type=int, default=5_000)
-    lrn.add_argument("--eval-episodes", type=int, default=20)
-    lrn.add_argument("--final-eval-episodes", type=int, default=100)
-    lrn.add_argument("--workers", type=int, default=2, help="parallel runs (processes, one torch thread each)")
-    lrn.add_argument("--reward", nargs="+", choices=("dense", "sparse"), default=["dense"])
-    lrn.add_argument("--methods", nargs="+", choices=tuple(ALGORITHMS), default=list(ALGORITHMS))
-    lrn.add_argument("--demonstrators", nargs="+", choices=("clean", "human"), default=["clean", "human"])
-    lrn.add_argument("--no-td3", action="store_true", help="skip the Stable-Baselines3 TD3 reference")
-    lrn.add_argument("--participants", type=int, default=4, help="simulated participants (protocol table)")
-    lrn.add_argument("--episode-counts", type=int, nargs="+", default=[4, 8, 12, 20], help="protocol table")
-    lrn.add_argument("--history", type=int, default=None, metavar="K",
-                     help=f"observation history of every learner (default: {DEFAULT_HISTORY} on the quadrotor, "
-                          f"0 on Lunar)")
-    lrn.add_argument("--calm", action="store_true",
-                     help="protocol table in calm air, like the seed's demonstrations + interventions study")
-    lrn.set_defaults(func=_bench_learn)
+    from col_core.learn.registry import ALGORITHMS
 
     tr = sub.add_parser("train", help="train one algorithm on one env")
     tr.add_argument("--env", default="LunarLanderContinuous-v3")
@@ -489,10 +343,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    if len(argv) >= 2 and argv[0] == "bench" and argv[1] in FORWARDED:
+    if len(argv) >= 2 and argv[0] == "bench" and argv[1] in BENCHES:
         import importlib
 
-        return int(importlib.import_module(FORWARDED[argv[1]][0]).main(argv[2:]) or 0)
+        return int(importlib.import_module(BENCHES[argv[1]][0]).main(argv[2:]) or 0)
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "episodes", 1) < 1:

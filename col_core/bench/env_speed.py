@@ -16,6 +16,7 @@ medians over rounds and the median of the per-round ratios are reported.
 
 from __future__ import annotations
 
+import argparse
 import os
 import statistics
 import time
@@ -133,3 +134,17 @@ def report(result: dict[str, float], command: str) -> str:
         f"  medians over {result['rounds']} alternating rounds of {result['steps_per_round']} control steps",
     ]
     return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    import torch
+
+    from col_core.bench.runner import command_line
+
+    p = argparse.ArgumentParser(prog="col bench env", description="simulation speed of the quadrotor task")
+    p.add_argument("--steps", type=int, default=EnvBenchConfig.steps, help="control steps per round")
+    p.add_argument("--rounds", type=int, default=EnvBenchConfig.rounds)
+    a = p.parse_args(argv)
+    torch.set_num_threads(1)
+    print(report(run(EnvBenchConfig(steps=a.steps, rounds=a.rounds)), command_line("env", argv)))
+    return 0

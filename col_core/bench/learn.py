@@ -183,3 +183,68 @@ def save(results: list[dict], name: str, root: Path = Path("data/bench")) -> Pat
     path = root / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}.json"
     path.write_text(json.dumps(results, indent=1, default=str))
     return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``col bench learn TABLE``: parse, run the table(s), print each with its command."""
+    import argparse
+
+    from col_core.bench import protocol, throughput
+    from col_core.bench.runner import command_line
+    from col_core.learn.history import DEFAULT_HISTORY
+    from col_core.learn.registry import ALGORITHMS
+
+    d = LearnBenchConfig()  # the defaults live in the config
+    p = argparse.ArgumentParser(prog="col bench learn", description=__doc__.splitlines()[0])
+    p.add_argument("table", choices=("lunar", "quadrotor", "protocol", "throughput", "all"))
+    p.add_argument("--env-steps", type=int, default=d.env_steps, help="env steps per run after pre-training")
+    p.add_argument("--pretrain-steps", type=int, default=d.pretrain_steps)
+    p.add_argument("--seeds", type=int, default=d.seeds)
+    p.add_argument("--eval-every", type=int, default=d.eval_every)
+    p.add_argument("--eval-episodes", type=int, default=d.eval_episodes)
+    p.add_argument("--final-eval-episodes", type=int, default=d.final_eval_episodes)
+    p.add_argument("--workers", type=int, default=d.workers, help="parallel runs (processes, one torch thread each)")
+    p.add_argument("--reward", nargs="+", choices=("dense", "sparse"), default=["dense"])
+    p.add_argument("--methods", nargs="+", choices=tuple(ALGORITHMS), default=list(ALGORITHMS))
+    p.add_argument("--demonstrators", nargs="+", choices=("clean", "human"), default=["clean", "human"])
+    p.add_argument("--no-td3", action="store_true", help="skip the Stable-Baselines3 TD3 reference")
+    p.add_argument("--participants", type=int, default=4, help="simulated participants (protocol table)")
+    p.add_argument("--episode-counts", type=int, nargs="+", default=[4, 8, 12, 20], help="protocol table")
+    p.add_argument("--history", type=int, default=None, metavar="K",
+                   help=f"observation history of every learner (default: {DEFAULT_HISTORY} on the quadrotor, "
+                        f"0 on Lunar)")
+    p.add_argument("--calm", action="store_true",
+                   help="protocol table in calm air, like the seed's demonstrations + interventions study")
+    a = p.parse_args(argv)
+    cmd = command_line("learn", argv)
+    try:
+        cfg = LearnBenchConfig(env_steps=a.env_steps, pretrain_steps=a.pretrain_steps, seeds=a.seeds,
+                               eval_every=a.eval_every, eval_episodes=a.eval_episodes,
+                               final_eval_episodes=a.final_eval_episodes, workers=a.workers, history=a.history)
+    except ValueError as e:
+        p.error(str(e))
+    if a.table in ("throughput", "all"):
+        print(throughput.report(throughput.run()), flush=True)
+    if a.table in ("lunar", "all"):
+        for reward in a.reward:
+            res = run_lunar(cfg, reward, a.methods, a.demonstrators, td3=not a.no_td3)
+            title = (f"LunarLanderContinuous {reward}, {cfg.demos} demonstrations, {cfg.env_steps} env steps, "
+                     f"{cfg.pretrain_steps} pre-training updates, {cfg.seeds} seeds (mean +- s.e. across seeds)")
+            print(table(res, cmd, title, cfg.final_eval_episodes), flush=True)
+            print(f"  results: {save(res, f'lunar-{reward}')}", flush=True)
+    if a.table in ("quadrotor", "all"):
+        chosen = a.methods if a.methods != list(ALGORITHMS) else None  # None: the table's default
+        res = run_quadrotor(cfg, **({"methods": tuple(chosen)} if chosen else {}))
+        k = DEFAULT_HISTORY if cfg.history is None else cfg.history
+        title = (f"Quadrotor landing (sparse, gusts), 5 pilot demonstrations, history k={k}, {cfg.env_steps} env "
+                 f"steps, {cfg.pretrain_steps} pre-training updates, {cfg.seeds} seeds")
+        # the seed reports no such table for its quadrotor task: no reference column
+        print(table(res, cmd, title, cfg.final_eval_episodes, success=True, reference={}), flush=True)
+        print(f"  results: {save(res, 'quadrotor')}", flush=True)
+    if a.table in ("protocol", "all"):
+        t0 = time.perf_counter()
+        k = DEFAULT_HISTORY if a.history is None else a.history
+        rows = protocol.run(participants=a.participants, episode_counts=tuple(a.episode_counts), workers=a.workers,
+                            eval_episodes=a.final_eval_episodes, gusts=not a.calm, history=k)
+        print(protocol.report(rows, cmd, time.perf_counter() - t0, history=k), flush=True)
+    return 0

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+
 import gymnasium as gym
 import numpy as np
 
@@ -38,3 +40,16 @@ def run(episodes: int = 100, seed: int = 0) -> list[tuple[str, str]]:
 def report(rows, command: str) -> str:
     width = max(len(k) for k, _ in rows)
     return "\n".join([f"col bench pilots  (command: {command})"] + [f"  {k:<{width}}  {v}" for k, v in rows])
+
+
+def main(argv: list[str] | None = None) -> int:
+    from col_core.bench.runner import command_line
+
+    p = argparse.ArgumentParser(prog="col bench pilots", description=__doc__.splitlines()[0])
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0)
+    a = p.parse_args(argv)
+    if a.episodes < 1:
+        p.error("--episodes must be >= 1")
+    print(report(run(a.episodes, a.seed), command_line("pilots", argv)))
+    return 0

@@ -36,6 +36,15 @@ def process_pool(workers: int) -> cf.ProcessPoolExecutor:
     return cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=worker_init)
 
 
+def command_line(name: str, argv: list[str] | None) -> str:
+    """The command that ran a bench, for its report: ``col bench NAME ARGS``."""
+    import shlex
+    import sys
+
+    args = sys.argv[3:] if argv is None else list(argv)
+    return f"col bench {name} {shlex.join(args)}".rstrip()
+
+
 def mean_se(values) -> tuple[float, float]:
     """Mean and standard error of the mean (0 for a single value) of an iterable of numbers."""
     v = np.asarray(list(values), dtype=np.float64)
