@@ -10,8 +10,9 @@ cases fail with what to do; ``-m "not postgresql"`` deselects them explicitly (n
 
 from __future__ import annotations
 
-import pg  # tests/pg.py (pytest puts tests/ on sys.path)
 import pytest
+
+from tests import pg
 
 BACKENDS = [
     pytest.param("sqlite", id="sqlite"),

@@ -5,15 +5,13 @@ the trigger held for part of it; the store must then hold those steps, with the 
 the trigger changed. The 3D view must render (the screenshot is not blank).
 """
 
-import io
 import time
 
 import pytest
 
 from app.store import Store
 from app.serverproc import Server
-
-CHROMIUM = "/usr/bin/chromium"  # Debian's package (apt-get install -y chromium); .ci/run installs it
+from tests.helpers import CHROMIUM, not_blank, wait_for
 
 FAKE_PAD = """
 (() => {
@@ -44,28 +42,11 @@ def set_pad(page, throttle=0.0, trigger=False):
     page.evaluate("([t, g]) => window.__fakePad.set([0, -t, 0, 0], g)", [throttle, trigger])
 
 
-def not_blank(png: bytes) -> float:
-    from PIL import Image, ImageStat
-
-    img = Image.open(io.BytesIO(png)).convert("L")
-    return ImageStat.Stat(img).stddev[0]
-
-
 @pytest.fixture
 def server(tmp_path):
     srv = Server(tmp_path, "--no-worker", "--no-gusts", "--new-run").start()
     yield srv
     srv.stop()
-
-
-def wait_for(pred, timeout, what):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.2)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_fly_a_demonstration_and_an_intervention_from_the_browser(server, tmp_path):

@@ -9,11 +9,10 @@ The store must then hold both labels with the labeler's user id, source "replay"
 import time
 
 import pytest
-from app.serverproc import Server
-from test_browser import CHROMIUM, not_blank, wait_for
-from test_label_routes import fly_episode
 
+from app.serverproc import Server
 from app.store import Store
+from tests.helpers import CHROMIUM, fly_episode, not_blank, wait_for
 
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
         "--disable-component-update", "--disable-sync"]  # fmt: skip

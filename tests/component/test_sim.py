@@ -1,6 +1,5 @@
 """The real-time loop: arbitration, recording, hand-overs, replay, pacing, policy swaps."""
 
-import json
 import logging
 import time
 
@@ -8,16 +7,12 @@ import numpy as np
 import pytest
 import torch
 
-from app.control import ControlState, parse_message
+from app.control import ControlState
 from app.sim import EpisodeRef, SimConfig, SimLoop, StoreWriter, mj_state
 from app.store import Store
 from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
 from col_core.pilots import QuadrotorPilot
-
-
-def human_msg(axes, takeover=False, seq=0):
-    return parse_message(json.dumps({"type": "input", "seq": seq, "axes": [float(a) for a in axes], "takeover": takeover,
-                                     "source": "gamepad", "age_ms": 0}))
+from tests.helpers import human_msg
 
 
 @pytest.fixture

@@ -30,8 +30,8 @@ from sqlalchemy.engine import make_url
 
 from app.store import StepRecord, Store, StoreError, repo
 from app.store.models import Base
+from tests.helpers import REPO_ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 REVISIONS = [r.revision for r in reversed(list(ScriptDirectory.from_config(repo.alembic_config()).walk_revisions()))]
 HEAD = REVISIONS[-1]
 
@@ -70,7 +70,7 @@ def _child(code, *args, stdin=None):
     env = dict(os.environ, OMP_NUM_THREADS="1")
     return subprocess.Popen(
         [sys.executable, "-c", textwrap.dedent(code), *args],
-        cwd=ROOT, env=env, stdin=stdin, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        cwd=REPO_ROOT, env=env, stdin=stdin, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
 
 

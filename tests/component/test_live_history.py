@@ -19,7 +19,7 @@ from col_core.learn.bc import BC, BCConfig
 from col_core.learn.checkpoint import checkpoint, read_checkpoint, save_checkpoint
 from col_core.learn.history import History
 from col_core.pilots import QuadrotorPilot
-from tests.test_sim import human_msg
+from tests.helpers import human_msg
 
 pytestmark = pytest.mark.timeout(120)
 ENV_ID = "col/QuadrotorLanding-v0"

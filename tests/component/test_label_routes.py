@@ -11,33 +11,9 @@ from fastapi.testclient import TestClient
 
 from app.main import Settings, create_app
 from app.routes.labels import scene
-from app.store import StepRecord, Store, default_url
-from col_core.envs.quadrotor.landing import CONTROL_HZ, QuadrotorLandingEnv
-from col_core.pilots import QuadrotorPilot
-
-
-def fly_episode(store: Store, run_id: int, index: int, seed: int = 0, max_steps: int = 60,
-                human: range = range(10, 25)) -> int:  # fmt: skip
-    """Record one ended episode flown by the scripted pilot (steps in ``human`` marked as the human's)."""
-    env, pilot = QuadrotorLandingEnv(gusts=False), QuadrotorPilot()
-    obs, _ = env.reset(seed=seed)
-    ep = store.start_episode(run_id, index, "intervention", seed=seed, model_hash="test")
-    steps, ret, terminated, info = [], 0.0, False, {}
-    for t in range(max_steps):
-        action = pilot.act(obs)
-        next_obs, reward, terminated, truncated, info = env.step(action)
-        who = "human" if t in human else "agent"
-        steps.append(StepRecord(t, 1000.0 + t / CONTROL_HZ, obs, action, action, who, float(reward), terminated,
-                                truncated, t in (human.start, human.stop), np.zeros(3), None))  # fmt: skip
-        ret += float(reward)
-        obs = next_obs
-        if terminated or truncated:
-            break
-    store.add_steps(ep, steps)
-    outcome = ("landed" if info.get("success") else "missed") if terminated else "timeout"
-    store.end_episode(ep, outcome, bool(info.get("success")), ret, len(steps),
-                      sum(s.controller == "human" for s in steps), 1)  # fmt: skip
-    return ep
+from app.store import Store, default_url
+from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
+from tests.helpers import fly_episode
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,7 @@ from app.store import Store
 from app.worker import LiveTrainer, WorkerConfig, load_checkpoint
 from col_core.learn.reward import stored_label_credit
 from col_core.pilots import QuadrotorPilot
-from tests.test_sim import human_msg
+from tests.helpers import human_msg
 
 pytestmark = pytest.mark.timeout(180)
 torch.set_num_threads(1)  # as the worker process does: its updates share the cores with the sim

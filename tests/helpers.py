@@ -1,0 +1,79 @@
+"""Helpers shared by test files of more than one module (no tests here).
+
+Test modules import these from ``tests.helpers``, never from one another.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from app.control import parse_message
+from app.store import StepRecord, Store
+from col_core.envs.quadrotor.landing import CONTROL_HZ, QuadrotorLandingEnv
+from col_core.pilots import QuadrotorPilot
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+# ----------------------------------------------------------------------------- the sim's input
+
+
+def human_msg(axes, takeover=False, seq=0):
+    """A parsed gamepad sample of the input websocket, as the sim's ``ControlState`` takes it."""
+    return parse_message(json.dumps({"type": "input", "seq": seq, "axes": [float(a) for a in axes], "takeover": takeover,
+                                     "source": "gamepad", "age_ms": 0}))
+
+
+# ----------------------------------------------------------------------------- recorded episodes
+
+
+def fly_episode(store: Store, run_id: int, index: int, seed: int = 0, max_steps: int = 60,
+                human: range = range(10, 25)) -> int:  # fmt: skip
+    """Record one ended episode flown by the scripted pilot (steps in ``human`` marked as the human's)."""
+    env, pilot = QuadrotorLandingEnv(gusts=False), QuadrotorPilot()
+    obs, _ = env.reset(seed=seed)
+    ep = store.start_episode(run_id, index, "intervention", seed=seed, model_hash="test")
+    steps, ret, terminated, info = [], 0.0, False, {}
+    for t in range(max_steps):
+        action = pilot.act(obs)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        who = "human" if t in human else "agent"
+        steps.append(StepRecord(t, 1000.0 + t / CONTROL_HZ, obs, action, action, who, float(reward), terminated,
+                                truncated, t in (human.start, human.stop), np.zeros(3), None))  # fmt: skip
+        ret += float(reward)
+        obs = next_obs
+        if terminated or truncated:
+            break
+    store.add_steps(ep, steps)
+    outcome = ("landed" if info.get("success") else "missed") if terminated else "timeout"
+    store.end_episode(ep, outcome, bool(info.get("success")), ret, len(steps),
+                      sum(s.controller == "human" for s in steps), 1)  # fmt: skip
+    return ep
+
+
+# ----------------------------------------------------------------------------- the browser tests
+
+CHROMIUM = "/usr/bin/chromium"  # Debian's package (apt-get install -y chromium); .ci/run installs it
+
+
+def not_blank(png: bytes) -> float:
+    """The grey-level standard deviation of a screenshot (a blank one is ~0)."""
+    from PIL import Image, ImageStat
+
+    img = Image.open(io.BytesIO(png)).convert("L")
+    return ImageStat.Stat(img).stddev[0]
+
+
+def wait_for(pred, timeout, what):
+    """``pred()``'s first true value, polled every 0.2 s; AssertionError naming ``what`` after ``timeout`` s."""
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        v = pred()
+        if v:
+            return v
+        time.sleep(0.2)
+    raise AssertionError(f"timed out waiting for {what}")
