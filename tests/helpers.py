@@ -8,13 +8,16 @@ from __future__ import annotations
 import io
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from app.actor_critic import ActorCriticSettings, EpisodeData
 from app.control import parse_message
 from app.store import StepRecord, Store
 from col_core.envs.quadrotor.landing import CONTROL_HZ, QuadrotorLandingEnv
+from col_core.learn.bc import BC, BCConfig
 from col_core.pilots import QuadrotorPilot
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -26,6 +29,30 @@ def human_msg(axes, takeover=False, seq=0):
     """A parsed gamepad sample of the input websocket, as the sim's ``ControlState`` takes it."""
     return parse_message(json.dumps({"type": "input", "seq": seq, "axes": [float(a) for a in axes], "takeover": takeover,
                                      "source": "gamepad", "age_ms": 0}))
+
+
+# ----------------------------------------------------------------------------- the actor-critic phase
+
+#: The worker's actor-critic settings at toy sizes (a phase learns in seconds; no version selection).
+TINY_ACTOR_CRITIC = ActorCriticSettings(refit_steps=20, updates_per_step=0.2,
+                                        reward=replace(ActorCriticSettings().reward, fit_steps=30))
+TINY_ACTOR_CRITIC = replace(TINY_ACTOR_CRITIC, col=replace(TINY_ACTOR_CRITIC.col, pretrain_steps=30, batch_size=32),
+                            select_block=0)
+
+
+def scored_episode(mode="rl", version=1, ret=0.8, human=False, outcome="landed", n=3) -> EpisodeData:
+    """An episode of ``n`` zero steps flown by ``version`` with return ``ret`` (what the version selection scores)."""
+    z = np.zeros((n, 15), np.float32)
+    a = np.zeros((n, 4), np.float32)
+    return EpisodeData(1, mode, z, a, a, np.full(n, human), z, np.zeros(n, np.float32), np.ones(n, bool),
+                       version, ret, outcome)
+
+
+def worker_checkpoint(obs_dim=15, act_dim=4, **meta) -> dict:
+    """The state of a checkpoint as the worker publishes it (a fresh real-time BC learner, version 3)."""
+    bc = BC(obs_dim, act_dim, BCConfig.realtime())
+    return {**bc.state_dict(), "version": 3, "run_id": 1, "n_samples": 10, "last_step_id": 10,
+            "data_time": 0.0, "time": 0.0, **meta}
 
 
 # ----------------------------------------------------------------------------- recorded episodes

@@ -1,15 +1,13 @@
 """Sign-in and roles with auth on (one in-process app for the file): every route of ``app.routes``
 refuses a request without a token or with a revoked one, roles gate the sim commands and the input
 websocket, failed sign-ins are rate-limited, and no token is ever stored or logged in clear.
-Auth off on loopback (no sign-in) is what tests/test_server.py runs on."""
+Auth off on loopback (no sign-in) is what tests/component/test_server.py runs on; a real server
+with auth on is tests/e2e/test_auth.py."""
 
 from __future__ import annotations
 
-import json
 import logging
 import re
-import urllib.error
-import urllib.request
 
 import fastapi.routing
 import pytest
@@ -18,16 +16,13 @@ from fastapi.testclient import TestClient
 from sqlalchemy import column, create_engine, inspect, select, table
 from starlette.routing import Mount, Route, WebSocketRoute
 from starlette.websockets import WebSocketDisconnect
-from websockets.exceptions import InvalidStatus
-from websockets.sync.client import connect
 
 from app import auth
-from app.auth import FailureLimiter, RedactTokens
+from app.auth import FailureLimiter
 from app.cli import main
 from app.main import Settings, create_app
 from app.routes import labels as label_routes
 from app.store import Store, default_url
-from app.serverproc import Server
 
 # Routes that answer without a sign-in: the API's own description, sign-in itself, the browser code.
 DOCS = {"/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc"}
@@ -230,18 +225,6 @@ def test_failed_sign_ins_are_rate_limited_per_address(client, tokens):
     assert client.get("/api/state").status_code == 401
 
 
-def test_the_limiter_window_slides_and_addresses_are_separate():
-    lim = FailureLimiter(limit=3, window_s=60.0, max_clients=2)
-    for t in (0.0, 10.0, 20.0):
-        assert lim.retry_after("a", t) == 0
-        lim.fail("a", t)
-    assert lim.retry_after("a", 30.0) == pytest.approx(30.0) and lim.retry_after("b", 30.0) == 0
-    assert lim.retry_after("a", 60.5) == 0  # the first failure left the window
-    lim.fail("b", 61.0)
-    lim.fail("c", 62.0)  # over max_clients: the client whose last failure is oldest is forgotten
-    assert set(lim._fails) == {"b", "c"}
-
-
 # ----------------------------------------------------------------------------- tokens stay secret
 
 
@@ -290,16 +273,6 @@ def test_tokens_are_never_stored_nor_logged_in_clear(env, client, tokens, caplog
         assert not any(t in text for t in tokens.values()), (r.name, text)
 
 
-def test_uvicorn_log_lines_lose_the_query_token():
-    record = logging.LogRecord("uvicorn.error", logging.INFO, __file__, 1, '%s - "WebSocket %s" %s',
-                               (("1.2.3.4", 5), "/ws/control?token=s3cret&x=1", "403"), None)  # fmt: skip
-    assert RedactTokens().filter(record)
-    assert record.getMessage() == "('1.2.3.4', 5) - \"WebSocket /ws/control?token=[redacted]&x=1\" 403"
-    auth.install_log_redaction()
-    auth.install_log_redaction()
-    assert sum(isinstance(f, RedactTokens) for f in logging.getLogger("uvicorn.error").filters) == 1
-
-
 # ----------------------------------------------------------------------------- the col command
 
 
@@ -326,45 +299,8 @@ def test_col_users_add_prints_a_token_that_signs_in(env, client, capsys):
     assert exc.value.code == 2
 
 
-def test_auth_off_is_refused_on_a_non_loopback_host(capsys):
-    with pytest.raises(ValueError, match="loopback"):
-        Settings(host="0.0.0.0", auth="off")
-    with pytest.raises(SystemExit) as exc:
-        main(["serve", "--host", "0.0.0.0", "--auth", "off", "--no-viewer", "--no-worker"])
-    assert exc.value.code == 2 and "only allowed on a loopback host" in capsys.readouterr().err
-    assert Settings(host="0.0.0.0").auth == "on" and Settings(host="192.168.1.5", auth="auto").auth == "on"
-    assert Settings().auth == "off" and Settings(host="localhost").auth == "off" and Settings(host="::1").auth == "off"
-    assert Settings(auth="on").auth == "on"
-    with pytest.raises(ValueError):
-        Settings(auth="maybe")
-    assert [auth.is_loopback(h) for h in ("127.0.0.1", "127.1.2.3", "[::1]", "LOCALHOST", "0.0.0.0", "::", "col")] == [
-        True, True, True, True, False, False, False]  # fmt: skip
-
-
 def test_auth_off_on_loopback_needs_no_sign_in(tmp_path):
     with TestClient(create_app(Settings(data_dir=tmp_path, viewer=False, worker=False))) as c:
         assert c.get("/api/auth/me").json() == {"name": "local", "role": "trainer", "auth": "off"}
         assert c.get("/").status_code == 200 and c.post("/api/sim/pause").status_code == 200
         ws_accepted(c)
-
-
-def test_a_real_server_with_auth_on_refuses_the_handshake_and_logs_no_token(tmp_path):
-    with Store(default_url(tmp_path)) as store:
-        trainer, labeler = store.create_user("tess", "trainer")[1], store.create_user("lee", "labeler")[1]
-    srv = Server(tmp_path, "--auth", "on", "--no-viewer", "--no-worker", token=trainer).start()
-    try:
-        assert srv.get("/api/auth/me") == {"name": "tess", "role": "trainer", "auth": "on"}
-        with pytest.raises(urllib.error.HTTPError) as exc:
-            urllib.request.urlopen(srv.url + "/api/state", timeout=5)
-        assert exc.value.code == 401
-        ws_url = srv.url.replace("http", "ws") + "/ws/control"
-        for url in (ws_url, f"{ws_url}?token={labeler}"):
-            with pytest.raises(InvalidStatus) as refused:
-                connect(url, open_timeout=5)
-            assert refused.value.response.status_code == 403  # closed before accept: uvicorn answers 403
-        with connect(f"{ws_url}?token={trainer}", open_timeout=5) as ws:
-            assert json.loads(ws.recv(timeout=5))["type"] == "state"
-    finally:
-        srv.stop()
-    log = srv.log.read_text()
-    assert "sign-in on" in log and trainer not in log and labeler not in log

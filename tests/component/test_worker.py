@@ -18,21 +18,12 @@ import pytest
 import torch
 
 from app.store import StepRecord, Store
-from app.worker import (
-    FIRST_PUBLISH_AFTER,
-    CheckpointError,
-    LiveTrainer,
-    WorkerConfig,
-    WorkerSupervisor,
-    load_checkpoint,
-    rescale_inputs,
-)
+from app.worker import FIRST_PUBLISH_AFTER, LiveTrainer, WorkerConfig, WorkerSupervisor, load_checkpoint
 from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
 from col_core.learn.bc import BC, BCConfig
 from col_core.learn.checkpoint import save_checkpoint
-from col_core.learn.history import History, HistoryMismatch
-from col_core.learn.networks import Actor
 from col_core.pilots import QuadrotorPilot
+from tests.helpers import worker_checkpoint
 
 pytestmark = pytest.mark.timeout(120)
 ENV_ID = "col/QuadrotorLanding-v0"
@@ -219,56 +210,13 @@ def test_supervisor_backs_off_between_restarts(tmp_path):
     assert sup.last_exit_code == 1 and not sup.alive
 
 
-# ---------------------------------------------------------------------------- (e) + helpers
-def _state(obs_dim=15, act_dim=4, **meta):
-    bc = BC(obs_dim, act_dim, BCConfig.realtime())
-    return {**bc.state_dict(), "version": 3, "run_id": 1, "n_samples": 10, "last_step_id": 10,
-            "data_time": 0.0, "time": 0.0, **meta}
-
-
-def test_load_checkpoint_refuses_bad_files(tmp_path):
-    good = tmp_path / "v3.pt"
-    save_checkpoint(good, _state())
-    actor, meta = load_checkpoint(good)
-    assert isinstance(actor, Actor) and meta["version"] == 3 and "opt" not in meta
-    garbage = tmp_path / "garbage.pt"
-    garbage.write_bytes(b"\x00not a checkpoint" * 10)
-    with pytest.raises(CheckpointError, match="corrupt"):
-        load_checkpoint(garbage)
-    truncated = tmp_path / "truncated.pt"
-    truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
-    with pytest.raises(CheckpointError, match="corrupt"):
-        load_checkpoint(truncated)
-    other = tmp_path / "other.pt"
-    save_checkpoint(other, _state(obs_dim=8, act_dim=2))
-    with pytest.raises(HistoryMismatch, match="obs 8, actions 2"):
-        load_checkpoint(other, History(0, 15, 4))
-    assert load_checkpoint(good, History(0, 15, 4))[1]["history"] == History(0, 15, 4)
-    with pytest.raises(HistoryMismatch, match="k=0"):
-        load_checkpoint(good, History(1, 15, 4))
-    with pytest.raises(CheckpointError, match="does not exist"):
-        load_checkpoint(tmp_path / "missing.pt")
-
-
-def test_rescaling_the_inputs_keeps_the_policy():
-    actor = BC(15, 4, BCConfig.realtime()).actor
-    rng = np.random.default_rng(0)
-    actor.set_obs_scaling(rng.normal(size=15), rng.uniform(0.5, 2, 15))
-    obs = torch.as_tensor(rng.normal(size=(32, 15)) * 3, dtype=torch.float32)
-    with torch.no_grad():
-        before = actor(obs)
-        rescale_inputs(actor, rng.normal(size=15), rng.uniform(0.1, 5, 15))
-        after = actor(obs)
-    assert torch.allclose(before, after, atol=1e-5)
-    assert not torch.allclose(actor.obs_std, torch.ones(15))
-
-
+# ---------------------------------------------------------------------------- (e)
 def test_trainer_in_process_resumes_versions_after_the_files(store, tmp_path, flight):
     """A file written but never announced (crash between write and announce) is not reused."""
     st, _ = store
     run, ep = new_run(st)
     add_steps(st, ep, flight[:64])
-    save_checkpoint(tmp_path / "ck" / "v7.pt", _state(run_id=run, version=7))
+    save_checkpoint(tmp_path / "ck" / "v7.pt", worker_checkpoint(run_id=run, version=7))
     (tmp_path / "ck" / "v8.pt.tmp").write_bytes(b"half")
     trainer = LiveTrainer(st, WorkerConfig("unused", run, tmp_path / "ck"))
     trainer.resume()

@@ -1,16 +1,22 @@
-"""DAPG: the demo-weight schedule, conjugate gradient, the NPG step's KL, a smoke run."""
+"""DAPG: the demo-weight schedule, conjugate gradient, the NPG step's KL, one iteration on a toy batch
+(the smoke run on the lander is tests/component/test_dapg.py)."""
 
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 
-from col_core.learn.dapg import (DAPG, DAPGConfig, GaussianPolicy, _flat, conjugate_gradient, demo_weight,
-                                 npg_step, policy_kl, train_dapg)
-from col_core.learn.demos import collect
-from col_core.learn.registry import demonstrator
+from col_core.learn.dapg import (
+    DAPG,
+    DAPGConfig,
+    GaussianPolicy,
+    _flat,
+    conjugate_gradient,
+    demo_weight,
+    npg_step,
+    policy_kl,
+)
 
 
 def test_demo_weight_schedule_hand_values():
@@ -78,17 +84,3 @@ def test_iterate_puts_demo_weight_and_steps():
     assert algo.iteration == 1
     assert algo.iterate(batch, rng.normal(size=(10, 3)), rng.normal(size=(10, 2)))["demo_weight"] == \
         pytest.approx(0.01 * 0.99 * adv.max(), rel=1e-5)
-
-
-def test_smoke_dapg_on_lunar():
-    env_id = "LunarLanderContinuous-v3"
-    demos, _ = collect(gym.make(env_id), demonstrator(env_id, "clean"), 1, seed=0)
-    cfg = DAPGConfig(bc_epochs=2, steps_per_iter=200, hidden=(32, 32, 32))
-    rows = []
-    algo, history = train_dapg(env_id, demos, cfg, seed=0, env_steps=400, eval_every=200,
-                               eval_fn=lambda a: {"mean_return": 0.0, "success_rate": 0.0}, log=rows.append)
-    phases = [h["phase"] for h in history]
-    assert phases[:2] == ["pretrain", "after_pretraining"] and phases.count("iteration") == 2
-    assert phases.count("training") == 2 and rows == history
-    assert algo.act(demos.obs[0]).shape == (2,)
-    assert all(np.isfinite(h["kl"]) for h in history if h["phase"] == "iteration")

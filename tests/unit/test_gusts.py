@@ -1,11 +1,11 @@
-"""Gust statistics (SPEC §3): start probability, durations and bounds, measured over many steps."""
+"""Gust statistics (SPEC §3): start probability, durations and bounds, measured over many steps of
+the gust model (their push on the drone is tests/component/test_gusts.py)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from col_core.envs.quadrotor import QuadrotorLandingEnv
 from col_core.envs.quadrotor.autopilot import V_HEAVE_MAX, V_LAT_MAX, V_LON_MAX
 from col_core.envs.quadrotor.gusts import GustConfig, GustModel
 
@@ -80,18 +80,3 @@ def test_offset_constant_during_a_gust(sim):
 def test_disabled_gusts_are_always_zero():
     model = GustModel(GustConfig(enabled=False), DT, np.random.default_rng(0))
     assert all(not model.step().any() for _ in range(1000))
-
-
-def test_gusts_push_a_hovering_drone_and_calm_air_does_not():
-    drift = {}
-    for gusts in (True, False):
-        env = QuadrotorLandingEnv(gusts=gusts)
-        obs0, _ = env.reset(seed=5)
-        seen = []
-        for _ in range(100):
-            obs, *_, info = env.step(np.zeros(4, np.float32))
-            seen.append(info["gust"])
-        drift[gusts] = np.linalg.norm(obs[:3] - obs0[:3])
-        if not gusts:
-            assert not np.any(seen)
-    assert drift[True] > 0.5 and drift[False] < 0.05

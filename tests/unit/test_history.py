@@ -1,17 +1,15 @@
 """Observation history: order and fill rule on hand values, the buffer against the pure function,
-the gymnasium wrapper under the env checker, and the checkpoint's k round trip and mismatch."""
+bad values, and the checkpoint's k round trip and mismatch (the wrapper on the flown env is
+tests/component/test_history.py)."""
 
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from gymnasium.utils.env_checker import check_env
 
 import col_core  # noqa: F401
 from col_core.envs.quadrotor import QuadrotorLandingEnv
-from col_core.evaluate import evaluate
 from col_core.learn.bc import BC, BCConfig
 from col_core.learn.checkpoint import (
     CheckpointError,
@@ -22,9 +20,7 @@ from col_core.learn.checkpoint import (
     require_history,
     save_checkpoint,
 )
-from col_core.learn.demos import collect, with_history
-from col_core.learn.history import History, HistoryBuffer, HistoryMismatch, HistoryObservation, HistoryPolicy
-from col_core.pilots import QuadrotorPilot
+from col_core.learn.history import History, HistoryBuffer, HistoryMismatch
 
 
 def _hand_episode():
@@ -75,38 +71,6 @@ def test_transitions_restart_the_fill_rule_at_each_episode():
     full = h.episode_features(obs, act)
     np.testing.assert_array_equal(f, np.r_[full[:3], full[:3]])
     np.testing.assert_array_equal(nf, np.r_[full[1:], full[1:]])
-
-
-@pytest.mark.parametrize("k", [1, 3])
-def test_the_wrapper_passes_the_env_checker(k):
-    env = HistoryObservation(QuadrotorLandingEnv(), k)
-    check_env(env, skip_render_check=True)
-    assert env.observation_space.shape == (History(k, 15, 4).feature_dim,)
-    lunar = HistoryObservation(gym.make("LunarLanderContinuous-v3").unwrapped, k)
-    check_env(lunar, skip_render_check=True)
-
-
-def test_the_wrapper_records_the_executed_actions_and_matches_the_demonstrations():
-    base = QuadrotorLandingEnv()
-    h = History(2, 15, 4)
-    t, _ = collect(base, QuadrotorPilot(), episodes=1, seed=3)
-    feats = with_history(t, h)
-    env, seen = h.wrap(QuadrotorLandingEnv()), []
-    o, _ = env.reset(seed=3)
-    for a in t.action:
-        seen.append(o)
-        o, *_ = env.step(a)
-    np.testing.assert_allclose(np.stack(seen), feats.obs, atol=1e-6)
-    np.testing.assert_array_equal(feats.obs[1:], feats.next_obs[:-1])
-
-
-def test_history_policy_flies_a_bare_env_as_the_wrapped_one():
-    h = History(1, 15, 4)
-    bc = BC(h.feature_dim, 4, BCConfig.baseline(), seed=0)
-    bare = evaluate(QuadrotorLandingEnv(), HistoryPolicy(bc, h), episodes=2, seed=5)
-    wrapped = evaluate(h.wrap(QuadrotorLandingEnv()), bc, episodes=2, seed=5)
-    np.testing.assert_array_equal(bare["returns"], wrapped["returns"])
-    assert bare["mean_length"] == wrapped["mean_length"]
 
 
 def test_bad_history_values_are_refused():
