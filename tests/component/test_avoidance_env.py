@@ -1,16 +1,13 @@
-"""Component tests of col/QuadrotorAvoidance-v0 (env checker, determinism, rules), its scripted
-pilot and take-over rule."""
+"""Component tests of col/QuadrotorAvoidance-v0 (determinism, rules; the env checker runs on every
+registered id in test_envs.py), its scripted pilot and take-over rule."""
 
 from __future__ import annotations
 
 import itertools
 import math
-import warnings
 
-import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 import col_core  # noqa: F401  (registers the envs)
 from col_core.envs.quadrotor.avoidance import (
@@ -40,16 +37,6 @@ def _fly(env, action, seed=0, **options):
         infos.append(info)
         if term or trunc:
             return obs, np.array(rewards), infos, term, trunc
-
-
-def test_env_checker_passes_without_warnings():
-    env = gym.make(ENV_ID)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        check_env(env.unwrapped)
-    assert [str(w.message) for w in caught] == []
-    assert env.observation_space.shape == (3, 36, 64) and env.observation_space.dtype == np.float32
-    assert env.action_space.shape == (1,)
 
 
 def test_reset_and_step_zeros_give_finite_obs_in_space(env):

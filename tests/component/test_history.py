@@ -1,28 +1,17 @@
-"""Observation history on the flown env: the gymnasium wrapper under the env checker, the actions
-it records against the demonstrations' features, and a history policy flying a bare env."""
+"""Observation history on the flown env: the actions the gymnasium wrapper records against the
+demonstrations' features, and a history policy flying a bare env (the wrapper under the env
+checker is in test_envs.py)."""
 
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
-import pytest
-from gymnasium.utils.env_checker import check_env
 
 from col_core.envs.quadrotor import QuadrotorLandingEnv
 from col_core.evaluate import evaluate
 from col_core.learn.bc import BC, BCConfig
 from col_core.learn.demos import collect, with_history
-from col_core.learn.history import History, HistoryObservation, HistoryPolicy
+from col_core.learn.history import History, HistoryPolicy
 from col_core.pilots import QuadrotorPilot
-
-
-@pytest.mark.parametrize("k", [1, 3])
-def test_the_wrapper_passes_the_env_checker(k):
-    env = HistoryObservation(QuadrotorLandingEnv(), k)
-    check_env(env, skip_render_check=True)
-    assert env.observation_space.shape == (History(k, 15, 4).feature_dim,)
-    lunar = HistoryObservation(gym.make("LunarLanderContinuous-v3").unwrapped, k)
-    check_env(lunar, skip_render_check=True)
 
 
 def test_the_wrapper_records_the_executed_actions_and_matches_the_demonstrations():

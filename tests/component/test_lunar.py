@@ -3,13 +3,11 @@ take-over rule on hand-made observations is tests/unit/test_lunar.py)."""
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 import col_core.envs  # noqa: F401  (registers col/LunarLanderContinuousSparse-v0)
 from col_core.envs.lunar import DENSE_ID, SparseRewardWrapper, make_sparse_lunar
@@ -17,9 +15,6 @@ from col_core.pilots.base import Pilot
 from col_core.pilots.lunar import LunarHeuristicPilot
 
 SPARSE_ID = "col/LunarLanderContinuousSparse-v0"
-# check_env's notice that it was given a wrapped env. The sparse env *is* a wrapper (SPEC §5:
-# the same env, rewards moved), so checking it through gym.make is the point, not a mistake.
-WRAPPER_NOTICE = "is different from the unwrapped version"
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -42,18 +37,11 @@ def _replay(actions: list[np.ndarray]) -> Policy:
     return lambda obs: next(it)
 
 
-def test_sparse_env_passes_the_env_checker(monkeypatch):
-    # check_env also builds the env in every declared render mode, "human" included, through
-    # make_sparse_lunar; SDL's dummy driver lets that run on a headless machine.
-    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+def test_the_sparse_id_builds_the_reward_wrapper():
+    # (the env checker runs on every registered id in tests/component/test_envs.py)
     env = gym.make(SPARSE_ID)
     assert isinstance(env.env.env, SparseRewardWrapper)  # OrderEnforcing(PassiveEnvChecker(.))
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        check_env(env)
     env.close()
-    other = [str(w.message) for w in caught if WRAPPER_NOTICE not in str(w.message)]
-    assert other == []
 
 
 @pytest.mark.parametrize("seed", range(5))

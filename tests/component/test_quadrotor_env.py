@@ -1,14 +1,13 @@
-"""Component tests of col/QuadrotorLanding-v0 and its variants (env checker, determinism, rules)."""
+"""Component tests of col/QuadrotorLanding-v0 and its variants (determinism, rules; the env checker
+runs on every registered id in test_envs.py)."""
 
 from __future__ import annotations
 
 import math
-import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 import col_core  # noqa: F401  (registers the envs)
 from col_core.envs.quadrotor import QuadrotorLandingConfig, QuadrotorLandingEnv
@@ -21,21 +20,10 @@ IDS = {"col/QuadrotorLanding-v0": 4, "col/QuadrotorLanding3Action-v0": 3, "col/Q
 
 
 @pytest.mark.parametrize("env_id", IDS)
-def test_env_checker_passes_without_warnings(env_id):
-    env = gym.make(env_id)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        check_env(env.unwrapped)
-    assert [str(w.message) for w in caught] == []
-    assert env.action_space.shape == (IDS[env_id],)
-    assert env.observation_space.shape == (15,) == (len(OBS_NAMES),)
-
-
-@pytest.mark.parametrize("env_id", IDS)
 def test_reset_and_step_zeros_give_finite_obs_in_space(env_id):
     env = gym.make(env_id)
     obs, info = env.reset(seed=3)
-    assert env.observation_space.contains(obs)
+    assert env.observation_space.contains(obs) and obs.shape == (len(OBS_NAMES),)
     for _ in range(20):
         obs, reward, terminated, truncated, info = env.step(np.zeros(env.action_space.shape, np.float32))
         assert np.all(np.isfinite(obs)) and env.observation_space.contains(obs)
