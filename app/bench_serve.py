@@ -5,7 +5,10 @@ loopback websocket client that sends gamepad samples at 30 Hz in Intervention mo
 take-over for 3 s out of every 5, so the worker keeps training on fresh human data while the sim
 flies. Reported: input-to-applied latency (server receive -> the control step that executes the
 sample; median, p99), websocket round trip (ping/pong), control-loop jitter (step start minus its
-deadline; median, p99), overruns, real-time factor, and the new-samples -> new-policy latency.
+deadline; median, p99), overruns, real-time factor, the new-samples -> new-policy latency, and the
+viewer's push rate and skipped poses. Then, on the same server, ``flood_seconds`` of an input
+flood (clients sending faster than the flood guard allows, each closed by it, the next
+reconnecting): the sim's steps/s and overruns while it lasts (the tests only check that it steps).
 
 Phase 2 (``--hour-seconds``): the same server flies at ``--pace`` times real time, so that an
 hour of flying (37,800 control steps) goes by in a few minutes; resident memory (RSS) of the
@@ -23,8 +26,11 @@ import threading
 import time
 from pathlib import Path
 
+from app.control import FLOOD_LIMIT
 from app.serverproc import Server
 from col_core.envs.quadrotor.landing import CONTROL_HZ
+
+FLOOD_SECONDS = 5.0
 
 
 def _pilot(url: str, seconds: float, stop: threading.Event, rtts: list[float], hold=(3.0, 5.0)) -> int:
@@ -58,6 +64,29 @@ def _pilot(url: str, seconds: float, stop: threading.Event, rtts: list[float], h
     return sent
 
 
+def _flood(url: str, seconds: float) -> int:
+    """Clients that send twice ``FLOOD_LIMIT`` input messages at once for ``seconds``, one after the
+    other; how many connections the server closed."""
+    from websockets.exceptions import ConnectionClosed
+    from websockets.sync.client import connect
+
+    msg = json.dumps({"type": "input", "seq": 0, "axes": [0.0, 0.0, 0.0, 0.0], "takeover": False,
+                      "source": "gamepad", "age_ms": 0})
+    closed, t_end = 0, time.time() + seconds
+    while time.time() < t_end:
+        try:
+            with connect(url.replace("http", "ws") + "/ws/control") as ws:
+                for _ in range(2 * FLOOD_LIMIT):
+                    ws.send(msg)
+                while True:  # what the server sent, up to its close
+                    ws.recv(timeout=5)
+        except ConnectionClosed:
+            closed += 1
+        except TimeoutError:  # not closed: the next client floods again
+            pass
+    return closed
+
+
 def _rss_mb(pid: int | None) -> float | None:
     if not pid:
         return None
@@ -73,7 +102,8 @@ def _db_size(data_dir: Path) -> int:
     return sum((data_dir / n).stat().st_size for n in ("col.db", "col.db-wal") if (data_dir / n).exists())
 
 
-def run(seconds: float = 60.0, hour_seconds: float = 180.0, pace: float = 20.0, out_dir: Path | None = None) -> dict:
+def run(seconds: float = 60.0, hour_seconds: float = 180.0, pace: float = 20.0, out_dir: Path | None = None,
+        flood_seconds: float = FLOOD_SECONDS) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix="col-bench-serve-", dir=out_dir))
     result: dict = {"seconds": seconds, "pace": pace, "data_dir": str(tmp)}
     # ---------------------------------------------------------------- phase 1: real time
@@ -102,7 +132,16 @@ def run(seconds: float = 60.0, hour_seconds: float = 180.0, pace: float = 20.0, 
             "policy_latency_median_s": st["policy_latency_median_s"],
             "worker_alive": state["worker"]["alive"],
             "viewer_push_hz": (st.get("viewer") or {}).get("push_hz"),
+            "viewer_frames_skipped": (st.get("viewer") or {}).get("frames_skipped"),
         }
+        if flood_seconds > 0:
+            before, t0 = st, time.time()
+            closed = _flood(srv.url, flood_seconds)
+            wall = time.time() - t0
+            st = srv.get("/api/stats")
+            result["flood"] = {"seconds": wall, "connections_closed": closed,
+                               "ticks_per_s": (st["ticks"] - before["ticks"]) / wall,
+                               "overruns": st["overruns"] - before["overruns"]}
     finally:
         srv.stop()
     # ---------------------------------------------------------------- phase 2: an hour of flying
@@ -145,7 +184,12 @@ def report(r: dict, cmd: str) -> str:
                  f"overruns {rt['overruns']}; {rt['ticks_per_s']:.2f} steps/s (rtf {rt['rtf']:.3f})")
     pl = rt["policy_latency_median_s"]
     lines.append(f"  policy version {rt['policy_version']}, samples committed -> agent flying them: median "
-                 f"{'n/a' if pl is None else f'{pl:.2f} s'}; viewer pushes {rt['viewer_push_hz']} Hz")
+                 f"{'n/a' if pl is None else f'{pl:.2f} s'}; viewer pushes {rt['viewer_push_hz']} Hz, "
+                 f"{rt['viewer_frames_skipped']} poses skipped")
+    if "flood" in r:
+        f = r["flood"]
+        lines.append(f"  input flood, {f['seconds']:.0f} s ({f['connections_closed']} connections closed by the flood "
+                     f"guard): {f['ticks_per_s']:.2f} steps/s, overruns {f['overruns']}")
     if "hour" in r:
         h = r["hour"]
         lines.append(f"an hour of flying at {r['pace']:g}x ({h['flown_hours']:.2f} h flown, achieved {h['achieved_pace']:.1f}x):")
