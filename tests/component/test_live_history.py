@@ -108,7 +108,7 @@ def _publish(store, run, tmp_path, version, k, shift):
     return bc.actor
 
 
-def _tick_until(sim, cond, timeout=5.0):
+def _tick_until(sim, cond, timeout=30.0):
     deadline = time.time() + timeout
     while not cond() and time.time() < deadline:
         time.sleep(0.03)

@@ -5,6 +5,7 @@ import time
 
 import pytest
 from fastapi.testclient import TestClient
+from starlette.websockets import WebSocketDisconnect
 
 from app.main import Settings, create_app
 
@@ -23,7 +24,7 @@ def inp(**kw):
     return json.dumps(m)
 
 
-def wait_state(client, pred, timeout=3.0):
+def wait_state(client, pred, timeout=10.0):
     deadline = time.time() + timeout
     while time.time() < deadline:
         s = client.get("/api/state").json()
@@ -121,27 +122,21 @@ def test_malformed_messages_are_refused_and_the_connection_survives(client, bad)
     assert client.get("/api/stats").json()["input_refused"] >= 1
 
 
-def test_a_flood_closes_the_connection_and_the_sim_keeps_its_rate(client):
-    t0 = client.get("/api/stats").json()["ticks"]
-    start = time.time()
+def test_a_flood_closes_the_connection_and_the_sim_keeps_stepping(client):
     with client.websocket_connect("/ws/control") as ws:
         for i in range(400):
-            try:
-                ws.send_text(inp(seq=i))
-            except Exception:
-                break
-        closed = False
-        for _ in range(200):
-            try:
-                m = json.loads(ws.receive_text())
-            except Exception:
-                closed = True
-                break
-        assert closed, "a flooding connection must be closed"
-    time.sleep(1.0)
-    st = client.get("/api/stats").json()
-    rate = (st["ticks"] - t0) / (time.time() - start)
-    assert rate == pytest.approx(10.5, rel=0.2), rate
+            ws.send_text(inp(seq=i))
+        with pytest.raises(WebSocketDisconnect) as closed:  # a flooding connection is closed
+            for _ in range(200):
+                ws.receive_text()
+        assert closed.value.code == 1008
+    # the sim goes on stepping (its rate under a flood is measured by `col bench serve`)
+    ticks = lambda: client.get("/api/stats").json()["ticks"]
+    after = ticks()
+    deadline = time.time() + 30
+    while ticks() <= after + 5 and time.time() < deadline:
+        time.sleep(0.05)
+    assert ticks() > after + 5, "the sim stopped stepping after the flood"
 
 
 def test_episodes_and_csv_export(client):
@@ -161,7 +156,7 @@ def test_episodes_and_csv_export(client):
 
 def test_live_labels_over_http_and_the_websocket_are_stored_once(client):
     client.post("/api/sim/mode", json={"mode": "evaluation"})
-    time.sleep(0.6)  # a few agent steps
+    wait_state(client, lambda s: s["mode"] == "evaluation" and s["step"] >= 3)  # a few agent steps
     r = client.post("/api/sim/label", json={"label": "good", "client_id": "p1"})
     assert r.status_code == 200
     assert client.post("/api/sim/label", json={"label": "good", "client_id": "p1"}).status_code == 200

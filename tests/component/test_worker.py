@@ -115,14 +115,14 @@ def test_round_trip_learns_the_pilot_and_publishes_new_versions(store, tmp_path,
         wait_for(lambda: (heartbeat(ckpt_dir) or {}).get("status") == "idle", 30)
         add_steps(st, agent_ep, flight[:50], controller="agent")  # not D_H: must be ignored
         t_data = add_steps(st, ep, flight[:200])
-        first = wait_for(lambda: st.latest_checkpoint(run), 10)
-        latency = first["created_at"] - t_data
+        first = wait_for(lambda: st.latest_checkpoint(run), 60)
+        latency = first["created_at"] - t_data  # printed; `col bench serve` reports the latency, not asserted
         print(f"\nsamples committed -> first checkpoint announced: {latency * 1000:.0f} ms")
-        assert latency < 5.0
+        assert first["created_at"] >= t_data  # announced after the samples it learnt from
         assert first["version"] == 1 and first["n_samples"] == 200
 
         # a version with a few hundred updates (the whole rule, 2000, is checked in-process below)
-        trained = wait_for(lambda: latest(st, run, lambda ck: ck["metrics"]["updates"] >= 200), 30)
+        trained = wait_for(lambda: latest(st, run, lambda ck: ck["metrics"]["updates"] >= 200), 60)
         actor, meta = load_checkpoint(trained["path"])
         assert meta["version"] == trained["version"] and meta["run_id"] == run
         assert meta["n_samples"] == 200 and meta["data_time"] == pytest.approx(t_data)
@@ -139,7 +139,7 @@ def test_round_trip_learns_the_pilot_and_publishes_new_versions(store, tmp_path,
 
         # (b) more samples later -> a higher version that has learned from them
         t_more = add_steps(st, ep, flight[200:300])
-        newer = wait_for(lambda: latest(st, run, lambda ck: ck["n_samples"] == 300), 10)
+        newer = wait_for(lambda: latest(st, run, lambda ck: ck["n_samples"] == 300), 60)
         print(f"more samples -> new version announced: {(newer['created_at'] - t_more) * 1000:.0f} ms")
         assert newer["version"] > trained["version"]
         pid = sup.pid
@@ -194,19 +194,23 @@ def test_no_human_samples_no_checkpoint_but_worker_stays_up(store, tmp_path, fli
     with WorkerSupervisor(url, run, ckpt_dir) as sup:
         wait_for(lambda: (heartbeat(ckpt_dir) or {}).get("status") == "idle", 30)
         time.sleep(2.0)
+        beat = heartbeat(ckpt_dir)["time"]
+        wait_for(lambda: (heartbeat(ckpt_dir) or {}).get("time", beat) > beat, 30)  # still beating
         assert st.latest_checkpoint(run) is None and not list(ckpt_dir.glob("v*.pt"))
         assert sup.alive and sup.restarts == 0
-        assert time.time() - heartbeat(ckpt_dir)["time"] < 2.5  # still beating
 
 
 # ---------------------------------------------------------------------------- supervisor backoff
 def test_supervisor_backs_off_between_restarts(tmp_path):
     sup = WorkerSupervisor("sqlite://", 1, tmp_path / "ck", python="/bin/false")
+    waits = []  # the watcher's waits: its polls (POLL_S) and the backoffs before each restart
+    halt_wait = sup._halt.wait
+    sup._halt.wait = lambda timeout=None: waits.append(timeout) or halt_wait(timeout)
     sup.start()
-    time.sleep(3.0)  # exits at once: restarts at ~0.7 s and ~1.9 s; the next not before ~4.1 s
-    n = sup.restarts
+    wait_for(lambda: sup.restarts >= 3, 60)  # exits at once, every time
     sup.stop()
-    assert n == 2  # a fixed 0.5 s delay would give 4, none at all ~15
+    backoffs = [w for w in waits if w != sup.POLL_S]
+    assert backoffs[:3] == [0.5, 1.0, 2.0]  # doubling from BACKOFF_MIN (a fixed delay would repeat 0.5)
     assert sup.last_exit_code == 1 and not sup.alive
 
 

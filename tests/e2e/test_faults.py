@@ -33,7 +33,9 @@ def test_kill_9_of_the_server_loses_no_committed_step(tmp_path):
         episode_id = state["episode_id"]
         assert state["controller"] == "human" or state["step"] > 0
         reader = Store(srv.db)
-        committed = len(reader.steps(episode_id))
+        deadline = time.time() + 30  # the flush is written off the loop thread
+        while not (committed := len(reader.steps(episode_id))) and time.time() < deadline:
+            time.sleep(0.1)
         reader.close()
         assert committed > 0
         srv.kill()
@@ -59,26 +61,26 @@ def test_kill_9_of_the_worker_restarts_it_and_the_sim_never_stalls(tmp_path):
         s = srv.wait(lambda s: s["policy_version"] is not None, 30)
         v1 = s["policy_version"]
         pid = s["worker"]["pid"]
-        t0, ticks0 = time.time(), srv.get("/api/stats")["ticks"]
+        ticks_at_kill = srv.get("/api/stats")["ticks"]
         os.kill(pid, signal.SIGKILL)
         s = srv.wait(lambda s: s["worker"]["restarts"] == 1 and s["worker"]["alive"]
                      and s["worker"]["pid"] != pid, 20)
+        ticks_at_restart = _stepped_past(srv, ticks_at_kill)  # the sim flew on while the worker was down
         # more human data: the restarted worker resumes and publishes a newer version
         pump_input(srv.url, 2.5)
         s = srv.wait(lambda s: s["policy_version"] is not None and s["policy_version"] > v1, 40)
-        st = srv.get("/api/stats")
-        # the sim kept flying through the kill and the restart (its real-time rate under load is
-        # measured by `col bench serve`, not asserted here)
-        assert _kept_stepping(st["ticks"] - ticks0, time.time() - t0)
+        # ... and while it restarted and learnt (its real-time rate under load is measured by
+        # `col bench serve`, not asserted here)
+        _stepped_past(srv, ticks_at_restart)
     finally:
         srv.stop()
 
 
-def test_malformed_frames_on_a_real_server_are_refused_and_the_sim_keeps_its_rate(tmp_path):
+def test_malformed_frames_on_a_real_server_are_refused_and_the_sim_keeps_stepping(tmp_path):
     srv = Server(tmp_path, "--no-viewer", "--no-worker").start()
     ws_url = srv.url.replace("http", "ws") + "/ws/control"
     try:
-        t0, ticks0 = time.time(), srv.get("/api/stats")["ticks"]
+        ticks0 = srv.get("/api/stats")["ticks"]
         with connect(ws_url) as ws:
             for bad in ("not json", '{"type": "input", "axes": [NaN, 0, 0, 0]}',
                         '{"type": "input", "axes": [0, 0, 0], "takeover": 1}', b"\xff\x00binary"):
@@ -99,9 +101,9 @@ def test_malformed_frames_on_a_real_server_are_refused_and_the_sim_keeps_its_rat
                                         "source": "gamepad", "age_ms": 0}))
                 for _ in range(1000):
                     ws.recv(timeout=5)
-        time.sleep(1.0)
+        ticks = _stepped_past(srv, ticks0)  # through the bad frames and the floods
+        _stepped_past(srv, ticks)  # and after them
         st = srv.get("/api/stats")
-        assert _kept_stepping(st["ticks"] - ticks0, time.time() - t0)
         assert st["input_refused"] >= 4
         assert srv.proc.poll() is None  # still serving
         srv.get("/api/state")
@@ -109,7 +111,7 @@ def test_malformed_frames_on_a_real_server_are_refused_and_the_sim_keeps_its_rat
         srv.stop()
 
 
-def _kept_stepping(ticks: int, seconds: float) -> bool:
-    """The sim loop went on stepping: at least a quarter of its 10.5 Hz over the interval (a
-    behaviour, not a speed: a stalled or dead loop gives ~0 whatever the machine's load)."""
-    return ticks >= 0.25 * 10.5 * seconds
+def _stepped_past(srv: Server, ticks: int, timeout: float = 30.0) -> int:
+    """The sim's tick count once it has gone past ``ticks`` (a behaviour, not a speed: a stalled or
+    dead loop never does, a slow machine only takes longer); AssertionError after ``timeout`` s."""
+    return srv.wait(lambda st: st["ticks"] > ticks, timeout, path="/api/stats")["ticks"]
