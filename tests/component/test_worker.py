@@ -206,12 +206,12 @@ def test_supervisor_backs_off_between_restarts(tmp_path):
     waits = []  # the watcher's waits: its polls (POLL_S) and the backoffs before each restart
     halt_wait = sup._halt.wait
     sup._halt.wait = lambda timeout=None: waits.append(timeout) or halt_wait(timeout)
+    backoffs = lambda: [w for w in waits if w != sup.POLL_S]
     sup.start()
-    wait_for(lambda: sup.restarts >= 3, 60)  # exits at once, every time
+    wait_for(lambda: len(backoffs()) >= 4, 60)  # exits at once, every time; the 4th exit is reaped
     sup.stop()
-    backoffs = [w for w in waits if w != sup.POLL_S]
-    assert backoffs[:3] == [0.5, 1.0, 2.0]  # doubling from BACKOFF_MIN (a fixed delay would repeat 0.5)
-    assert sup.last_exit_code == 1 and not sup.alive
+    assert backoffs()[:4] == [0.5, 1.0, 2.0, 4.0]  # doubling from BACKOFF_MIN (a fixed delay would repeat 0.5)
+    assert sup.restarts == 3 and sup.last_exit_code == 1 and not sup.alive
 
 
 # ---------------------------------------------------------------------------- (e)

@@ -2,7 +2,9 @@
 
 A fake gamepad, injected by an init script, flies a demonstration and then an intervention with
 the trigger held for part of it; the store must then hold those steps, with the hand-overs where
-the trigger changed. The 3D view must render (the screenshot is not blank).
+the trigger changed (and, on a loaded machine, where the page's main thread stalled past the
+dead-man: the init script records those stalls). The 3D view must render (the screenshot is not
+blank).
 """
 
 import time
@@ -33,6 +35,15 @@ FAKE_PAD = """
     e.gamepad = pad();
     window.dispatchEvent(e);
   });
+  // Stalls of the main thread (gaps of a 20 ms timer over 200 ms), [from, to] in epoch ms: while
+  // it stalls the page reads no input, so the server's dead-man (250 ms) hands back to the agent.
+  window.__stalls = [];
+  let last = Date.now();
+  setInterval(() => {
+    const now = Date.now();
+    if (now - last > 200) window.__stalls.push([last, now]);
+    last = now;
+  }, 20);
 })();
 """
 
@@ -68,7 +79,8 @@ def test_fly_a_demonstration_and_an_intervention_from_the_browser(server, tmp_pa
             shot = page.locator("#view").screenshot()
             (tmp_path / "view.png").write_bytes(shot)
             assert not_blank(shot) > 5.0, "the 3D view looks blank"
-            assert "gamepad" in page.locator("#input-status").inner_text().lower()
+            page.wait_for_function("document.getElementById('input-status').innerText.toLowerCase()"
+                                   ".includes('gamepad')", timeout=10_000)
 
             # ---------------- demonstration: the fake pad descends until the episode ends
             page.select_option("#mode-select", "demonstration")
@@ -77,7 +89,9 @@ def test_fly_a_demonstration_and_an_intervention_from_the_browser(server, tmp_pa
             set_pad(page, throttle=-1.0)
             st = wait_for(lambda: (lambda s: s if s["controller"] == "human" else None)(server.get("/api/state")),
                           10, "the human to have control")
-            assert "YOU" in page.locator("#hud-controller").inner_text().upper()
+            # the HUD shows it from the next state message on (10 a second, later on a loaded machine)
+            page.wait_for_function("document.getElementById('hud-controller').innerText.toUpperCase()"
+                                   ".includes('YOU')", timeout=10_000)
             rate = server.get("/api/state")["input_rate_hz"]
             print(f"\ninput messages received with the 3D view on: {rate:.1f} Hz")  # a figure, not asserted
             assert rate > 0, rate  # the page's samples arrive and are counted
@@ -98,22 +112,37 @@ def test_fly_a_demonstration_and_an_intervention_from_the_browser(server, tmp_pa
             page.select_option("#mode-select", "intervention")
             wait_for(lambda: server.get("/api/state")["mode"] == "intervention", 5, "intervention mode")
             time.sleep(1.0)
+            pressed = time.time()
             set_pad(page, throttle=0.0, trigger=True)
             time.sleep(2.0)
+            released = time.time()
             set_pad(page, throttle=0.0, trigger=False)
             time.sleep(2.0)
+            pressed_again = time.time()
             set_pad(page, throttle=-1.0, trigger=True)
             inter = wait_for(lambda: finished("intervention"), 60, "the intervention episode to end")
             steps = store.steps(inter["id"])
             store.close()
+            stalls = [(a / 1000, b / 1000) for a, b in page.evaluate("window.__stalls")]
             ctrl = [s["controller"] for s in steps]
+            wall = [s["wall_time"] for s in steps]
             flips = [s["t"] for s in steps if s["handover"]]
-            # agent -> human -> agent -> human: three hand-overs, each where the controller changed
-            assert len(flips) == 3, (flips, ctrl)
-            assert all(ctrl[t] != ctrl[t - 1] for t in flips)
-            assert ctrl[0] == "agent" and ctrl[flips[0]] == "human" and ctrl[flips[1]] == "agent"
-            assert 0 < flips[0] < flips[1] < flips[2]  # held, released, held again, in that order
-            assert inter["interventions"] == 2
+            # every hand-over is where the controller changed, and every change is a hand-over
+            assert [s["t"] for s in steps] == list(range(len(steps)))
+            assert flips == [t for t in range(1, len(ctrl)) if ctrl[t] != ctrl[t - 1]], (flips, ctrl)
+            # agent -> human (held) -> agent (released) -> human (held to the ground), each after the
+            # trigger changed; without a stall exactly these three
+            takeovers = [t for t in flips if ctrl[t] == "human"]
+            assert ctrl[0] == "agent" and flips and flips[0] == takeovers[0] and wall[flips[0]] >= pressed
+            second = next((t for t in takeovers if wall[t] >= pressed_again), None)
+            assert second is not None and flips.index(second) >= 2, (flips, ctrl)
+            release = flips[flips.index(second) - 1]  # the hand-back just before: nothing changed between
+            stalled = lambda t: any(a < wall[t] <= b + 1.0 for a, b in stalls)
+            assert wall[release] >= released or stalled(release), (flips, wall, stalls)
+            # any other hand-back came while the page's main thread stalled (the dead-man's; the
+            # next fresh sample took over again)
+            assert all(stalled(t) for t in flips if ctrl[t] == "agent" and t != release), (flips, wall, stalls)
+            assert inter["interventions"] == len(takeovers) >= 2
 
             # ---------------- evaluation: the agent flies, the person judges (key G, page button)
             set_pad(page, throttle=0.0, trigger=False)
