@@ -15,7 +15,7 @@ dead-man after a page stall or a dropped connection, in this episode) is ``stall
 is kept, but the step is flagged in the store and the person's return is not a new intervention.
 
 A pure function of what the loop reads at the step, so each modality's rule is a table
-(``tests/test_arbitration.py``).
+(``tests/unit/test_arbitration.py``).
 """
 
 from __future__ import annotations

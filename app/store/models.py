@@ -1,7 +1,7 @@
 """Tables of the store (SQLAlchemy 2.0 declarative, ``Mapped[...]``).
 
 Migrations ``0001_initial`` and ``0002_users_labels`` create exactly this schema;
-``tests/test_store.py`` compares the two.
+``tests/component/test_store.py`` compares the two.
 Per-step arrays are little-endian blobs (float32 for obs/actions/gusts, float64 for the MuJoCo
 state), encoded and decoded only in ``repo.py``; BLOB on SQLite, BYTEA on PostgreSQL.
 """

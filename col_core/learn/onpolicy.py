@@ -5,7 +5,7 @@ its ``MlpPolicy`` (a diagonal-Gaussian actor and a separate value MLP), on one e
 Both estimate advantages with GAE (Schulman et al. 2016) in
 ``stable_baselines3.common.buffers.RolloutBuffer.compute_returns_and_advantage``; ``gae`` below is
 our own pure version of the same recursion, used by DAPG (dapg.py) and tested against both a
-plain loop and SB3's buffer on the same numbers (tests/test_onpolicy.py), which also shows the
+plain loop and SB3's buffer on the same numbers (tests/unit/test_onpolicy.py), which also shows the
 library computes what we think it does.
 
 Rewards: ``BinarySuccess`` replaces an env's reward by the seed's binary task completion (PPO
