@@ -153,8 +153,12 @@ def test_budget_switching_runs_the_whole_cycle_and_logs_each_switch(store):
     ends = [e for e in events if e["type"] == "episode_end"]
     assert [e["mode"] for e in ends][:3] == modes[:3]
     first = [e for e in obs_events if e["episode"] == 0]
-    assert first[0]["new_episode"] and first[0]["t"] == 0 and [e["t"] for e in first] == list(range(len(first)))
-    assert len(first) == ends[0]["steps"]  # the terminal state is not announced (nobody acts on it)
+    assert first[0]["new_episode"] and first[0]["t"] == 0
+    # a demonstration's first state is announced again while it waits for the person's first move
+    assert all(e["t"] == 0 for e in first if e["waiting"])
+    ts = [e["t"] for e in first if not e["waiting"]]
+    assert sorted(set(ts) | {0}) == list(range(ends[0]["steps"])) and ts == sorted(ts) and len(set(ts)) == len(ts)
+    # the terminal state is not announced (nobody acts on it)
     assert all(len(e["obs"]) == 15 and len(e["proposal"]) == 4 for e in obs_events)
 
 
