@@ -28,8 +28,9 @@ updates since the last one would be lost. Each is ``<ckpt-dir>/v<version>.pt`` (
 Versions are monotonic across restarts: a new worker continues after the largest version in
 the store or on disk, so even a file written but not announced before a crash is never reused.
 Retention: every "final" version (the end of one pass of the rule, the seed's per-update model)
-is kept; intermediate versions are deleted once ``KEEP_INTERMEDIATE`` (10) newer ones exist, so
-a worker training non-stop (4 files/s, ~120 KB each) does not fill the disk. The store keeps the
+is kept; intermediate versions are deleted once ``KEEP_INTERMEDIATE`` (10) newer ones exist
+(those an earlier worker of the run left count too), so a worker training non-stop (4 files/s,
+~120 KB each) does not fill the disk, nor do restarts. The store keeps the
 row of every version (its metrics stay plotted); resume skips rows whose file is gone.
 
 Observation scaling (``col_core.learn.scaling``). The scales come from ``D_H``: set from the
@@ -159,6 +160,7 @@ class LiveTrainer(ActorCriticStage):
         """Latest announced checkpoint (if any) + every human sample of the run."""
         for f in self.dir.glob("v*.pt.tmp"):  # a write cut short by a crash
             f.unlink(missing_ok=True)
+        self._adopt_intermediate()
         self.version = self._largest_version()
         state = self._latest_state()
         learner = self._learner_state()
@@ -361,12 +363,24 @@ class LiveTrainer(ActorCriticStage):
         self._last_publish = time.monotonic()
         if phase == "intermediate":
             self._intermediate.append(path)
-            while len(self._intermediate) > KEEP_INTERMEDIATE:
-                try:
-                    self._intermediate.pop(0).unlink()
-                except OSError:
-                    pass
+            self._trim_intermediate()
         return v
+
+    def _trim_intermediate(self) -> None:
+        """Delete the oldest intermediate files beyond ``KEEP_INTERMEDIATE``."""
+        while len(self._intermediate) > KEEP_INTERMEDIATE:
+            try:
+                self._intermediate.pop(0).unlink()
+            except OSError:
+                pass
+
+    def _adopt_intermediate(self) -> None:
+        """The intermediate files earlier worker processes of this run left count against the cap
+        too (else each restart would leave up to ``KEEP_INTERMEDIATE`` more on disk)."""
+        rows = sorted(self.store.checkpoints(self.cfg.run_id), key=lambda r: int(_field(r, "version")))
+        paths = [Path(_field(r, "path")) for r in rows if not (_field(r, "metrics") or {}).get("final")]
+        self._intermediate = [p for p in paths if p.exists()] + self._intermediate
+        self._trim_intermediate()
 
     def _file_meta(self, phase: str, version: int, n_samples: int, now: float) -> dict:
         """What every checkpoint file (a version, or the learner snapshot) says besides its state."""

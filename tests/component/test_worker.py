@@ -273,3 +273,27 @@ def test_the_rule_stops_when_the_loss_is_under_the_threshold(store, tmp_path, fl
 
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-s"]))
+
+
+def test_intermediate_files_of_earlier_workers_count_against_the_cap(store, tmp_path):
+    from app.worker import KEEP_INTERMEDIATE
+
+    store, _ = store
+    run = store.create_run("t", "col/QuadrotorLanding-v0", {})
+    cfg = WorkerConfig("unused", run, tmp_path / "ck")
+    state = {"algo": "BC"}
+
+    def publish(trainer, n, final=False):
+        for _ in range(n):
+            trainer._write_version(state, "final" if final else "intermediate", 0, 1.0, {}, final=final)
+
+    first = LiveTrainer(store, cfg)
+    publish(first, 1, final=True)
+    publish(first, KEEP_INTERMEDIATE + 2)
+    again = LiveTrainer(store, cfg)  # a restarted worker (its files are the run's, not its own)
+    again.resume()
+    assert again.version == first.version
+    publish(again, 3)
+    kept = sorted(int(p.stem[1:]) for p in (tmp_path / "ck").glob("v*.pt"))
+    assert kept[0] == 1  # the final version is kept
+    assert len(kept) == 1 + KEEP_INTERMEDIATE and kept[-1] == first.version + 3
