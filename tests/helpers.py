@@ -7,11 +7,14 @@ from __future__ import annotations
 
 import io
 import json
+import socket
 import time
 from dataclasses import replace
 from pathlib import Path
 
+import msgspec
 import numpy as np
+import zstandard
 
 from app.actor_critic import ActorCriticSettings, EpisodeData
 from app.control import parse_message
@@ -104,3 +107,19 @@ def wait_for(pred, timeout, what):
             return v
         time.sleep(0.2)
     raise AssertionError(f"timed out waiting for {what}")
+
+
+# ----------------------------------------------------------------------------- sockets and viser
+def free_port() -> int:
+    """A loopback port nothing listens on now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def viser_messages(raw: bytes) -> list[dict]:
+    """viser's wire format: two little-endian sizes, zstd-compressed msgpack, raw array buffers."""
+    size = int.from_bytes(raw[0:8], "little")
+    compressed = int.from_bytes(raw[8:16], "little")
+    inner = zstandard.ZstdDecompressor().decompress(raw[16 : 16 + compressed], max_output_size=size)
+    return msgspec.msgpack.decode(inner)["messages"]

@@ -95,10 +95,7 @@ class EnsembleActor(nn.Module):
         for m in self.members:
             m.set_obs_scaling(mean, std, min_std)
 
-    @torch.no_grad()
-    def act(self, obs) -> np.ndarray:
-        o = torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(1, -1)
-        return self(o)[0].numpy()
+    act = Actor.act  # one observation in, the members' mean action out (float32 numpy)
 
 
 def make_actor(obs_dim: int, act_dim: int, hidden: Sequence[int], activation: str, init_std: float | None = None,

@@ -3,19 +3,18 @@ the trail by who flew."""
 
 from __future__ import annotations
 
-import socket
 import time
 
 import msgspec
 import numpy as np
 import pytest
 import viser
-import zstandard
 from viser import _messages
 from websockets.sync.client import connect
 
 from app.viewer import TRAIL_COLORS, Trail, Viewer, follow
 from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
+from tests.helpers import free_port, viser_messages
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -35,19 +34,6 @@ def test_the_trail_takes_the_colour_of_who_flew():
     assert tuple(c[0, 0]) == TRAIL_COLORS["agent"] and tuple(c[2, 1]) == TRAIL_COLORS["human"]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _decode(raw: bytes) -> list[dict]:
-    size = int.from_bytes(raw[0:8], "little")
-    compressed = int.from_bytes(raw[8:16], "little")
-    inner = zstandard.ZstdDecompressor().decompress(raw[16 : 16 + compressed], max_output_size=size)
-    return msgspec.msgpack.decode(inner)["messages"]
-
-
 def _camera_moves(ws, seconds: float) -> list[tuple[float, ...]]:
     """Look-at points the server sent to this browser."""
     seen, end = [], time.monotonic() + seconds
@@ -56,7 +42,7 @@ def _camera_moves(ws, seconds: float) -> list[tuple[float, ...]]:
             raw = ws.recv(timeout=0.2)
         except TimeoutError:
             continue
-        for m in _decode(raw):
+        for m in viser_messages(raw):
             if m.get("type") == "SetCameraLookAtMessage":
                 seen.append(tuple(m["look_at"]))
     return seen
@@ -64,7 +50,7 @@ def _camera_moves(ws, seconds: float) -> list[tuple[float, ...]]:
 
 def test_the_view_follows_the_drone_until_told_not_to():
     env = QuadrotorLandingEnv()
-    v = Viewer(env.model, port=_free_port()).start()
+    v = Viewer(env.model, port=free_port()).start()
     try:
         with connect(f"ws://127.0.0.1:{v.port}", subprotocols=[f"viser-v{viser.__version__}"]) as ws:
             camera = _messages.ViewerCameraMessage(

@@ -12,19 +12,13 @@ import msgspec
 import numpy as np
 import pytest
 import viser
-import zstandard
 from viser import _messages
 from websockets.sync.client import connect
 
 from app.viewer import Viewer
 from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
 from col_core.pilots import QuadrotorPilot
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from tests.helpers import free_port, viser_messages
 
 
 def _port_is_free(port: int) -> bool:
@@ -43,7 +37,7 @@ def env():
 
 @pytest.fixture
 def viewer(env):
-    v = Viewer(env.model, port=_free_port()).start()
+    v = Viewer(env.model, port=free_port()).start()
     yield v
     v.stop()
 
@@ -141,23 +135,15 @@ def test_websocket_client_receives_the_drone_pose(viewer, env):
         seen = set()
         end = time.monotonic() + 10.0
         while time.monotonic() < end and (1.0, 2.0, 3.0) not in seen:
-            for m in _decode(ws.recv(timeout=3.0)):
+            for m in viser_messages(ws.recv(timeout=3.0)):
                 if m["type"] == "SetPositionMessage" and m.get("name") == "/x2":
                     seen.add(tuple(m["position"]))
         assert (1.0, 2.0, 3.0) in seen
     assert _wait(lambda: viewer.stats()["clients"] == 0)
 
 
-def _decode(raw: bytes) -> list[dict]:
-    """viser's wire format: two little-endian sizes, zstd-compressed msgpack, raw array buffers."""
-    size = int.from_bytes(raw[0:8], "little")
-    compressed = int.from_bytes(raw[8:16], "little")
-    inner = zstandard.ZstdDecompressor().decompress(raw[16 : 16 + compressed], max_output_size=size)
-    return msgspec.msgpack.decode(inner)["messages"]
-
-
 def test_taken_port_moves_to_another_and_stop_frees_it(env):
-    port = _free_port()
+    port = free_port()
     first = Viewer(env.model, port=port).start()
     second = Viewer(env.model, port=port)
     try:
