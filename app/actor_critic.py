@@ -43,7 +43,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from col_core.cycle.actor_critic import ActorCritic, ActorCriticConfig, VersionSelection, intervention_rewards
+from col_core.cycle.actor_critic import ActorCritic, ActorCriticConfig, Progress, VersionSelection, intervention_rewards
 from col_core.learn.bc import BCConfig
 from col_core.learn.checkpoint import history_of, require_history
 from col_core.learn.history import History
@@ -237,13 +237,15 @@ class ActorCriticPhase(ActorCritic):
         return sum(len(r) for r in by_episode.values())
 
     # ---------------------------------------------------------------- learning
-    def pretrain(self, should_stop: Callable[[], bool] = lambda: False) -> None:
-        """Fit R_H, then pre-train the critic (the actor by BC only) on the data so far."""
+    def pretrain(self, should_stop: Callable[[], bool] = lambda: False, reward_progress: Progress | None = None,
+                 progress: Progress | None = None) -> None:
+        """Fit R_H, then pre-train the critic (the actor by BC only) on the data so far;
+        ``reward_progress`` and ``progress`` are told ``(done, total)`` after each step of each."""
         if self.pretrained:
             return
-        self.fit_reward(self.settings.reward.fit_steps)
+        self.fit_reward(self.settings.reward.fit_steps, progress=reward_progress)
         n = self.algo.config.pretrain_steps
-        if self.train(n, pretraining=True, should_stop=should_stop) < n and not self.empty():
+        if self.train(n, pretraining=True, should_stop=should_stop, progress=progress) < n and not self.empty():
             return  # stopped
         self.pretrained = True
 

@@ -94,7 +94,7 @@ class Services:
                                  port=settings.viser_port)
             self.viewer.start()
         self.supervisor = None
-        self._beat_read: tuple[float, str | None] = (-1e9, None)
+        self._beat_read: tuple[float, dict] = (-1e9, _NO_BEAT)
         self.sim = SimLoop(self.store, self.control,
                            SimConfig(gusts=settings.gusts, seed=settings.seed, mode=settings.mode, history=settings.history,
                                      switching=settings.switching, pace=settings.pace,
@@ -126,19 +126,20 @@ class Services:
     def state(self) -> dict:
         s = self.sim.state()
         sup = self.supervisor
+        beat = self._worker_beat()
         s["worker"] = {"alive": bool(sup and sup.alive), "restarts": sup.restarts if sup else 0,
-                       "enabled": sup is not None, "pid": sup.pid if sup else None,
-                       "status": self._worker_status()}
+                       "enabled": sup is not None, "pid": sup.pid if sup else None, **beat}
         return s
 
-    def _worker_status(self) -> str | None:
+    def _worker_beat(self) -> dict:
         """The worker's own word on what it does (its heartbeat file; re-read at most twice a second):
-        "idle", "training" (BC), "actor-critic: pre-training", "actor-critic: training", ..."""
+        ``status`` ("idle", "training" (BC), "actor-critic: pre-training", ...), ``progress`` (the
+        long work under way: task, done, total, elapsed_s, eta_s) and ``updates_per_s``."""
         now = time.monotonic()
         if now - self._beat_read[0] >= 0.5 and self.supervisor is not None:
             beat = Heartbeat.read(self.supervisor.ckpt_dir)
-            status = beat.status if beat is not None and beat.run_id == self.sim.run_id else None
-            self._beat_read = (now, status if isinstance(status, str) else None)
+            ours = beat is not None and beat.run_id == self.sim.run_id
+            self._beat_read = (now, heartbeat_fields(beat) if ours else _NO_BEAT)
         return self._beat_read[1]
 
     def close(self) -> None:
@@ -148,6 +149,19 @@ class Services:
         if self.viewer is not None:
             self.viewer.stop()
         self.store.close()
+
+
+_NO_BEAT = {"status": None, "progress": None, "updates_per_s": None}
+
+
+def heartbeat_fields(beat: Heartbeat) -> dict:
+    """What the HUD shows of a heartbeat, each field dropped (None) unless of the expected type."""
+    status = beat.status if isinstance(beat.status, str) else None
+    p = beat.progress
+    keys = {"task": str, "done": int, "total": int, "elapsed_s": (int, float), "eta_s": (int, float, type(None))}
+    ok = isinstance(p, dict) and all(isinstance(p.get(k), t) for k, t in keys.items())
+    rate = beat.updates_per_s if isinstance(beat.updates_per_s, (int, float)) else None
+    return {"status": status, "progress": {k: p[k] for k in keys} if ok else None, "updates_per_s": rate}
 
 
 def _switching_params(settings: Settings) -> dict:

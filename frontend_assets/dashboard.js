@@ -2,6 +2,9 @@
 // versions, refreshed every 2 s (metrics fetched incrementally with ?after=). Plots: uPlot,
 // vendored under vendor/uplot/ (a global `uPlot` from its IIFE build).
 
+import { showAccount, whoAmI } from "./account.js";
+import { renderProgress } from "./progress.js";
+
 const $ = (id) => document.getElementById(id);
 const uPlot = window.uPlot;
 const REFRESH_MS = 2000;
@@ -271,7 +274,23 @@ async function currentRunId() {
   }
 }
 
+/** The training worker as the sim's state reports it: alive, restarts, phase, updates/s, progress. */
+async function refreshWorker() {
+  const w = (await getJSON("/api/state")).worker || {};
+  const el = $("dash-worker");
+  if (w.enabled === false) {
+    el.textContent = "worker: off (the server runs without one)";
+  } else {
+    const rate = w.updates_per_s == null ? "" : ` · ${fmt(w.updates_per_s, 0)} updates/s`;
+    el.textContent = `worker: ${w.alive ? "alive" : "down"} · ${w.restarts ?? 0} restarts · ` +
+      `${w.status ?? "starting"}${rate}`;
+  }
+  el.classList.toggle("bad", w.enabled !== false && !w.alive);
+  renderProgress($("dash-progress"), $("dash-progress-bar"), $("dash-progress-text"), w.alive ? w.progress : null);
+}
+
 async function refresh() {
+  await refreshWorker();
   if (round % RUNS_EVERY === 0 || runId === null) {
     const current = await currentRunId();
     const runs = await loadRuns(current);
@@ -329,6 +348,7 @@ async function loop() {
 }
 
 function main() {
+  whoAmI().then(showAccount);
   const fromUrl = Number(new URL(location.href).searchParams.get("run"));
   if (Number.isInteger(fromUrl) && fromUrl > 0) {
     followCurrent = false;

@@ -6,6 +6,7 @@
 
 import * as THREE from "three";
 import { OrbitControls } from "/static/vendor/three/OrbitControls.js";
+import { whoAmI, showAccount } from "./account.js";
 import { api } from "./http.js";
 
 const $ = (id) => document.getElementById(id);
@@ -572,11 +573,8 @@ function onKey(ev) {
 }
 
 async function showUser() {
-  try {
-    const me = (L.me = await api("GET", "/api/auth/me"));
-    $("who").textContent = me.auth === "on" ? `signed in as ${me.name} (${me.role})` : "local (sign-in off)";
-    $("btn-signout").hidden = me.auth !== "on";
-  } catch (_) { /* the page itself was served, so this is a transient error */ }
+  L.me = await whoAmI();
+  showAccount(L.me);
 }
 
 async function start() {
@@ -591,10 +589,6 @@ async function start() {
   $("btn-good").addEventListener("click", (ev) => { ev.currentTarget.blur(); sendLabel("good"); });
   $("btn-bad").addEventListener("click", (ev) => { ev.currentTarget.blur(); sendLabel("bad"); });
   $("btn-refresh").addEventListener("click", (ev) => { ev.currentTarget.blur(); refreshQueue(); });
-  $("btn-signout").addEventListener("click", async () => {
-    await fetch("/api/auth/logout", { method: "POST" });
-    location.reload();
-  });
   window.addEventListener("keydown", onKey);
   setLabelButtons();
   showUser();

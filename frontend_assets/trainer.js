@@ -2,12 +2,15 @@
 // controls (POST /api/sim/...), and the input sampler. The websocket lives in input_worker.js;
 // this thread only reads the gamepad / keyboard and posts each reading there (see docs/api.md).
 
+import { showAccount, whoAmI } from "./account.js";
 import { api } from "./http.js";
+import { renderProgress } from "./progress.js";
 
 const $ = (id) => document.getElementById(id);
 
 /** For tests: the last state, how many input frames the worker sent, whether its socket is open. */
-const T = (window.colTrainer = { state: null, sent: 0, wsOpen: false, rttMs: null, config: null });
+const T = (window.colTrainer = { state: null, sent: 0, wsOpen: false, rttMs: null, config: null,
+  me: null, readonly: false, endShown: null, endSeen: false });
 
 // ---------------------------------------------------------------------------------------------
 // Input: Gamepad API (standard mapping, Mode 2) or the keyboard.
@@ -112,6 +115,7 @@ function tick(force = false) {
   }
   if (worker) worker.postMessage({ kind: "tick", t, ...input });
   lastInput = input;
+  if (gp && typeof gp.timestamp === "number" && gp.timestamp > 0) notePadAge(performance.now() - gp.timestamp);
   if (gp) {  // judgement buttons: act on the press (edge), not while held
     for (const [i, label] of Object.entries(LABEL_BUTTONS)) {
       const b = gp.buttons[i];
@@ -129,6 +133,7 @@ function tick(force = false) {
 function frame() {
   tick();
   renderLive();
+  if (!$("padcheck").hidden) renderPadCheck();
   requestAnimationFrame(frame);
 }
 
@@ -235,12 +240,44 @@ function fillSelect(sel, values) {
   sel.replaceChildren(...values.map((v) => new Option(v, v)));
 }
 
+// ---------------------------------------------------------------------------------------------
+// Confirmation before losing work: a new run always (the policy starts from scratch), a reset or
+// a mode change only when it aborts an episode the person has flown (human steps in it). An
+// in-page <dialog>, not window.confirm, which would block this thread and so the input ticks.
+
+function confirmAction(text) {
+  const dlg = $("confirm");
+  $("confirm-text").textContent = text;
+  return new Promise((resolve) => {
+    const done = (ok) => {
+      $("confirm-ok").onclick = $("confirm-cancel").onclick = dlg.oncancel = null;
+      if (dlg.open) dlg.close();
+      resolve(ok);
+    };
+    $("confirm-ok").onclick = () => done(true);
+    $("confirm-cancel").onclick = () => done(false);
+    dlg.oncancel = () => done(false);  // Escape
+    dlg.showModal();
+    $("confirm-cancel").focus();
+  });
+}
+
+const flown = () => Boolean(T.state && T.state.human_steps > 0);
+const abortText = (what) => `${what} ends this episode, which you have flown for ${T.state.human_steps} steps; ` +
+  "it is kept as aborted. Go on?";
+
 function setupControls(config) {
-  const click = (id, path) => $(id).addEventListener("click", (ev) => { ev.currentTarget.blur(); post(path); });
+  const click = (id, path, ask) => $(id).addEventListener("click", async (ev) => {
+    ev.currentTarget.blur();
+    const text = ask ? ask() : null;
+    if (text && !(await confirmAction(text))) return;
+    post(path);
+  });
   click("btn-pause", "/api/sim/pause");
   click("btn-resume", "/api/sim/resume");
-  click("btn-reset", "/api/sim/reset");
-  click("btn-new-run", "/api/sim/new-run");
+  click("btn-reset", "/api/sim/reset", () => (flown() ? abortText("A reset") : null));
+  click("btn-new-run", "/api/sim/new-run", () => "Start a new run? The agent starts again from an untrained " +
+    "policy; this run stays in the store (dashboard, CSV).");
   // the label words come from the server's vocabulary (col_core/vocab.py, /api/config)
   for (const label of (config.vocabularies && config.vocabularies.labels) || ["good", "bad"]) {
     const b = $(`btn-${label}`);
@@ -255,6 +292,7 @@ function setupControls(config) {
     sel.blur();
     sel.dataset.pending = "1";  // state messages sent before the POST must not flip it back
     try {
+      if (key === "mode" && flown() && !(await confirmAction(abortText(`Switching to ${sel.value}`)))) return;
       await post(path, { [key]: sel.value });
     } finally {
       delete sel.dataset.pending;
@@ -345,7 +383,46 @@ function renderState(s) {
   syncSelect($("mode-select"), s.mode);
   syncSelect($("switching-select"), s.switching);
   drawPad(s.pad);
+  renderWorkerProgress(w);
+  renderEpisodeEnd(s);
   renderInputStatus();
+}
+
+/** The worker's long work (pre-training, fitting the reward model): a bar, done / total, time left. */
+function renderWorkerProgress(w) {
+  renderProgress($("hud-progress"), $("hud-progress-bar"), $("hud-progress-text"), w.alive ? w.progress : null);
+}
+
+// The message at each episode's end: how it ended, how far from the pad, its return, who flew.
+const END_SHOW_MS = 7000;
+let endTimer = null;
+function renderEpisodeEnd(s) {
+  const e = s.last_episode;
+  const key = e ? `${s.run_id}:${e.episode}` : null;
+  if (key === T.endShown) return;
+  const first = T.endShown === null && !T.endSeen;
+  T.endShown = key;
+  T.endSeen = true;
+  if (!e || first) return;  // the page just opened: an old end is no news
+  const el = $("episode-end");
+  el.textContent = endText(e, s.mode);
+  el.className = `episode-end ${e.outcome}`;
+  el.hidden = false;
+  clearTimeout(endTimer);
+  endTimer = setTimeout(() => { el.hidden = true; }, END_SHOW_MS);
+}
+
+function endText(e, mode) {
+  const m = fmt(e.distance_m, 1);
+  const head = {
+    landed: `Landed on the pad (${m} m from its centre)`,
+    missed: `Missed: touched down ${m} m from the pad's centre (a landing counts within 0.5 m)`,
+    timeout: `Timeout: the episode ran out of time ${m} m from the pad's centre`,
+    aborted: "Episode aborted (reset, mode change or new run)",
+  }[e.outcome] || `Episode ended: ${e.outcome}`;
+  const who = e.human_steps ? ` · you flew ${e.human_steps} of ${e.steps} steps` : ` · the agent flew all ${e.steps} steps`;
+  const next = mode === "demonstration" ? " · next: move a stick to start the new one" : "";
+  return `${head} · return ${fmt(e.return, 2)}${who}${next}`;
 }
 
 function syncSelect(sel, value) {
@@ -383,6 +460,7 @@ function renderLink() {
 const KEY_HELP = "W/S throttle up/down, A/D yaw left/right, ↑/↓ pitch forward/back, ←/→ roll left/right, Space (held) take over";
 
 function renderInputStatus() {
+  if (T.readonly) return;  // the read-only note says it
   const mode = T.state && T.state.mode;
   const parts = [];
   const gp = lastPad;
@@ -449,9 +527,108 @@ function drawPad(pad) {
 }
 
 // ---------------------------------------------------------------------------------------------
+// The first-run guide: shown until dismissed (remembered in localStorage), reopened by "help".
+
+const GUIDE_KEY = "col.guide.dismissed";
+function setupGuide() {
+  let dismissed = false;
+  try { dismissed = localStorage.getItem(GUIDE_KEY) === "1"; } catch (_) { /* storage off: show it */ }
+  $("guide").hidden = dismissed;
+  $("guide-close").addEventListener("click", (ev) => {
+    ev.currentTarget.blur();
+    $("guide").hidden = true;
+    try { localStorage.setItem(GUIDE_KEY, "1"); } catch (_) { /* not remembered */ }
+  });
+  $("btn-help").addEventListener("click", (ev) => { ev.currentTarget.blur(); $("guide").hidden = !$("guide").hidden; });
+}
+
+// ---------------------------------------------------------------------------------------------
+// The gamepad check: raw and dead-zoned axes, the mapped action, the latency of the input.
+
+const padAges = [];
+function notePadAge(ms) {
+  padAges.push(ms);
+  if (padAges.length > 60) padAges.shift();
+}
+const median = (xs) => { const v = [...xs].sort((a, b) => a - b); return v.length ? v[v.length >> 1] : null; };
+
+function setupPadCheck() {
+  $("pc-deadzone").textContent = DEADZONE.toFixed(2);
+  $("pc-axes").replaceChildren(...[0, 1, 2, 3].map((i) => {
+    const tr = document.createElement("tr");
+    tr.innerHTML = `<td>axes[${i}]</td><td id="pc-raw-${i}">–</td><td class="bar"><div class="axis"><i><b id="pc-bar-${i}"></b></i></div></td>` +
+      `<td id="pc-dz-${i}">–</td>`;
+    return tr;
+  }));
+  $("btn-padcheck").addEventListener("click", (ev) => { ev.currentTarget.blur(); $("padcheck").hidden = !$("padcheck").hidden; });
+  $("padcheck-close").addEventListener("click", (ev) => { ev.currentTarget.blur(); $("padcheck").hidden = true; });
+}
+
+function renderPadCheck() {
+  const gp = activeGamepad();
+  const status = $("pc-status");
+  status.classList.toggle("wait", !gp);
+  setText("pc-status", gp ? `${gp.id} · ${gp.mapping === "standard" ? "standard mapping" : "non-standard mapping: the sticks may be wrong"}`
+    : window.isSecureContext ? "Press any button on the gamepad to connect it."
+      : "Gamepads need https or localhost: press a button after opening the page there.");
+  for (let i = 0; i < 4; i++) {
+    const raw = gp && gp.axes.length > i ? gp.axes[i] : null;
+    setText(`pc-raw-${i}`, raw == null ? "–" : raw.toFixed(3));
+    setText(`pc-dz-${i}`, raw == null ? "–" : deadzone(raw).toFixed(3));
+    const bar = $(`pc-bar-${i}`);
+    const v = raw == null ? 0 : Math.max(-1, Math.min(1, raw));
+    bar.style.left = `${50 + Math.min(0, v) * 50}%`;
+    bar.style.width = `${Math.abs(v) * 50}%`;
+  }
+  const i = lastInput;
+  const names = ["roll", "pitch", "yaw", "throttle"];
+  setText("pc-action", !i ? "–" : `${names.map((n, k) => `${n} ${i.axes[k].toFixed(2)}`).join(" · ")} · take-over ${i.takeover ? "ON" : "off"} (${i.source})`);
+  const age = median(padAges);
+  const net = T.rttMs == null ? null : T.rttMs / 2;
+  const parts = [gp && age != null ? `pad → page ${age.toFixed(0)} ms` : "pad → page –",
+    net == null ? "page → server –" : `page → server ≈ ${net.toFixed(0)} ms (half the round trip)`];
+  if (gp && age != null && net != null) parts.push(`total ≈ ${(age + net).toFixed(0)} ms`);
+  setText("pc-latency", parts.join(" · "));
+}
+
+// ---------------------------------------------------------------------------------------------
+// Roles: a labeler or viewer watches (read-only page: no flying, no controls, no websocket,
+// which the server refuses them; the HUD is fed over HTTP).
+
+function setReadonly(me) {
+  T.readonly = true;
+  document.body.classList.add("readonly");
+  const note = $("readonly-note");
+  note.textContent = `Read-only: you are signed in as ${me.name} (${me.role}); only a trainer flies and changes ` +
+    "the sim. You can watch here, and label episodes on the label page.";
+  note.hidden = false;
+  setText("input-status", `watching as ${me.role}: the trainer flies`);
+  setText("hud-link", "read-only (state over HTTP)");
+}
+
+async function watch() {
+  try { setState(await api("GET", "/api/state")); } catch (_) { /* shown by the stale badge */ }
+  $("hud-stale").hidden = performance.now() - lastStateAt < 2500;
+}
+
+// ---------------------------------------------------------------------------------------------
 
 async function main() {
   drawPad(null);
+  setupGuide();
+  setupPadCheck();
+  const me = (T.me = await whoAmI());
+  showAccount(me);
+  if (me && me.role !== "trainer") {
+    setReadonly(me);
+    const config = await loadConfig();
+    T.config = config;
+    setupView(config);
+    $("hud-error").hidden = true;
+    await watch();
+    setInterval(watch, 1000);
+    return;
+  }
   renderInputStatus();
   renderLink();
   setupInput();

@@ -57,6 +57,14 @@ class SimConfig:
     again keeps its own (``app.worker.run_history``)."""
 
 
+def episode_summary(ep: Episode, outcome: str, success: bool | None, distance_m: float) -> dict:
+    """An ended episode as the HUD's ``last_episode``: its index and id, mode, outcome, success,
+    return, steps (all and the person's) and the horizontal distance from the pad's centre."""
+    return {"episode": ep.index, "episode_id": ep.ref.id, "mode": ep.mode.value, "outcome": outcome,
+            "success": success, "return": round(float(ep.ret), 4), "steps": ep.steps,
+            "human_steps": ep.human_steps, "distance_m": round(float(distance_m), 2)}
+
+
 class SimLoop:
     """The quadrotor task in real time, with a human and an agent sharing the sticks."""
 
@@ -91,6 +99,9 @@ class SimLoop:
         self.history: list[EpisodeOutcome] = []
         self.recent = deque(maxlen=10)
         self.last_outcome: str | None = None
+        self.last_episode: tuple | None = None
+        """How the previous episode ended: (its ``EpisodeRef``, ``episode_summary``), for the page's
+        end-of-episode message (the store id is filled in by the writer thread)."""
         self.episode_count = 0
         self.policy_version: int | None = None
         self.policy_latency_s: float | None = None
@@ -245,6 +256,7 @@ class SimLoop:
         self.run_id = run_id
         self.history.clear()
         self.recent.clear()
+        self.last_episode = None
         self.episode_count = len(self.store.episodes(run_id))
         self.run_history = run_history(self.store.get_run(run_id))
         if self.run_history.k != self.config.history:
@@ -292,11 +304,13 @@ class SimLoop:
     def _abort_episode(self) -> None:
         """End the open episode, if any, as "aborted" (it keeps its steps)."""
         if self.episode is not None:
-            self._end_episode("aborted", success=None)
+            self._end_episode("aborted", success=None, distance_m=float(np.hypot(*self.episode.obs[:2])))
 
-    def _end_episode(self, outcome: str, success: bool | None) -> None:
+    def _end_episode(self, outcome: str, success: bool | None, distance_m: float) -> None:
+        """``distance_m``: the drone's horizontal distance from the pad's centre at the end."""
         ep = self.recorder.end(outcome, success)
         self.last_outcome = outcome
+        self.last_episode = (ep.ref, episode_summary(ep, outcome, success, distance_m))
         self._emit({"type": "episode_end", "episode": ep.index, "mode": ep.mode.value, "outcome": outcome,
                     "success": success, "steps": ep.steps, "episode_id": ep.ref.id})
         if outcome != "aborted":
@@ -416,7 +430,8 @@ class SimLoop:
                 log.exception("viewer update failed")
         self._publish(obs2, controller, sample, decision.fresh)
         if terminated or truncated:
-            self._end_episode(outcome_of(info, terminated), success=bool(info["success"]))
+            self._end_episode(outcome_of(info, terminated), success=bool(info["success"]),
+                              distance_m=float(info["r_horizontal"]))
             if not self._stop.is_set():
                 self._start_episode()  # its first state is shown (and announced) before anyone acts
         else:
@@ -476,6 +491,9 @@ class SimLoop:
             # a demonstration that waits for the person's first move (nothing is recorded yet)
             "waiting_for_person": bool(ep is not None and ep.waiting),
             "stalled_steps": ep.stalled_steps if ep else 0,
+            "human_steps": ep.human_steps if ep else 0,  # a flown episode: the page asks before aborting it
+            "last_episode": None if self.last_episode is None else {**self.last_episode[1],
+                                                                    "episode_id": self.last_episode[0].id},
         }
         return out
 

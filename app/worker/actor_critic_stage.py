@@ -19,7 +19,7 @@ import numpy as np
 
 from app.actor_critic import AC_MODES, ActorCriticPhase, episode_data, episode_score, wants_actor_critic
 from app.worker.checkpoints import LEARNER_FILE
-from app.worker.status import WorkerStatus
+from app.worker.status import Task, WorkerStatus
 from col_core.envs.quadrotor.landing import ACT_DIM
 from col_core.learn.bc import BC, BCConfig
 from col_core.learn.checkpoint import save_checkpoint
@@ -107,7 +107,10 @@ class ActorCriticStage:
         if not self.phase.pretrained:
             t0 = time.perf_counter()
             self._heartbeat(WorkerStatus.AC_PRETRAINING, force=True)
-            self.phase.pretrain(lambda: self.stop.is_set() or not self._parent_alive())
+            self.phase.pretrain(lambda: self.stop.is_set() or not self._parent_alive(),
+                                reward_progress=self._progress(WorkerStatus.AC_PRETRAINING, Task.REWARD_MODEL),
+                                progress=self._progress(WorkerStatus.AC_PRETRAINING, Task.PRETRAINING))
+            self._heartbeat(WorkerStatus.AC_PRETRAINING, force=True)  # the bar goes
             self.train_seconds += time.perf_counter() - t0
             if not self.phase.pretrained:
                 return
@@ -180,7 +183,7 @@ class ActorCriticStage:
                 new.append(ep)
                 self.data_time = max(float(e["ended_at"]), self.data_time or -math.inf)
         if ph.add_labels(self.store.labels_for_run(self.cfg.run_id)) and ph.pretrained:
-            ph.fit_reward(ph.settings.refit_steps)
+            ph.fit_reward(ph.settings.refit_steps, progress=self._progress(WorkerStatus.AC_TRAINING, Task.REWARD_MODEL))
         return new
 
     def _ac_updates(self, n: int) -> None:

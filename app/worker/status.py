@@ -1,5 +1,6 @@
 """The worker's heartbeat: ``<ckpt-dir>/worker.json``, what the server's HUD and the benchmarks
-read of a running worker.
+read of a running worker: what it does, the long work under way (``TaskProgress``: done / total
+and the time left, for the HUD's and the dashboard's progress bar) and its updates a second.
 
 Rewritten at most once a second (``HEARTBEAT_EVERY``), and at once when the status changes
 (tmp file + ``os.replace``, so a reader never sees half a file). Strict JSON: a NaN loss is
@@ -11,6 +12,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from enum import Enum
 from pathlib import Path
@@ -36,6 +39,52 @@ class WorkerStatus(Enum):
     STOPPED = "stopped"
 
 
+class Task(Enum):
+    """A long piece of work whose progress the heartbeat reports (``TaskProgress.task``)."""
+
+    REWARD_MODEL = "fitting the reward model"
+    PRETRAINING = "pre-training the critic"
+
+
+@dataclass(frozen=True)
+class TaskProgress:
+    """How far a long piece of work is: ``done`` of ``total`` steps after ``elapsed_s`` seconds."""
+
+    task: str
+    """A ``Task`` value."""
+    done: int
+    total: int
+    elapsed_s: float
+
+    def __post_init__(self) -> None:
+        if not (0 <= self.done <= self.total and self.total > 0 and self.elapsed_s >= 0):
+            raise ValueError(f"bad progress: {self.done}/{self.total} after {self.elapsed_s} s")
+
+    @property
+    def eta_s(self) -> float | None:
+        """Seconds left at the rate so far (None before the first step)."""
+        if self.done == 0:
+            return None
+        return self.elapsed_s / self.done * (self.total - self.done)
+
+    def to_json(self) -> dict:
+        eta = self.eta_s
+        return {"task": self.task, "done": self.done, "total": self.total,
+                "elapsed_s": round(self.elapsed_s, 2), "eta_s": None if eta is None else round(eta, 1)}
+
+
+def progress_reporter(task: Task, report: Callable[[TaskProgress], None],
+                      clock: Callable[[], float] = time.monotonic) -> Callable[[int, int], None]:
+    """A ``progress(done, total)`` callback (``col_core.cycle.actor_critic.Progress``) that
+    times ``task`` from its creation and hands each ``TaskProgress`` to ``report``."""
+    start = clock()
+
+    def progress(done: int, total: int) -> None:
+        report(TaskProgress(task.value, int(done), int(total), max(0.0, clock() - start)))
+
+    return progress
+
+
 @dataclass(frozen=True)
 class Heartbeat:
     """One heartbeat (the file's fields)."""
@@ -53,6 +102,10 @@ class Heartbeat:
     history: int
     """The run's observation history k."""
     loss_bc: float | None = None
+    progress: dict | None = None
+    """The long work under way (``TaskProgress.to_json``: task, done, total, elapsed_s, eta_s), or None."""
+    updates_per_s: float | None = None
+    """Learner updates a second (BC, the critic, R_H) since the previous heartbeat."""
 
     @property
     def worker_status(self) -> WorkerStatus | None:
@@ -64,8 +117,9 @@ class Heartbeat:
 
     def write(self, directory: Path) -> None:
         loss = self.loss_bc if self.loss_bc is not None and math.isfinite(self.loss_bc) else None
+        rate = self.updates_per_s if self.updates_per_s is not None and math.isfinite(self.updates_per_s) else None
         tmp = Path(directory) / (HEARTBEAT_FILE + ".tmp")
-        tmp.write_text(json.dumps({**asdict(self), "loss_bc": loss}))
+        tmp.write_text(json.dumps({**asdict(self), "loss_bc": loss, "updates_per_s": rate}))
         os.replace(tmp, Path(directory) / HEARTBEAT_FILE)
 
     @classmethod

@@ -61,7 +61,7 @@ import torch
 from app.actor_critic import ActorCriticPhase, ActorCriticSettings
 from app.worker.actor_critic_stage import ActorCriticStage
 from app.worker.checkpoints import LEARNER_FILE, VERSION_FILE, _field, run_history
-from app.worker.status import HEARTBEAT_EVERY, Heartbeat, WorkerStatus
+from app.worker.status import HEARTBEAT_EVERY, Heartbeat, Task, TaskProgress, WorkerStatus, progress_reporter
 from col_core.envs.quadrotor.landing import ACT_DIM, OBS_DIM  # the store's feed
 from col_core.learn.bc import BC, BCConfig
 from col_core.learn.checkpoint import (
@@ -150,6 +150,9 @@ class LiveTrainer(ActorCriticStage):
         self._last_publish = -math.inf
         self._since_publish = 0
         self._beat = (-math.inf, None)
+        self._rate_mark = (time.monotonic(), 0)
+        """(when, total updates) at the heartbeat the updates a second are counted from."""
+        self._last_rate: float | None = None
         self.ac_resume: dict | None = None
         self._ended_at: dict[int, float] = {}  # episode id -> when it ended (episodes in the phase)
         self.phase: ActorCriticPhase | None = None
@@ -387,13 +390,32 @@ class LiveTrainer(ActorCriticStage):
         return {"version": version, "run_id": self.cfg.run_id, "n_samples": n_samples, "last_step_id": self.last_human_id,
                 "data_time": self.data_time, "time": now, "phase": phase, "train_seconds": self.train_seconds}
 
-    def _heartbeat(self, status: WorkerStatus, force: bool = False) -> None:
+    def _heartbeat(self, status: WorkerStatus, force: bool = False, progress: TaskProgress | None = None) -> None:
         now = time.monotonic()
         if not force and status == self._beat[1] and now - self._beat[0] < HEARTBEAT_EVERY:
             return
         self._beat = (now, status)
         Heartbeat(os.getpid(), time.time(), self.cfg.run_id, self.version, status.value, len(self.obs),
-                  self.history.k, self.loss).write(self.dir)
+                  self.history.k, self.loss, progress=progress.to_json() if progress is not None else None,
+                  updates_per_s=self._updates_per_s(now)).write(self.dir)
+
+    def _updates_per_s(self, now: float) -> float | None:
+        """Learner updates a second since the last heartbeat that counted them (at most every
+        ``HEARTBEAT_EVERY``; None before a first interval)."""
+        total = (self.bc.updates if self.bc is not None else 0) + (
+            self.phase.algo.updates + self.phase.reward_model.updates if self.phase is not None else 0)
+        since, before = self._rate_mark
+        if now - since < HEARTBEAT_EVERY:
+            return self._last_rate
+        self._rate_mark, self._last_rate = (now, total), max(0, total - before) / (now - since)
+        return self._last_rate
+
+    def _progress(self, status: WorkerStatus, task: Task):
+        """A ``progress(done, total)`` callback that reports ``task`` in the heartbeat (at most
+        once a second, and at its last step)."""
+        def report(p: TaskProgress) -> None:
+            self._heartbeat(status, force=p.done == p.total, progress=p)
+        return progress_reporter(task, report)
 
     def _parent_alive(self) -> bool:
         return self.cfg.parent_pid is None or os.getppid() == self.cfg.parent_pid

@@ -14,7 +14,8 @@ data into ``add_steps`` calls and its labels into R_H's data.
   overridden proposals as bad. Stored rewards hold R_I (and the env-reward option); R_H is
   added when a batch is drawn, so a refitted reward model counts at once.
 - ``fit_reward``, ``train`` (pre-training: the actor learns by BC only while the critic learns
-  the human rewards, ``pretrain_loss="bc+q1"``), ``sync_actor``, ``state_dict``.
+  the human rewards, ``pretrain_loss="bc+q1"``), ``sync_actor``, ``state_dict``; both take a
+  ``progress(done, total)`` callback (the live worker's progress bar, ``app/worker/status.py``).
 - ``VersionSelection``: which version the live sim flies (champion and challenger, judged by
   ``col_core.learn.selection.SequentialTest``). Pure bookkeeping; the live worker asks it.
 
@@ -48,6 +49,9 @@ from col_core.learn.reward import (
     intervention_reward,
 )
 from col_core.learn.selection import KEPT, SequentialTest
+
+Progress = Callable[[int, int], None]
+"""A long loop's progress callback: ``progress(done, total)`` after each of its ``total`` steps."""
 
 
 def cycle_col() -> CoLConfig:
@@ -180,17 +184,20 @@ class ActorCritic:
         return len(self.expert) == 0 and len(self.agent) == 0
 
     # ---------------------------------------------------------------- learning
-    def fit_reward(self, steps: int) -> dict[str, float]:
-        """``steps`` updates of R_H on its data so far (nothing without data or steps)."""
+    def fit_reward(self, steps: int, progress: Progress | None = None) -> dict[str, float]:
+        """``steps`` updates of R_H on its data so far (nothing without data or steps);
+        ``progress(done, steps)`` after each."""
         o, a, y, w, _ = self.data.arrays()
         if len(o) and steps:
-            self.reward_fit = self.reward_model.fit(o, a, y, w, steps=steps)
+            self.reward_fit = self.reward_model.fit(o, a, y, w, steps=steps, progress=progress)
             self.reward_fits.append({**self.reward_fit, "updates": self.reward_model.updates})
         return self.reward_fit
 
-    def train(self, n: int, pretraining: bool = False, should_stop: Callable[[], bool] | None = None) -> int:
+    def train(self, n: int, pretraining: bool = False, should_stop: Callable[[], bool] | None = None,
+              progress: Progress | None = None) -> int:
         """``n`` CoL updates on batches from R_E and R (``pretraining``: the actor by BC only);
-        returns how many ran (fewer when ``should_stop`` says so; none on empty buffers)."""
+        returns how many ran (fewer when ``should_stop`` says so; none on empty buffers).
+        ``progress(done, n)`` after each update (the worker shows pre-training's progress)."""
         if self.empty():
             return 0
         batch_size = self.algo.config.batch_size
@@ -198,6 +205,8 @@ class ActorCritic:
             if should_stop is not None and should_stop():
                 return i
             self.loss = self.algo.update(self.sampler.sample(batch_size), pretraining=pretraining)
+            if progress is not None:
+                progress(i + 1, n)
         return n
 
 

@@ -290,11 +290,13 @@ class RewardModel(LearnedRewardBase):
         self.opt = torch.optim.Adam(self.net.parameters(), lr=c.lr, weight_decay=c.weight_decay)
         self.updates = 0
 
-    def fit(self, obs, actions, labels, weights, steps: int | None = None) -> dict[str, float]:
+    def fit(self, obs, actions, labels, weights, steps: int | None = None,
+            progress: Callable[[int, int], None] | None = None) -> dict[str, float]:
         """Weighted cross-entropy on labels in [-1, 1] (target p = (label + 1) / 2).
 
         Minibatches are drawn with probability proportional to ``weights`` (samples of zero
-        weight are never drawn), which is the weighted loss in expectation.
+        weight are never drawn), which is the weighted loss in expectation. ``progress(done,
+        total)`` is called after each update (the worker's progress bar).
         """
         o, a, y, w = _fit_arrays(obs, actions, labels, weights, self.obs_dim, self.act_dim)
         steps = self.config.fit_steps if steps is None else int(steps)
@@ -302,7 +304,7 @@ class RewardModel(LearnedRewardBase):
         target = torch.as_tensor((y + 1.0) / 2.0, dtype=torch.float32)
         ot, at = torch.as_tensor(o), torch.as_tensor(a)
         loss = torch.zeros(())
-        for _ in range(steps):
+        for i in range(steps):
             idx = torch.as_tensor(self.rng.choice(len(o), size=self.config.batch_size, p=prob))
             logits = self.net(ot[idx], at[idx])
             loss = nn.functional.binary_cross_entropy_with_logits(logits, target[idx])
@@ -310,6 +312,8 @@ class RewardModel(LearnedRewardBase):
             loss.backward()
             self.opt.step()
             self.updates += 1
+            if progress is not None:
+                progress(i + 1, steps)
         with torch.no_grad():
             p = torch.sigmoid(self.net(ot, at)).numpy()
         agree = ((p > 0.5) == (y > 0)) | (y == 0)

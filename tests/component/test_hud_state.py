@@ -43,3 +43,19 @@ def test_a_new_run_forgets_the_last_versions_latency(store):
     st = sim.state()
     sim.stop()
     assert st["policy_latency_s"] is None and st["policy_age_s"] is None
+
+
+def test_the_state_says_how_the_last_episode_ended_and_whether_one_was_flown(store):
+    sim = SimLoop(store, ControlState(), SimConfig(mode="autonomous", gusts=False))
+    sim.tick()
+    assert sim.state()["last_episode"] is None and sim.state()["human_steps"] == 0
+    while sim.state()["last_episode"] is None:  # the untrained agent flies to the end
+        sim.tick()
+    end = sim.state()["last_episode"]
+    sim.writer.flush()
+    row = next(e for e in store.episodes(sim.run_id) if e["index"] == end["episode"])
+    sim.stop()
+    assert end["outcome"] == row["outcome"] != "aborted" and end["mode"] == "autonomous"
+    assert (end["steps"], end["human_steps"], end["episode_id"]) == (row["n_steps"], 0, row["id"])
+    assert end["return"] == pytest.approx(row["ret"], abs=1e-4) and end["distance_m"] >= 0
+    assert end["success"] == (end["outcome"] == "landed")

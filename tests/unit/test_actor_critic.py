@@ -148,3 +148,18 @@ def test_episode_score_is_the_return_and_zero_after_a_takeover():
     assert episode_score(scored_episode(outcome="aborted")) is None
     assert episode_score(scored_episode(version=None)) is None
     assert episode_score(scored_episode(ret=float("nan"))) is None
+
+
+def test_pretraining_and_the_reward_fit_report_their_progress():
+    from col_core.learn.bc import BC, BCConfig
+
+    bc = BC(15, 4, BCConfig.realtime())
+    ph = ActorCriticPhase(TINY, seed=0, bc_actor=bc.actor.state_dict())
+    ph.add_episode(episode_data({"id": 1, "mode": "intervention"}, _steps(["agent", "human", "human", "agent"])))
+    fit, train = [], []
+    ph.pretrain(reward_progress=lambda d, n: fit.append((d, n)), progress=lambda d, n: train.append((d, n)))
+    steps, pre = TINY.reward.fit_steps, TINY.col.pretrain_steps
+    assert fit == [(i, steps) for i in range(1, steps + 1)] and train == [(i, pre) for i in range(1, pre + 1)]
+    stopped = []  # a stopped loop reports only the steps it ran
+    assert ph.train(10, should_stop=lambda: len(stopped) >= 3, progress=lambda d, n: stopped.append((d, n))) == 3
+    assert stopped == [(1, 10), (2, 10), (3, 10)]
