@@ -10,7 +10,7 @@ const $ = (id) => document.getElementById(id);
 
 /** For tests: the last state, how many input frames the worker sent, whether its socket is open. */
 const T = (window.colTrainer = { state: null, sent: 0, wsOpen: false, rttMs: null, config: null,
-  me: null, readonly: false, endShown: null, endSeen: false });
+  me: null, readonly: false, endShown: undefined });
 
 // ---------------------------------------------------------------------------------------------
 // Input: Gamepad API (standard mapping, Mode 2) or the keyboard.
@@ -400,10 +400,9 @@ function renderEpisodeEnd(s) {
   const e = s.last_episode;
   const key = e ? `${s.run_id}:${e.episode}` : null;
   if (key === T.endShown) return;
-  const first = T.endShown === null && !T.endSeen;
+  const first = T.endShown === undefined;  // the page just opened: an old end is no news
   T.endShown = key;
-  T.endSeen = true;
-  if (!e || first) return;  // the page just opened: an old end is no news
+  if (!e || first) return;
   const el = $("episode-end");
   el.textContent = endText(e, s.mode);
   el.className = `episode-end ${e.outcome}`;
@@ -475,6 +474,7 @@ function renderInputStatus() {
   }
   if (mode === "intervention") parts.push("hold the right trigger (or RB / Space) to take over");
   setText("input-status", parts.join(" · "));
+  $("input-status").title = parts.join(" · ");  // one line on the page; the whole text on hover
   $("input-status").classList.toggle("warn", !gp && !pageFocused);
 }
 

@@ -88,6 +88,41 @@ def fly_episode(store: Store, run_id: int, index: int, seed: int = 0, max_steps:
 # ----------------------------------------------------------------------------- the browser tests
 
 CHROMIUM = "/usr/bin/chromium"  # Debian's package (apt-get install -y chromium); .ci/run installs it
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync"]  # fmt: skip
+
+
+def fake_pad_script(connected: bool = True) -> str:
+    """A Playwright init script: a standard-mapping gamepad behind ``navigator.getGamepads``, driven
+    by ``window.__fakePad.set(axes, trigger)``; with ``connected=False`` it is absent (as a real pad
+    before its first button press) until ``window.__fakePad.connect()``."""
+    return """
+(() => {
+  const buttons = Array.from({length: 17}, () => ({pressed: false, touched: false, value: 0}));
+  const state = {axes: [0, 0, 0, 0], buttons, connected: %s};
+  const pad = () => ({id: "Fake Gamepad (STANDARD GAMEPAD)", index: 0, connected: true, mapping: "standard",
+                      timestamp: performance.now(), axes: state.axes.slice(),
+                      buttons: state.buttons.map(b => ({...b})), vibrationActuator: null});
+  const announce = () => { const e = new Event("gamepadconnected"); e.gamepad = pad(); window.dispatchEvent(e); };
+  window.__fakePad = {
+    set(axes, trigger) {
+      state.axes = axes.slice();
+      state.buttons[7] = {pressed: trigger, touched: trigger, value: trigger ? 1 : 0};
+    },
+    connect() { state.connected = true; announce(); },
+  };
+  Object.defineProperty(Navigator.prototype, "getGamepads", {
+    value: () => [state.connected ? pad() : null, null, null, null], configurable: true});
+  window.addEventListener("load", () => { if (state.connected) announce(); });
+})();
+""" % ("true" if connected else "false")
+
+
+def sign_in(page, url: str, token: str) -> None:
+    """Sign in on the page's own form at ``url`` (a server with auth on)."""
+    page.goto(url)
+    page.fill("#signin-token", token)
+    page.click("#signin-form button[type=submit]")
 
 
 def not_blank(png: bytes) -> float:
