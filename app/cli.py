@@ -144,6 +144,7 @@ BENCHES = {
     "serve": ("app.bench_serve", "the web app's latency, jitter, real-time factor and memory"),
     "label": ("app.bench_label", "many remote labelers at once while the trainer flies (auth on)"),
     "cycle-live": ("app.bench_cycle", "the whole cycle through a real server, flown by simulated people"),
+    "browser": ("app.bench_browser", "what the trainer page's person waits for, in a real browser (loopback)"),
 }
 
 

@@ -201,6 +201,7 @@ function setState(s) {
   if (!s || typeof s !== "object") return;
   T.state = s;
   lastStateAt = performance.now();
+  if (T.firstStateAt == null) T.firstStateAt = lastStateAt;  // for col bench browser: ms since navigation
   renderState(s);
 }
 
