@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import random
 import statistics
 import tempfile
 import time
@@ -75,7 +76,8 @@ def measure_loads(browser, url: str, n: int) -> dict[str, list[float]]:
     return out
 
 
-def measure_takeover(page, server: Server, n: int) -> dict[str, list[float]]:
+def measure_takeover(page, server: Server, n: int, seed: int = 0) -> dict[str, list[float]]:
+    rng = random.Random(seed)  # presses at random phases of the 10 Hz state and 10.5 Hz control step
     server.post("/api/sim/mode", {"mode": "intervention"})
     page.evaluate(WATCH)
     out = {"key to HUD": [], "take-over on": [], "take-over off": []}
@@ -86,13 +88,13 @@ def measure_takeover(page, server: Server, n: int) -> dict[str, list[float]]:
         marks = _wait(page, "(m => m.server_held && m.human && m)(window.__bench.marks)")
         out["key to HUD"].append(marks["server_held"] - marks["down"])
         out["take-over on"].append(marks["human"] - marks["down"])
-        time.sleep(0.5)
+        time.sleep(rng.uniform(0.4, 0.8))
         page.evaluate("window.__bench.watch = {agent: true}; delete window.__bench.marks.agent")
         page.keyboard.up("Space")
         marks = _wait(page, "(m => m.agent && m)(window.__bench.marks)")
         out["take-over off"].append(marks["agent"] - marks["up"])
         page.evaluate("window.__bench.marks = {}")
-        time.sleep(0.5)
+        time.sleep(rng.uniform(0.4, 0.8))
     return out
 
 

@@ -44,6 +44,12 @@ def set_pad(page, throttle=0.0, trigger=False):
     page.evaluate("([t, g]) => window.__fakePad.set([0, -t, 0, 0], g)", [throttle, trigger])
 
 
+def choose_mode(page, mode):
+    page.select_option("#mode-select", mode)
+    # a change that would abort an episode the person has flown asks first (the page's own dialog)
+    page.evaluate("(d => d.open && document.getElementById('confirm-ok').click())(document.getElementById('confirm'))")
+
+
 @pytest.fixture
 def server(tmp_path):
     srv = Server(tmp_path, "--no-worker", "--no-gusts", "--new-run").start()
@@ -75,7 +81,7 @@ def test_fly_a_demonstration_and_an_intervention_from_the_browser(server, tmp_pa
                                    ".includes('gamepad')", timeout=10_000)
 
             # ---------------- demonstration: the fake pad descends until the episode ends
-            page.select_option("#mode-select", "demonstration")
+            choose_mode(page, "demonstration")
             run_id = server.get("/api/state")["run_id"]
             server.post("/api/sim/reset")
             set_pad(page, throttle=-1.0)
@@ -103,7 +109,7 @@ def test_fly_a_demonstration_and_an_intervention_from_the_browser(server, tmp_pa
 
             # ---------------- intervention: trigger held 2 s, released 2 s, held to the ground
             set_pad(page, throttle=0.0, trigger=False)
-            page.select_option("#mode-select", "intervention")
+            choose_mode(page, "intervention")
             wait_for(lambda: server.get("/api/state")["mode"] == "intervention", 5, "intervention mode")
             time.sleep(1.0)
             pressed = time.time()
@@ -133,7 +139,7 @@ def test_fly_a_demonstration_and_an_intervention_from_the_browser(server, tmp_pa
 
             # ---------------- evaluation: the agent flies, the person judges (key G, page button)
             set_pad(page, throttle=0.0, trigger=False)
-            page.select_option("#mode-select", "evaluation")
+            choose_mode(page, "evaluation")
             wait_for(lambda: server.get("/api/state")["mode"] == "evaluation", 5, "evaluation mode")
             time.sleep(1.5)
             page.keyboard.press("KeyG")
