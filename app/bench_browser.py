@@ -140,7 +140,7 @@ def run(loads: int, takeovers: int, demos: int, shot: Path | None = None) -> dic
     from playwright.sync_api import sync_playwright
 
     with tempfile.TemporaryDirectory() as tmp:
-        server = Server(Path(tmp), "--no-gusts", "--new-run").start()
+        server = Server(Path(tmp), "--no-gusts", "--new-run").start(timeout=180)  # a busy machine starts slowly
         try:
             with sync_playwright() as p:
                 browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)

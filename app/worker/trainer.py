@@ -150,8 +150,8 @@ class LiveTrainer(ActorCriticStage):
         self._last_publish = -math.inf
         self._since_publish = 0
         self._beat = (-math.inf, None)
-        self._rate_mark = (time.monotonic(), 0)
-        """(when, total updates) at the heartbeat the updates a second are counted from."""
+        self._rate_mark: tuple[float, int, tuple] = (time.monotonic(), 0, (id(None), id(None)))
+        """(when, total updates, which learners) at the heartbeat the updates a second are counted from."""
         self._last_rate: float | None = None
         self.ac_resume: dict | None = None
         self._ended_at: dict[int, float] = {}  # episode id -> when it ended (episodes in the phase)
@@ -404,11 +404,13 @@ class LiveTrainer(ActorCriticStage):
         ``HEARTBEAT_EVERY``; None before a first interval)."""
         total = (self.bc.updates if self.bc is not None else 0) + (
             self.phase.algo.updates + self.phase.reward_model.updates if self.phase is not None else 0)
-        since, before = self._rate_mark
+        since, before, learners = self._rate_mark
         if now - since < HEARTBEAT_EVERY:
             return self._last_rate
-        self._rate_mark, self._last_rate = (now, total), max(0, total - before) / (now - since)
-        return self._last_rate
+        ours = (id(self.bc), id(self.phase))  # a learner built or resumed meanwhile brings its own count
+        rate = max(0, total - before) / (now - since) if learners == ours else self._last_rate
+        self._rate_mark, self._last_rate = (now, total, ours), rate
+        return rate
 
     def _progress(self, status: WorkerStatus, task: Task):
         """A ``progress(done, total)`` callback that reports ``task`` in the heartbeat (at most
