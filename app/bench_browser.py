@@ -77,24 +77,38 @@ def measure_loads(browser, url: str, n: int) -> dict[str, list[float]]:
 
 
 def measure_takeover(page, server: Server, n: int, seed: int = 0) -> dict[str, list[float]]:
+    """``n`` presses of Space in Intervention mode; a press the sim does not answer within 5 s is
+    left out (one held across an episode's start does not take the new episode over: the person
+    presses again), and counted as ``skipped``."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
     rng = random.Random(seed)  # presses at random phases of the 10 Hz state and 10.5 Hz control step
     server.post("/api/sim/mode", {"mode": "intervention"})
     page.evaluate(WATCH)
     out = {"key to HUD": [], "take-over on": [], "take-over off": []}
     page.locator("#hud-mode").click()  # the page has the keyboard focus
+    skipped = 0
     for _ in range(n):
-        page.evaluate("window.__bench.watch = {server_held: true, human: true}")
-        page.keyboard.down("Space")
-        marks = _wait(page, "(m => m.server_held && m.human && m)(window.__bench.marks)")
+        try:
+            page.evaluate("window.__bench.watch = {server_held: true, human: true}")
+            page.keyboard.down("Space")
+            marks = _wait(page, "(m => m.server_held && m.human && m)(window.__bench.marks)", 5)
+            time.sleep(rng.uniform(0.4, 0.8))
+            page.evaluate("window.__bench.watch = {agent: true}; delete window.__bench.marks.agent")
+            page.keyboard.up("Space")
+            off = _wait(page, "(m => m.agent && m)(window.__bench.marks)", 5)
+        except PlaywrightTimeout:
+            skipped += 1
+            page.keyboard.up("Space")
+            time.sleep(1.0)
+            continue
+        finally:
+            page.evaluate("window.__bench.marks = {}; window.__bench.watch = {}")
         out["key to HUD"].append(marks["server_held"] - marks["down"])
         out["take-over on"].append(marks["human"] - marks["down"])
+        out["take-over off"].append(off["agent"] - off["up"])
         time.sleep(rng.uniform(0.4, 0.8))
-        page.evaluate("window.__bench.watch = {agent: true}; delete window.__bench.marks.agent")
-        page.keyboard.up("Space")
-        marks = _wait(page, "(m => m.agent && m)(window.__bench.marks)")
-        out["take-over off"].append(marks["agent"] - marks["up"])
-        page.evaluate("window.__bench.marks = {}")
-        time.sleep(rng.uniform(0.4, 0.8))
+    print(f"take-over presses left out (no answer within 5 s): {skipped} of {n}", flush=True)
     return out
 
 
