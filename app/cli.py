@@ -72,8 +72,15 @@ def _train(args: argparse.Namespace) -> int:
         if args.algo != "bc":
             raise SystemExit("--ensemble is a BC setting (--algo bc)")
         overrides["ensemble"] = args.ensemble
+    if args.critic_ensemble is not None:
+        if args.algo == "bc":
+            raise SystemExit("--critic-ensemble is an actor-critic setting (not --algo bc)")
+        overrides["critic_ensemble"] = args.critic_ensemble
+    from col_core.learn.registry import ALGORITHMS
+
+    utd = args.updates_per_step if args.updates_per_step is not None else ALGORITHMS[args.algo].updates_per_step
     train = TrainConfig(env_steps=args.env_steps, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
-                        final_eval_episodes=args.final_eval_episodes, seed=args.seed)
+                        final_eval_episodes=args.final_eval_episodes, seed=args.seed, updates_per_step=utd)
     config = RunConfig(env_id=args.env, algo=args.algo, demos=args.demos, demonstrator=args.demonstrator,
                        train=train, algo_overrides=overrides, history=args.history)
     name = args.name or f"{args.algo}-{args.env.replace('/', '_')}-s{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -325,6 +332,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--ensemble", type=int, default=None, metavar="N",
                     help="BC only: the mean action of N networks trained independently (default 1)")
+    tr.add_argument("--critic-ensemble", type=int, default=None, metavar="N",
+                    help="actor-critics: N critics, TD target the minimum of 2 random ones (default: the algorithm's)")
+    tr.add_argument("--updates-per-step", type=int, default=None, metavar="U",
+                    help="gradient updates per environment step (default: the algorithm's, 1 but for rlpd's 4)")
     tr.add_argument("--history", type=int, default=None, metavar="K",
                     help=f"observation history: the last K observations and actions besides the current one "
                          f"(default: {DEFAULT_HISTORY} on the quadrotor tasks, 0 elsewhere)")

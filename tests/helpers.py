@@ -14,6 +14,7 @@ from pathlib import Path
 
 import msgspec
 import numpy as np
+import torch
 import zstandard
 
 from app.actor_critic import ActorCriticSettings, EpisodeData
@@ -123,3 +124,18 @@ def viser_messages(raw: bytes) -> list[dict]:
     compressed = int.from_bytes(raw[8:16], "little")
     inner = zstandard.ZstdDecompressor().decompress(raw[16 : 16 + compressed], max_output_size=size)
     return msgspec.msgpack.decode(inner)["messages"]
+
+
+# ----------------------------------------------------------------------------- loss tests
+
+class LinearActor(torch.nn.Module):
+    """pi(s) = w s on a 1-D state, for losses checked by hand."""
+
+    def __init__(self, w: float):
+        super().__init__()
+        self.lin = torch.nn.Linear(1, 1, bias=False)
+        with torch.no_grad():
+            self.lin.weight.fill_(w)
+
+    def forward(self, s):
+        return self.lin(s)

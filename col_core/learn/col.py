@@ -22,7 +22,7 @@ import torch
 
 from col_core.learn.algorithm import Metrics, from_state_dict
 from col_core.learn.losses import LossWeights, col_loss
-from col_core.learn.networks import Actor, Critic
+from col_core.learn.networks import Actor, make_critic
 from col_core.learn.types import Batch
 
 
@@ -61,6 +61,14 @@ class CoLConfig:
     noise_sigma: float = 0.2
     grad_clip: float | None = None
     """Clip the global gradient norm (None: no clipping, as in the seed)."""
+    critic_ensemble: int = 1
+    """Critics learning side by side (1: the seed's one critic). With more, the TD target is the
+    minimum over ``target_subset`` random target members and the actor follows their mean: RLPD
+    / REDQ, which keeps Q from over-estimating when each sample is used for many updates."""
+    critic_layer_norm: bool = False
+    """LayerNorm on the critic's hidden layers (RLPD)."""
+    target_subset: int = 2
+    """Target members the TD target takes the minimum over (only with ``critic_ensemble`` > 1)."""
 
     def __post_init__(self) -> None:
         if self.batch_size < 1 or self.buffer_size < 1 or self.pretrain_steps < 0:
@@ -75,6 +83,9 @@ class CoLConfig:
             raise ValueError('q_scale must be "none" or "mean_abs"; pretrain_loss "col", "bc" or "bc+q1"')
         if self.noise not in ("ou", "gaussian", "none"):
             raise ValueError('noise must be "ou", "gaussian" or "none"')
+        if self.critic_ensemble < 1 or self.target_subset < 1 or (
+                self.critic_ensemble > 1 and self.target_subset > self.critic_ensemble):
+            raise ValueError("critic_ensemble >= 1 and 1 <= target_subset <= critic_ensemble required")
 
 
 class CoL:
@@ -88,7 +99,8 @@ class CoL:
         torch.manual_seed(seed)
         c = self.config
         self.actor = Actor(obs_dim, act_dim, c.hidden, c.activation)
-        self.critic = Critic(obs_dim, act_dim, c.hidden, c.activation)
+        self.critic = make_critic(obs_dim, act_dim, c.hidden, c.activation, c.critic_ensemble, c.critic_layer_norm,
+                                  c.target_subset)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr)

@@ -87,6 +87,23 @@ def frozen(module: nn.Module):
             p.requires_grad_(True)
 
 
+def member_values(critic: nn.Module, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    """Each critic member's Q, ``[n, B]``; a single critic is an ensemble of one."""
+    if hasattr(critic, "member_values"):
+        return critic.member_values(obs, action)
+    return critic(obs, action).unsqueeze(0)
+
+
+def target_values(critic_target: nn.Module, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    """The target critic's value in the TD target, ``[B]``: one critic's Q, or the minimum over
+    a random ``target_subset`` of an ensemble's members (RLPD / REDQ's clipped double Q)."""
+    values = member_values(critic_target, obs, action)
+    if values.shape[0] == 1:
+        return values[0]
+    pick = torch.randperm(values.shape[0])[: critic_target.target_subset]
+    return values[pick].min(0).values
+
+
 def col_loss(
     actor: nn.Module,
     critic: nn.Module,
@@ -105,13 +122,16 @@ def col_loss(
     beside the BC term whatever the reward scale (as TD3+BC does).
     """
     with torch.no_grad():
-        next_q = critic_target(batch.next_obs, actor_target(batch.next_obs))
+        next_q = target_values(critic_target, batch.next_obs, actor_target(batch.next_obs))
     target = td_target(batch.reward, batch.done, next_q, gamma)
-    q = critic(batch.obs, batch.action)
-    loss_q1 = q1_loss(q, target, batch.weights)
+    qs = member_values(critic, batch.obs, batch.action)
+    # Each member regresses on the same target; the sum gives each the gradient a lone critic
+    # gets (an ensemble of one is the seed's loss exactly), the logged value is the mean.
+    member_q1 = torch.stack([q1_loss(q_i, target, batch.weights) for q_i in qs])
+    loss_q1, q = member_q1.sum(), qs.mean(0)
     pi = actor(batch.obs)
     with frozen(critic):
-        q_pi = critic(batch.obs, pi)
+        q_pi = member_values(critic, batch.obs, pi).mean(0)
     scale = q_pi.detach().abs().mean().clamp(min=1e-6) if q_scale == "mean_abs" else 1.0
     if q_scale not in ("none", "mean_abs"):
         raise ValueError(f"unknown q_scale {q_scale!r}")
@@ -121,8 +141,10 @@ def col_loss(
     total = (weights.bc * loss_bc + weights.actor * loss_a + weights.q1 * loss_q1
              + weights.l2_critic * l2_q + weights.l2_actor * l2_pi)
     metrics = {
-        "loss": total, "loss_bc": loss_bc, "loss_actor": loss_a, "loss_q1": loss_q1,
+        "loss": total, "loss_bc": loss_bc, "loss_actor": loss_a, "loss_q1": member_q1.mean(),
         "l2_critic": l2_q, "l2_actor": l2_pi, "q_mean": q.mean(), "q_pi_mean": q_pi.mean(),
         "td_abs": (target - q).abs().mean(),
     }
+    if qs.shape[0] > 1:
+        metrics["q_spread"] = qs.std(0).mean()  # the members' disagreement (an uncertainty)
     return total, {k: v.detach() for k, v in metrics.items()}, (target - q).detach()

@@ -18,14 +18,19 @@ from torch import nn
 ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh}
 
 
-def mlp(sizes: Sequence[int], activation: str = "elu", out_activation: nn.Module | None = None) -> nn.Sequential:
-    """Fully connected layers ``sizes[0] -> ... -> sizes[-1]`` with ``activation`` between."""
+def mlp(sizes: Sequence[int], activation: str = "elu", out_activation: nn.Module | None = None,
+        layer_norm: bool = False) -> nn.Sequential:
+    """Fully connected layers ``sizes[0] -> ... -> sizes[-1]`` with ``activation`` between
+    (after a ``LayerNorm`` of each hidden layer when ``layer_norm``: RLPD's critic, which keeps
+    Q from extrapolating far beyond the data at a high update-to-data ratio)."""
     if activation not in ACTIVATIONS:
         raise ValueError(f"unknown activation {activation!r}; choose from {sorted(ACTIVATIONS)}")
     layers: list[nn.Module] = []
     for i in range(len(sizes) - 1):
         layers.append(nn.Linear(sizes[i], sizes[i + 1]))
         if i < len(sizes) - 2:
+            if layer_norm:
+                layers.append(nn.LayerNorm(sizes[i + 1]))
             layers.append(ACTIVATIONS[activation]())
     if out_activation is not None:
         layers.append(out_activation)
@@ -113,9 +118,9 @@ class PairNet(_Scaled):
     GCL's cost (``irl.py``)."""
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (128, 128, 128),
-                 activation: str = "elu"):
+                 activation: str = "elu", layer_norm: bool = False):
         super().__init__(obs_dim)
-        self.net = mlp([obs_dim + act_dim, *hidden, 1], activation)
+        self.net = mlp([obs_dim + act_dim, *hidden, 1], activation, layer_norm=layer_norm)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([self.scale(obs), action], dim=-1)).squeeze(-1)
@@ -125,9 +130,36 @@ class PairNet(_Scaled):
 Critic = PairNet
 
 
-def _normal_init(net: nn.Module, std: float) -> None:
-    """The seed's "weights sampled from a normal distribution" (demonstrations chapter)."""
-    for m in net.modules():
-        if isinstance(m, nn.Linear):
-            nn.init.normal_(m.weight, 0.0, std)
-            nn.init.zeros_(m.bias)
+class CriticEnsemble(nn.Module):
+    """``n`` independent critics (RLPD / REDQ): each learns the TD target, the target is the
+    minimum over a random subset of ``target_subset`` target members, and the actor follows the
+    members' mean. ``forward`` is the mean, so every caller of a critic (the advantage estimate,
+    switching) reads it as one Q."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (128, 128, 128),
+                 activation: str = "elu", n: int = 2, layer_norm: bool = False, target_subset: int = 2):
+        super().__init__()
+        if n < 2 or not 1 <= target_subset <= n:
+            raise ValueError("an ensemble has n >= 2 members and 1 <= target_subset <= n")
+        self.target_subset = int(target_subset)
+        self.members = nn.ModuleList(PairNet(obs_dim, act_dim, hidden, activation, layer_norm) for _ in range(n))
+
+    def member_values(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Each member's Q, ``[n, B]``."""
+        return torch.stack([m(obs, action) for m in self.members])
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.member_values(obs, action).mean(0)
+
+    def set_obs_scaling(self, mean, std, min_std: float = 1e-3) -> None:
+        for m in self.members:
+            m.set_obs_scaling(mean, std, min_std)
+
+
+def make_critic(obs_dim: int, act_dim: int, hidden: Sequence[int], activation: str, ensemble: int = 1,
+                layer_norm: bool = False, target_subset: int = 2) -> PairNet | CriticEnsemble:
+    """One critic (the seed's), or an ensemble of ``ensemble`` (``CoLConfig.critic_ensemble``)."""
+    if ensemble == 1:
+        return PairNet(obs_dim, act_dim, hidden, activation, layer_norm)
+    return CriticEnsemble(obs_dim, act_dim, hidden, activation, ensemble, layer_norm, target_subset)
+

@@ -12,6 +12,14 @@
 | col+qnorm | as col, L_A / mean|Q|    | as col, L_A / mean|Q|    | fixed 25/75   |
 | col+cons  | as col+qnorm, l_A 0.01   | as col+qnorm, l_A 0.01, actor lr 1e-5 | fixed 25/75 |
 | X+qnorm   | the ablation X (col-pt, col+per, col-bc, bc+ddpg) with col+qnorm's remedies  |  |
+| rlpd      | none                     | L_Q1 + L_A, 10 LayerNorm critics, target min of 2, 4 updates per step | 50/50 |
+
+``rlpd`` is not CoL: it is RLPD's recipe (Ball et al. 2023, the replay of HIL-SERL) on our
+deterministic actor, as a baseline for the intervention learners: no pre-training and no BC term,
+each batch half expert and half agent data, an ensemble of 10 critics with LayerNorm whose TD
+target is the minimum of 2 random target members, and several updates per environment step
+(``AlgoSpec.updates_per_step``). RLPD uses 20 updates per step and SAC's entropy; on two CPU
+cores we use 4, and the exploration noise is Gaussian as in col+qnorm.
 
 ``col+qnorm`` is not in the seed: it is CoL with the documented remedies ``q_scale="mean_abs"``
 (the actor's Q term normalised by its mean magnitude) and Gaussian exploration noise (sigma 0.2)
@@ -42,6 +50,9 @@ class AlgoSpec:
     config: Callable[[], object]
     needs_demos: bool
     off_policy: bool = True
+    updates_per_step: int = 1
+    """Gradient updates per environment step the recipe is meant with (``TrainConfig``'s unless
+    the caller says otherwise; ``col train --updates-per-step``)."""
 
 
 ALGORITHMS: dict[str, AlgoSpec] = {
@@ -56,6 +67,9 @@ ALGORITHMS: dict[str, AlgoSpec] = {
                                                expert_fraction=0.0), True),
     "ddpg": AlgoSpec(DDPG, DDPGConfig, False),
     "bc": AlgoSpec(None, None, True, off_policy=False),
+    "rlpd": AlgoSpec(CoL, lambda: CoLConfig(pretrain_steps=0, weights=LossWeights(bc=0.0), expert_fraction=0.5,
+                                            critic_ensemble=10, critic_layer_norm=True, target_subset=2,
+                                            noise="gaussian"), True, updates_per_step=4),
 }
 
 #: col+qnorm's remedies, applied to each of the seed's ablations of CoL.

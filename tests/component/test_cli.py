@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from app.cli import main
@@ -35,7 +37,7 @@ def test_bad_arguments_exit_with_a_usage_error(argv):
     assert exc.value.code == 2
 
 
-@pytest.mark.parametrize("algo", ["col", "bc", "ddpg"])
+@pytest.mark.parametrize("algo", ["col", "bc", "ddpg", "rlpd"])
 def test_train_writes_a_run_directory_and_eval_reads_its_checkpoint(tmp_path, capsys, algo):
     argv = ["train", "--env", "LunarLanderContinuous-v3", "--algo", algo, "--demos", "1", "--env-steps", "40",
             "--eval-every", "40", "--eval-episodes", "1", "--final-eval-episodes", "1",
@@ -49,6 +51,8 @@ def test_train_writes_a_run_directory_and_eval_reads_its_checkpoint(tmp_path, ca
     assert main(["eval", str(run / "checkpoints" / "final.pt"), "--episodes", "2"]) == 0
     out = capsys.readouterr().out
     assert "LunarLanderContinuous-v3, history k=0, 2 episodes" in out and "return" in out
+    if algo == "rlpd":  # the preset's update-to-data ratio reached the trainer
+        assert json.loads((run / "config.json").read_text())["train"]["updates_per_step"] == 4
 
 
 def test_pretraining_ddpg_is_refused_with_a_clear_error(tmp_path, capsys):

@@ -8,6 +8,7 @@ from torch import nn
 
 from col_core.learn.losses import LossWeights, actor_q_loss, bc_loss, col_loss, l2, q1_loss, td_target
 from col_core.learn.types import make_batch
+from tests.helpers import LinearActor
 
 
 def test_bc_loss_averages_over_expert_samples_only():
@@ -52,17 +53,6 @@ def test_l2_sums_squared_weights_not_biases():
     assert l2(nn.Sequential(lin)).item() == 5.0
 
 
-class _Actor(nn.Module):
-    def __init__(self, w: float):
-        super().__init__()
-        self.lin = nn.Linear(1, 1, bias=False)
-        with torch.no_grad():
-            self.lin.weight.fill_(w)
-
-    def forward(self, s):
-        return self.lin(s)
-
-
 class _Critic(nn.Module):
     def __init__(self, c1: float, c2: float):
         super().__init__()
@@ -76,7 +66,7 @@ class _Critic(nn.Module):
 
 def _setup():
     # pi(s) = 0.5 s, pi'(s) = s, Q(s, a) = s + 2a, Q'(s, a) = 0.5 s + a
-    actor, actor_t = _Actor(0.5), _Actor(1.0)
+    actor, actor_t = LinearActor(0.5), LinearActor(1.0)
     critic, critic_t = _Critic(1.0, 2.0), _Critic(0.5, 1.0)
     batch = make_batch(obs=[[1.0], [2.0]], action=[[0.2], [-1.0]], reward=[1.0, 0.0],
                        next_obs=[[2.0], [0.0]], done=[0.0, 1.0], is_expert=[True, False])
