@@ -56,6 +56,7 @@ def _train(args: argparse.Namespace) -> int:
     import time
     from pathlib import Path
 
+    from col_core.learn.registry import ALGORITHMS
     from col_core.learn.run import RunConfig, run
     from col_core.learn.trainer import TrainConfig
 
@@ -68,17 +69,16 @@ def _train(args: argparse.Namespace) -> int:
         overrides["noise"] = args.noise
     if args.pretrain_loss is not None:
         overrides["pretrain_loss"] = args.pretrain_loss
+    spec = ALGORITHMS[args.algo]
     if args.ensemble is not None:
-        if args.algo != "bc":
-            raise SystemExit("--ensemble is a BC setting (--algo bc)")
+        if spec.off_policy:
+            raise SystemExit("--ensemble is a BC setting (--algo bc or hg-dagger)")
         overrides["ensemble"] = args.ensemble
     if args.critic_ensemble is not None:
-        if args.algo == "bc":
-            raise SystemExit("--critic-ensemble is an actor-critic setting (not --algo bc)")
+        if not spec.off_policy:
+            raise SystemExit("--critic-ensemble is an actor-critic setting (not --algo bc or hg-dagger)")
         overrides["critic_ensemble"] = args.critic_ensemble
-    from col_core.learn.registry import ALGORITHMS
-
-    utd = args.updates_per_step if args.updates_per_step is not None else ALGORITHMS[args.algo].updates_per_step
+    utd = args.updates_per_step if args.updates_per_step is not None else spec.updates_per_step
     train = TrainConfig(env_steps=args.env_steps, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
                         final_eval_episodes=args.final_eval_episodes, seed=args.seed, updates_per_step=utd)
     config = RunConfig(env_id=args.env, algo=args.algo, demos=args.demos, demonstrator=args.demonstrator,

@@ -163,3 +163,10 @@ def make_critic(obs_dim: int, act_dim: int, hidden: Sequence[int], activation: s
         return PairNet(obs_dim, act_dim, hidden, activation, layer_norm)
     return CriticEnsemble(obs_dim, act_dim, hidden, activation, ensemble, layer_norm, target_subset)
 
+
+def _normal_init(net: nn.Module, std: float) -> None:
+    """The seed's "weights sampled from a normal distribution" (demonstrations chapter)."""
+    for m in net.modules():
+        if isinstance(m, nn.Linear):
+            nn.init.normal_(m.weight, 0.0, std)
+            nn.init.zeros_(m.bias)

@@ -13,6 +13,8 @@
 | col+cons  | as col+qnorm, l_A 0.01   | as col+qnorm, l_A 0.01, actor lr 1e-5 | fixed 25/75 |
 | X+qnorm   | the ablation X (col-pt, col+per, col-bc, bc+ddpg) with col+qnorm's remedies  |  |
 | rlpd      | none                     | L_Q1 + L_A, 10 LayerNorm critics, target min of 2, 4 updates per step | 50/50 |
+| rlif      | as rlpd, rewards only from the person's take-overs (-1), the person watching | | 50/50 |
+| hg-dagger | L_BC (3x128 ELU)         | L_BC refitted on the person's steps after each supervised episode | none |
 
 ``rlpd`` is not CoL: it is RLPD's recipe (Ball et al. 2023, the replay of HIL-SERL) on our
 deterministic actor, as a baseline for the intervention learners: no pre-training and no BC term,
@@ -53,6 +55,9 @@ class AlgoSpec:
     updates_per_step: int = 1
     """Gradient updates per environment step the recipe is meant with (``TrainConfig``'s unless
     the caller says otherwise; ``col train --updates-per-step``)."""
+    supervised: str | None = None
+    """A person watches the roll-outs and takes over (``interventions.py``): "hg-dagger" (BC
+    refitted on their steps) or "rlif" (RL from the take-overs alone); None: nobody watches."""
 
 
 ALGORITHMS: dict[str, AlgoSpec] = {
@@ -70,7 +75,9 @@ ALGORITHMS: dict[str, AlgoSpec] = {
     "rlpd": AlgoSpec(CoL, lambda: CoLConfig(pretrain_steps=0, weights=LossWeights(bc=0.0), expert_fraction=0.5,
                                             critic_ensemble=10, critic_layer_norm=True, target_subset=2,
                                             noise="gaussian"), True, updates_per_step=4),
+    "hg-dagger": AlgoSpec(None, None, True, off_policy=False, supervised="hg-dagger"),
 }
+ALGORITHMS["rlif"] = replace(ALGORITHMS["rlpd"], supervised="rlif")
 
 #: col+qnorm's remedies, applied to each of the seed's ablations of CoL.
 REMEDIES = {"q_scale": "mean_abs", "noise": "gaussian"}
@@ -87,6 +94,18 @@ def algo_config(name: str, **overrides):
     if spec.config is None:
         raise ValueError(f"{name} has no actor-critic config")
     return replace(spec.config(), **overrides) if overrides else spec.config()
+
+
+def supervisor_person(env_id: str, n_actions: int, seed: int = 0):
+    """The simulated participant who watches the roll-outs of a supervised algorithm (hg-dagger,
+    rlif) and takes over by their take-over rule."""
+    from col_core.pilots import lunar_human, quadrotor_human
+
+    if env_id.startswith("col/QuadrotorLanding"):
+        return quadrotor_human(n_actions=n_actions, seed=seed)
+    if "LunarLander" in env_id:
+        return lunar_human(seed=seed)
+    raise ValueError(f"no simulated person who takes over is known for {env_id!r}")
 
 
 def demonstrator(env_id: str, kind: str, n_actions: int | None = None, seed: int = 0):

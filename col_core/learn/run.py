@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import gymnasium as gym
+import numpy as np
 import torch
 
 import col_core  # noqa: F401  (registers the envs)
@@ -22,7 +23,8 @@ from col_core.learn.bc import BC, BCConfig
 from col_core.learn.checkpoint import checkpoint, history_of, learner_of, read_checkpoint, save_checkpoint
 from col_core.learn.demos import collect, with_history
 from col_core.learn.history import DEFAULT_HISTORY, History, HistoryPolicy
-from col_core.learn.registry import ALGORITHMS, algo_config, demonstrator
+from col_core.learn.interventions import Supervisor, TakeoverRelabel, run_hg_dagger
+from col_core.learn.registry import ALGORITHMS, algo_config, demonstrator, supervisor_person
 from col_core.learn.trainer import OffPolicyTrainer, TrainConfig
 
 
@@ -124,11 +126,20 @@ def run(config: RunConfig, out: Path | None = None, progress=None) -> dict:
         expert, summary = collect(gym.make(config.env_id), pilot, config.demos, seed=50_000 + config.train.seed)
         expert = with_history(expert, history)
     log = RunLog(out)
+    person = None if spec.supervised is None else Supervisor(
+        supervisor_person(config.env_id, act_dim, seed=config.train.seed), history)
     if spec.off_policy:
         algo = spec.cls(obs_dim, act_dim, algo_config(config.algo, **config.algo_overrides), seed=config.train.seed)
-        trainer = OffPolicyTrainer(env, eval_env, algo, config.train, expert=expert,
-                                   log=_with_checkpoints(log, algo, out, config, progress, history))
+        rlif = spec.supervised == "rlif"
+        trainer = OffPolicyTrainer(env, eval_env, algo, config.train,
+                                   expert=_rewardless(expert) if rlif else expert,
+                                   log=_with_checkpoints(log, algo, out, config, progress, history),
+                                   intervener=person, relabel=TakeoverRelabel() if rlif else None)
         final = trainer.run()
+    elif spec.supervised == "hg-dagger":
+        algo = BC(obs_dim, act_dim, replace(BCConfig.baseline(), **config.algo_overrides), seed=config.train.seed)
+        final = run_hg_dagger(env, eval_env, algo, person, expert, config.train,
+                              log=_with_checkpoints(log, algo, out, config, progress, history))
     else:
         algo = BC(obs_dim, act_dim, replace(BCConfig.baseline(), **config.algo_overrides), seed=config.train.seed)
         algo.set_obs_scaling(expert.obs.mean(0), expert.obs.std(0))
@@ -142,6 +153,11 @@ def run(config: RunConfig, out: Path | None = None, progress=None) -> dict:
     if out is not None:
         save_checkpoint(out / "checkpoints" / "final.pt", checkpoint(algo, history, env_id=config.env_id))
     return dict(final, history=history.k)
+
+
+def _rewardless(expert):
+    """RLIF's demonstrations: the person's steps carry reward 0 (only take-overs are rewarded)."""
+    return None if expert is None else replace(expert, reward=np.zeros_like(expert.reward))
 
 
 def _with_checkpoints(log: RunLog, algo, out: Path | None, config: RunConfig, progress, history: History):

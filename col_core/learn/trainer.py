@@ -14,6 +14,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import gymnasium as gym
 import numpy as np
@@ -22,6 +23,9 @@ from col_core.evaluate import evaluate
 from col_core.learn.buffers import ExpertBuffer, MixedSampler, PrioritizedReplay, ReplayBuffer
 from col_core.learn.col import CoL
 from col_core.learn.demos import Transitions
+
+if TYPE_CHECKING:
+    from col_core.learn.interventions import TakeoverRelabel
 
 
 @dataclass(frozen=True)
@@ -91,10 +95,13 @@ class OffPolicyTrainer:
 
     def __init__(self, env: gym.Env, eval_env: gym.Env, algo: CoL, config: TrainConfig,
                  expert: Transitions | None = None, log: Callable[[dict], None] | None = None,
-                 intervener: Intervener | None = None):
+                 intervener: Intervener | None = None, relabel: TakeoverRelabel | None = None):
         self.env, self.eval_env, self.algo, self.config = env, eval_env, algo, config
         self.log = log or (lambda row: None)
         self.intervener = intervener
+        self.relabel = relabel
+        """RLIF: rewards from the person's take-overs instead of the env's (``interventions.py``)."""
+        self._episode = 0
         self.rng = np.random.default_rng(config.seed)
         ac = algo.config
         obs_dim, act_dim = algo.obs_dim, algo.act_dim
@@ -142,8 +149,7 @@ class OffPolicyTrainer:
         """Pre-train, evaluate, then roll out and update; returns the final evaluation."""
         self._pretrain()
         self._evaluate(self.config.eval_episodes, phase="after_pretraining")
-        obs, _ = self.env.reset(seed=self.config.seed)
-        self.noise.reset()
+        obs = self._reset(self.config.seed)
         while self.env_steps < self.config.env_steps:
             obs = self._collect(obs)
             if self.env_steps >= self.config.learning_starts:
@@ -166,6 +172,17 @@ class OffPolicyTrainer:
             action, human = self.intervener(obs, action)
         nxt, reward, term, trunc, _ = self.env.step(action)
         args = (obs[None], action[None], np.array([reward]), nxt[None], np.array([float(term)]))
+        stored = [(args, human)] if self.relabel is None else self.relabel.step(args, human)
+        if term or trunc:
+            stored += [] if self.relabel is None else self.relabel.end()
+        for t, by_human in stored:
+            self._store(t, by_human)
+        self.env_steps += 1
+        if term or trunc:
+            nxt = self._reset(None)
+        return nxt
+
+    def _store(self, args, human: bool) -> None:
         if human:  # interventions join the permanent expert buffer
             self.expert_buffer.add_batch(*args)
             self.human_samples += 1
@@ -173,11 +190,15 @@ class OffPolicyTrainer:
             self.per.add_batch(*args, expert=human)
         else:
             self.agent_buffer.add_batch(*args)
-        self.env_steps += 1
-        if term or trunc:
-            self.noise.reset()
-            nxt, _ = self.env.reset()
-        return nxt
+
+    def _reset(self, seed: int | None) -> np.ndarray:
+        """A new roll-out episode (the person watching it, if any, starts afresh too)."""
+        self.noise.reset()
+        obs, _ = self.env.reset(seed=seed)
+        if self.intervener is not None and hasattr(self.intervener, "reset"):
+            self.intervener.reset(self.config.seed * 100_003 + self._episode)
+        self._episode += 1
+        return obs
 
     def _update(self, pretraining: bool) -> dict:
         batch = self._sample(pretraining)

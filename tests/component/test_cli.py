@@ -37,7 +37,7 @@ def test_bad_arguments_exit_with_a_usage_error(argv):
     assert exc.value.code == 2
 
 
-@pytest.mark.parametrize("algo", ["col", "bc", "ddpg", "rlpd"])
+@pytest.mark.parametrize("algo", ["col", "bc", "ddpg", "rlpd", "rlif", "hg-dagger"])
 def test_train_writes_a_run_directory_and_eval_reads_its_checkpoint(tmp_path, capsys, algo):
     argv = ["train", "--env", "LunarLanderContinuous-v3", "--algo", algo, "--demos", "1", "--env-steps", "40",
             "--eval-every", "40", "--eval-episodes", "1", "--final-eval-episodes", "1",

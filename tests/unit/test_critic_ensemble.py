@@ -4,7 +4,6 @@ ensemble of one being the seed's single critic."""
 import numpy as np
 import pytest
 import torch
-from torch import nn
 
 from col_core.learn.col import CoL, CoLConfig
 from col_core.learn.losses import LossWeights, col_loss, member_values, target_values
