@@ -58,8 +58,11 @@ def _job(args) -> dict:
     """One run in a worker process (one torch thread)."""
     env_id, algo, demonstrator, seed, cfg, overrides = args
     t0 = time.perf_counter()
+    from col_core.learn.registry import ALGORITHMS
+
     train = TrainConfig(env_steps=cfg.env_steps, eval_every=cfg.eval_every, eval_episodes=cfg.eval_episodes,
-                        final_eval_episodes=cfg.final_eval_episodes, seed=seed)
+                        final_eval_episodes=cfg.final_eval_episodes, seed=seed,
+                        updates_per_step=ALGORITHMS[algo].updates_per_step)  # the recipe's (rlpd: 4)
     rc = RunConfig(env_id=env_id, algo=algo, demos=cfg.demos, demonstrator=demonstrator, train=train,
                    algo_overrides=overrides, history=cfg.history)
     history: list[dict] = []
@@ -71,6 +74,7 @@ def _job(args) -> dict:
             "final": final["eval_return"], "final_success": final["eval_success"],
             "curve": [(h["env_steps"], h["eval_return"]) for h in history],
             "demo_return": final.get("demo_return"), "history": final.get("history"),
+            "human_samples": final.get("human_samples", 0),
             "wall_s": round(time.perf_counter() - t0, 1)}
 
 
