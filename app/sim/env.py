@@ -7,9 +7,8 @@ import hashlib
 from importlib import resources
 
 import mujoco
-import numpy as np
 
-from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
+from col_core.envs.quadrotor.state import mj_state  # noqa: F401  (re-exported: the sim records it)
 from col_core.vocab import Outcome
 
 ENV_ID = "col/QuadrotorLanding-v0"
@@ -19,14 +18,6 @@ def model_hash() -> str:
     """Hash of the MJCF the env loads and of the MuJoCo version (steps replay only on both)."""
     xml = resources.files("col_core.envs.quadrotor").joinpath("assets/quadrotor.xml").read_bytes()
     return hashlib.sha256(xml + mujoco.__version__.encode()).hexdigest()[:16]
-
-
-def mj_state(env: QuadrotorLandingEnv) -> np.ndarray:
-    """MuJoCo's full integration state (time, qpos, qvel, act, ctrl, ...), float64."""
-    spec = mujoco.mjtState.mjSTATE_INTEGRATION
-    out = np.empty(mujoco.mj_stateSize(env.model, spec), dtype=np.float64)
-    mujoco.mj_getState(env.model, env.data, out, spec)
-    return out
 
 
 def outcome_of(info: dict, terminated: bool) -> str:

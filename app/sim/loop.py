@@ -295,7 +295,7 @@ class SimLoop:
             self._end_episode("aborted", success=None)
 
     def _end_episode(self, outcome: str, success: bool | None) -> None:
-        ep = self.recorder.end(outcome, success)
+        ep = self.recorder.end(outcome, success, final_mj_state=mj_state(self.env))
         self.last_outcome = outcome
         self._emit({"type": "episode_end", "episode": ep.index, "mode": ep.mode.value, "outcome": outcome,
                     "success": success, "steps": ep.steps, "episode_id": ep.ref.id})

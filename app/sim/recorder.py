@@ -146,13 +146,14 @@ class EpisodeRecorder:
         if self.clock() - self.episode.last_flush >= self.flush_every_s:
             self.flush()
 
-    def end(self, outcome: str, success: bool | None) -> Episode:
-        """Commit the open episode's last steps and its end; the episode that ended."""
+    def end(self, outcome: str, success: bool | None, final_mj_state: np.ndarray | None = None) -> Episode:
+        """Commit the open episode's last steps and its end, with the observation and MuJoCo
+        state it ended in (an export's last observation); the episode that ended."""
         ep = self.episode
         self.flush()
         self.writer.end_episode(ep.ref, outcome=outcome, success=success, ret=ep.ret, n_steps=ep.steps,
                                 human_steps=ep.human_steps, interventions=ep.interventions,
-                                stalled_steps=ep.stalled_steps)
+                                stalled_steps=ep.stalled_steps, final_obs=ep.obs, final_mj_state=final_mj_state)
         self.episode = None
         return ep
 

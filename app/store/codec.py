@@ -16,9 +16,11 @@ from numpy.typing import ArrayLike
 
 from col_core import vocab
 
+from col_core.envs.quadrotor.landing import ACT_DIM, OBS_DIM
+
 from app.store.models import Base
 
-OBS_DIM, ACT_DIM, GUST_DIM = 15, 4, 3
+GUST_DIM = 3
 CONTROLLERS = vocab.values(vocab.Controller)
 MODES = vocab.values(vocab.Modality)
 OUTCOMES = vocab.values(vocab.Outcome)

@@ -67,6 +67,10 @@ class Episode(Base):
     stalled_steps: Mapped[int] = mapped_column(default=0, server_default="0")
     """Steps the agent flew only because the person's held input went stale (``Step.stalled``)."""
     label: Mapped[str | None] = mapped_column(String)
+    final_obs: Mapped[bytes | None]
+    """float32[15] observation after the last step (migration 0006; NULL before it)."""
+    final_mj_state: Mapped[bytes | None]
+    """float64 MuJoCo state after the last step (migration 0006; NULL before it)."""
 
 
 class Step(Base):

@@ -35,9 +35,12 @@ from sqlalchemy import case, func, insert, select, text, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, aliased, sessionmaker
 
+from col_core.envs.quadrotor.landing import ACTION_NAMES, OBS_NAMES
+
 from app.store.codec import (_F32, _F64, ACT_DIM, CONTROLLERS, GUST_DIM, MODES, OBS_DIM, OUTCOMES, StepRecord, StoreError,
-                             _as_dict, _csv_rows, _decode, _decode_many, _encode_steps)
+                             _as_dict, _csv_rows, _decode, _decode_many, _encode_steps, _vector)
 from app.store.engine import BUSY_TIMEOUT_MS, MIGRATION_LOCK_KEY, _make_engine, alembic_config, default_url
+from app.store.columns import ColumnsMixin
 from app.store.labels import LABEL_SOURCES, LABELS, LIVE_SLACK_STEPS, LabelsMixin, _votes
 from app.store.training import TrainingMixin
 from app.store.users import ROLES, UsersMixin, hash_token
@@ -54,7 +57,34 @@ __all__ = ["ACT_DIM", "BUSY_TIMEOUT_MS", "CONTROLLERS", "CSV_CHUNK", "GUST_DIM",
 # ----------------------------------------------------------------------------- the store
 
 
-class Store(TrainingMixin, UsersMixin, LabelsMixin):
+def step_array_columns() -> list[str]:
+    """The named columns of a step's arrays in tables (CSV, parquet): ``obs_x`` .. ``obs_pad_radius``,
+    ``action_roll`` .. ``action_throttle``, ``agent_action_roll`` .. (names: ``landing.OBS_NAMES``)."""
+    return ([f"obs_{n}" for n in OBS_NAMES] + [f"action_{n}" for n in ACTION_NAMES]
+            + [f"agent_action_{n}" for n in ACTION_NAMES])  # fmt: skip
+
+FINAL_STATE = ("final_obs", "final_mj_state")  # bulky blobs: read by ``final_states`` only
+
+
+def _episode_dict(ep: Episode) -> dict[str, Any]:
+    return {k: v for k, v in _as_dict(ep).items() if k not in FINAL_STATE}
+
+
+def _final_state(obs: np.ndarray | None, state: np.ndarray | None) -> dict[str, bytes]:
+    """The end_episode values of an episode's final observation and state (validated)."""
+    out = {}
+    if obs is not None:
+        o = _vector(obs, _F32, OBS_DIM, "final_obs", -1)
+        if not np.isfinite(o).all():
+            raise StoreError("final_obs has a non-finite value")
+        out["final_obs"] = o.tobytes()
+    if state is not None:
+        out["final_mj_state"] = _vector(state, _F64, None, "final_mj_state", -1).tobytes()
+    return out
+
+
+
+class Store(TrainingMixin, UsersMixin, LabelsMixin, ColumnsMixin):
     """Runs, episodes, steps, checkpoints and metrics of the trainer.
 
     Args:
@@ -178,14 +208,19 @@ class Store(TrainingMixin, UsersMixin, LabelsMixin):
         human_steps: int,
         interventions: int,
         stalled_steps: int = 0,
+        final_obs: np.ndarray | None = None,
+        final_mj_state: np.ndarray | None = None,
     ) -> None:
-        """Close an episode with its summary; an unknown or already-ended episode raises StoreError."""
+        """Close an episode with its summary and, when given, the observation and MuJoCo state
+        after its last step (an export's N+1-th observation); an unknown or already-ended
+        episode raises StoreError."""
         if outcome not in OUTCOMES:
             raise StoreError(f"outcome must be one of {OUTCOMES}, got {outcome!r}")
         values = dict(
             outcome=outcome, success=None if success is None else bool(success),
             ret=None if ret is None else float(ret), n_steps=int(n_steps), human_steps=int(human_steps),
             interventions=int(interventions), stalled_steps=int(stalled_steps), ended_at=time.time(),
+            **_final_state(final_obs, final_mj_state),
         )  # fmt: skip
         with self._write("end_episode") as s:
             q = update(Episode).where(Episode.id == episode_id, Episode.ended_at.is_(None)).values(**values)
@@ -243,12 +278,12 @@ class Store(TrainingMixin, UsersMixin, LabelsMixin):
             .order_by(Episode.index)
         )
         with self._read() as s:
-            return [_as_dict(e) | {"good": int(g), "bad": int(b)} for e, g, b in s.execute(q)]
+            return [_episode_dict(e) | {"good": int(g), "bad": int(b)} for e, g, b in s.execute(q)]
 
     def get_episode(self, episode_id: int) -> dict[str, Any] | None:
         with self._read() as s:
             ep = s.get(Episode, episode_id)
-            return None if ep is None else _as_dict(ep)
+            return None if ep is None else _episode_dict(ep)
 
     def set_label(self, episode_id: int, label: str | None) -> None:
         """Set (or clear with None) the good/bad label of an episode."""
@@ -341,10 +376,7 @@ class Store(TrainingMixin, UsersMixin, LabelsMixin):
         cols = ["episode", "mode", "t", "wall_time", "controller", "reward", "terminated", "truncated", "handover",
                 "stalled"]
         writer = csv.writer(file)
-        writer.writerow(
-            cols + [f"obs_{i}" for i in range(OBS_DIM)] + [f"action_{i}" for i in range(ACT_DIM)]
-            + [f"agent_action_{i}" for i in range(ACT_DIM)]
-        )  # fmt: skip
+        writer.writerow(cols + step_array_columns())
         q = (
             select(
                 Episode.index, Episode.mode, Step.t, Step.wall_time, Step.controller, Step.reward,
