@@ -56,10 +56,14 @@ class EpisodeExport:
         """float64[N+1, S]: the state of every step, then the last one."""
         return np.vstack([self.columns["mj_state"], self.final_mj_state[None]])
 
+    @staticmethod
+    def label_keys() -> list[str]:
+        return [f"{s}_{lab}" for s in LABEL_SOURCES for lab in LABELS]
+
     def label_counts(self) -> dict[str, np.ndarray]:
         """``{"<source>_<label>": int32[N]}``: how many stored labels of each source and kind cover
         each step (a label covers t_start..t_end inclusive)."""
-        out = {f"{s}_{lab}": np.zeros(len(self), np.int32) for s in LABEL_SOURCES for lab in LABELS}
+        out = {k: np.zeros(len(self), np.int32) for k in self.label_keys()}
         for lab in self.labels:
             out[f"{lab['source']}_{lab['label']}"][lab["t_start"] : lab["t_end"] + 1] += 1
         return out

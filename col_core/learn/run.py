@@ -47,8 +47,13 @@ class RunConfig:
     history: int | None = None
     """Observation history k of the learner (``history.py``); None: the env's default
     (``default_history``: 1 on the quadrotor tasks, whose gusts are hidden state; 0 elsewhere)."""
+    demos_from: str | None = None
+    """Demonstrations from a dataset instead of the demonstrator: ``"minari:<dataset id>"`` (its
+    human steps seed R_E and R; its spaces must be the env's). ``demos`` is then ignored."""
 
     def __post_init__(self) -> None:
+        if self.demos_from is not None and not self.demos_from.startswith("minari:"):
+            raise ValueError(f"demos_from must be 'minari:<dataset id>', got {self.demos_from!r}")
         if self.algo not in ALGORITHMS:
             raise ValueError(f"unknown algorithm {self.algo!r}; choose from {', '.join(ALGORITHMS)}")
         if self.demos < 0 or self.checkpoint_every < 1:
@@ -121,10 +126,7 @@ def run(config: RunConfig, out: Path | None = None, progress=None) -> dict:
     spec = ALGORITHMS[config.algo]
     expert = None
     if spec.needs_demos:
-        pilot = demonstrator(config.env_id, config.demonstrator, act_dim, seed=config.train.seed)
-        # demonstrators see the bare env (what a person sees); the learner gets history features
-        expert, summary = collect(gym.make(config.env_id), pilot, config.demos, seed=50_000 + config.train.seed)
-        expert = with_history(expert, history)
+        expert, summary = _demonstrations(config, history, act_dim)
     log = RunLog(out)
     person = None if spec.supervised is None else Supervisor(
         supervisor_person(config.env_id, act_dim, seed=config.train.seed), history)
@@ -158,6 +160,22 @@ def run(config: RunConfig, out: Path | None = None, progress=None) -> dict:
 def _rewardless(expert):
     """RLIF's demonstrations: the person's steps carry reward 0 (only take-overs are rewarded)."""
     return None if expert is None else replace(expert, reward=np.zeros_like(expert.reward))
+
+
+def _demonstrations(config: RunConfig, history: History, act_dim: int):
+    """D_H as history features, and a summary per demonstration episode."""
+    if config.demos_from is not None:
+        from col_core.learn.datasets import minari_transitions
+
+        raw = minari_transitions(config.demos_from.removeprefix("minari:"), gym.make(config.env_id))
+        # features over whole episodes (an agent step is a human step's past), then D_H = the human steps
+        expert = with_history(raw, history).only_human()
+        summary = [{"return": float(raw.reward[raw.episode == e].sum())} for e in np.unique(raw.episode)]
+        return expert, summary
+    pilot = demonstrator(config.env_id, config.demonstrator, act_dim, seed=config.train.seed)
+    # demonstrators see the bare env (what a person sees); the learner gets history features
+    expert, summary = collect(gym.make(config.env_id), pilot, config.demos, seed=50_000 + config.train.seed)
+    return with_history(expert, history), summary
 
 
 def _with_checkpoints(log: RunLog, algo, out: Path | None, config: RunConfig, progress, history: History):
