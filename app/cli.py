@@ -15,6 +15,8 @@ Subcommands:
     col eval        evaluate a checkpoint over seeded episodes
     col bench learn the seed's learning comparisons (lunar, quadrotor, throughput tables)
     col bench label many remote labelers at once while the trainer flies (labels stored once, latency, jitter)
+    col export      a run out of the store: Minari, LeRobot v3, CSV, parquet (docs/data.md)
+    col import      a Minari dataset into the store as a new run of demonstrations
 """
 
 from __future__ import annotations
@@ -82,7 +84,7 @@ def _train(args: argparse.Namespace) -> int:
     train = TrainConfig(env_steps=args.env_steps, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
                         final_eval_episodes=args.final_eval_episodes, seed=args.seed, updates_per_step=utd)
     config = RunConfig(env_id=args.env, algo=args.algo, demos=args.demos, demonstrator=args.demonstrator,
-                       train=train, algo_overrides=overrides, history=args.history)
+                       train=train, algo_overrides=overrides, history=args.history, demos_from=args.demos_from)
     name = args.name or f"{args.algo}-{args.env.replace('/', '_')}-s{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
     out = Path(args.out) / name
     bar = _Bar(args.env_steps)
@@ -151,6 +153,7 @@ BENCHES = {
     "serve": ("app.bench_serve", "the web app's latency, jitter, real-time factor and memory"),
     "label": ("app.bench_label", "many remote labelers at once while the trainer flies (auth on)"),
     "cycle-live": ("app.bench_cycle", "the whole cycle through a real server, flown by simulated people"),
+    "export": ("app.export.bench", "export speed (rows/s) of an hour of flying in every format"),
 }
 
 
@@ -300,6 +303,10 @@ def build_parser() -> argparse.ArgumentParser:
     rvt.add_argument("prefix", help="the first 6 characters, as `col users list` shows them")
     usr.set_defaults(func=_users)
 
+    from app.export.cli import add_parsers as export_parsers
+
+    export_parsers(sub, store_args)  # col export minari|lerobot|csv|parquet, col import minari
+
     fly = sub.add_parser("fly", help="fly the quadrotor task with a scripted pilot and print outcomes")
     fly.add_argument("--episodes", type=int, default=10)
     fly.add_argument("--seed", type=int, default=0)
@@ -339,6 +346,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--history", type=int, default=None, metavar="K",
                     help=f"observation history: the last K observations and actions besides the current one "
                          f"(default: {DEFAULT_HISTORY} on the quadrotor tasks, 0 elsewhere)")
+    tr.add_argument("--demos-from", default=None, metavar="minari:ID",
+                    help="demonstrations from a Minari dataset (its human steps; its spaces must be the env's) "
+                         "instead of --demos episodes of the demonstrator")
     tr.add_argument("--out", default="data/runs", help="parent directory of the run directory")
     tr.add_argument("--name", default=None, help="run directory name (default: algo-env-seed-time)")
     tr.set_defaults(func=_train)

@@ -33,7 +33,7 @@ import pyarrow.parquet as pq
 
 from col_core.envs.quadrotor.landing import ACTION_NAMES, CONTROL_HZ, OBS_NAMES
 
-from app.export.source import MODES, EpisodeExport, read_run
+from app.export.source import MODES, DatasetExists, EpisodeExport, read_run
 from app.store import Store
 
 CODEBASE_VERSION = "v3.0"
@@ -91,7 +91,7 @@ def export_lerobot(store: Store, run_id: int, out_dir: str | Path, *, modes=None
     """Write run ``run_id``'s completed episodes (of ``modes``) as a LeRobotDataset v3 in ``out_dir``."""
     final = Path(out_dir)
     if final.exists() and not overwrite:
-        raise FileExistsError(f"{final} exists; pass --overwrite to replace it")
+        raise DatasetExists(f"{final} exists; pass --overwrite to replace it")
     data = read_run(store, run_id, modes)
     if not data.episodes:
         raise ValueError(f"run {run_id} has no completed episodes to export")

@@ -34,14 +34,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from app.export.source import MODES, EpisodeExport, RunExport, read_run
+from app.export.source import MODES, DatasetExists, EpisodeExport, RunExport, read_run
 from app.store import Store
 
 FORMATS = ("hdf5", "arrow")
-
-
-class DatasetExists(FileExistsError):
-    """The dataset id is taken (pass ``overwrite`` to replace it)."""
 
 
 def check_dataset_id(dataset_id: str) -> str | None:
@@ -49,6 +45,9 @@ def check_dataset_id(dataset_id: str) -> str | None:
     from minari.dataset.minari_dataset import parse_dataset_id
     from minari.namespace import validate_namespace
 
+    head, _, _ = dataset_id.rpartition("/")
+    if head and any(len(part) < 2 for part in head.split("/")):
+        raise ValueError(f"dataset id {dataset_id!r}: Minari needs a namespace of at least 2 characters")
     namespace, _, _ = parse_dataset_id(dataset_id)  # ValueError: "(namespace/)name-v<version>"
     if namespace is not None:
         try:

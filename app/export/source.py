@@ -32,6 +32,10 @@ LABEL_SOURCES = vocab.values(vocab.LabelSource)
 LABELS = vocab.values(vocab.Label)
 
 
+class DatasetExists(ValueError):
+    """An export's target is taken (pass ``overwrite`` to replace it)."""
+
+
 @dataclass
 class EpisodeExport:
     """One completed episode: the store's row, its step columns (``Store.episode_columns``),
@@ -112,3 +116,19 @@ def read_run(store: Store, run_id: int, modes: Sequence[str] | None = None) -> R
             obs, state = obs_all[-1], states[-1]
         out.episodes.append(EpisodeExport(e, cols, obs, state, labels.get(e["id"], [])))
     return out
+
+
+def transitions(data: RunExport):
+    """The exported episodes as ``Transitions`` (what ``col_core.learn.datasets.minari_transitions``
+    reads back from a Minari export of them): the same arrays, so the same training."""
+    from col_core.learn.demos import Transitions
+
+    parts = []
+    for i, ep in enumerate(data.episodes):
+        c, n = ep.columns, len(ep)
+        parts.append(Transitions(
+            obs=c["obs"], action=c["action"], reward=c["reward"].astype(np.float32), next_obs=ep.observations[1:],
+            done=c["terminated"].astype(np.float32), truncated=c["truncated"], episode=np.full(n, i, np.int64),
+            human=c["human"],
+        ))  # fmt: skip
+    return Transitions.concat(parts)

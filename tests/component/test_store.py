@@ -465,14 +465,16 @@ def test_export_csv_header_and_rows(store, monkeypatch):
     header = list(rows[0])
     assert header[:10] == ["episode", "mode", "t", "wall_time", "controller", "reward", "terminated", "truncated",
                            "handover", "stalled"]  # fmt: skip
-    assert header[10:] == [f"obs_{i}" for i in range(15)] + [f"action_{i}" for i in range(4)] + [
-        f"agent_action_{i}" for i in range(4)
+    names = ["x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "vz", "p", "q", "r", "pad_u", "pad_v", "pad_radius"]
+    sticks = ["roll", "pitch", "yaw", "throttle"]
+    assert header[10:] == [f"obs_{n}" for n in names] + [f"action_{n}" for n in sticks] + [
+        f"agent_action_{n}" for n in sticks
     ]
     assert len(rows) == 8
     assert [(r["episode"], r["mode"], r["t"]) for r in rows[4:6]] == [("0", "demonstration", "4"),
                                                                       ("1", "intervention", "0")]  # fmt: skip
-    assert rows[0]["agent_action_0"] == "" and np.float32(rows[5]["agent_action_0"]) == agent[0]
-    assert np.float32(rows[7]["obs_14"]) == _rec(2).obs[14] and rows[7]["controller"] == "agent"
+    assert rows[0]["agent_action_roll"] == "" and np.float32(rows[5]["agent_action_roll"]) == agent[0]
+    assert np.float32(rows[7]["obs_pad_radius"]) == _rec(2).obs[14] and rows[7]["controller"] == "agent"
     assert rows[0]["handover"] == "0" and rows[0]["stalled"] == "0" and float(rows[1]["wall_time"]) == 1001.0
 
 
