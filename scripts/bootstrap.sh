@@ -26,7 +26,11 @@ stamp="$venv/.col-install-stamp"
 want="$(cat pyproject.toml | sha256sum | cut -d' ' -f1)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ] || ! "$vpy" -c 'import col_core, app' >/dev/null 2>&1; then
   echo "[bootstrap] installing col and its dependencies" >&2
-  "$vpy" -m pip install --quiet -e ".[dev]"
+  "$vpy" -m pip install --quiet -e ".[dev,export]"
+  # d3rlpy (the outside user of an export in tests/component/test_export.py) pins gymnasium==1.0.0
+  # and the old gym; it runs on our gymnasium, so it goes in without its pins (gym 0.26 beside it).
+  "$vpy" -m pip install --quiet --no-deps "d3rlpy==2.8.1" "gym==0.26.2"
+  "$vpy" -m pip install --quiet structlog colorama dataclasses-json scikit-learn cloudpickle gym-notices h5py
   # (the browser tests use Debian's chromium, installed by .ci/run or `apt-get install -y chromium`)
   echo "$want" > "$stamp"
 fi
