@@ -7,7 +7,10 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import socket
+import subprocess
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -139,3 +142,45 @@ class LinearActor(torch.nn.Module):
 
     def forward(self, s):
         return self.lin(s)
+
+
+# ----------------------------------------------------------------------------- exports
+_MINARI_READ_BACK = r"""
+import json, sys
+import numpy as np, minari
+from col_core.envs.quadrotor.state import set_mj_state
+ds = minari.load_dataset(sys.argv[1])
+out = {}
+for ep in ds.iterate_episodes():
+    i = ep.id
+    out[f"{i}/observations"], out[f"{i}/actions"] = ep.observations, ep.actions
+    out[f"{i}/rewards"], out[f"{i}/terminations"], out[f"{i}/truncations"] = ep.rewards, ep.terminations, ep.truncations
+    for k, v in ep.infos.items():
+        out[f"{i}/infos/{k}"] = np.asarray(v)
+meta = list(ds.storage.get_episode_metadata(ds.episode_indices))
+# replay episode 0 from its stored MuJoCo state in the recovered env
+env = ds.recover_environment()
+ep = next(ds.iterate_episodes([0]))
+env.reset(seed=int(meta[0]["seed"]))
+set_mj_state(env, ep.infos["mj_state"][0])
+for a in ep.actions:
+    obs, *_ = env.step(a)
+out["replayed_final_obs"] = obs
+out["replayed_position"] = env.unwrapped.drone_position()
+np.savez(sys.argv[2], **out)
+print(json.dumps({"n": ds.total_episodes, "meta": [{k: (v.item() if hasattr(v, "item") else v) for k, v in m.items()}
+                  for m in meta], "kwargs": env.spec.kwargs}))
+"""
+
+
+def minari_in_fresh_process(dataset_id: str, tmp_path: Path) -> tuple[dict, dict]:
+    """Load Minari dataset ``dataset_id`` in a new Python process (``MINARI_DATASETS_PATH`` from the
+    environment): every episode's arrays by ``"<id>/<key>"``, and its summary (episode metadata,
+    the recovered env's kwargs); episode 0 replayed in the recovered env from its stored MuJoCo
+    state (``replayed_final_obs``, ``replayed_position``)."""
+    out = tmp_path / "read.npz"
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    r = subprocess.run([sys.executable, "-c", _MINARI_READ_BACK, dataset_id, str(out)], capture_output=True, text=True,
+                       env=env, cwd=tmp_path, timeout=120)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout.strip().splitlines()[-1]), dict(np.load(out))

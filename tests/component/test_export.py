@@ -6,9 +6,6 @@ back, trained on (BC, and d3rlpy as a user outside the project)."""
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -33,10 +30,7 @@ from col_core.learn.datasets import DatasetMismatch, minari_transitions
 from col_core.learn.demos import with_history
 from col_core.learn.history import History
 from col_core.pilots import QuadrotorPilot
-from tests.helpers import human_msg
-
-ROOT = Path(__file__).resolve().parents[2]
-
+from tests.helpers import human_msg, minari_in_fresh_process
 
 def _fly(store: Store, mode: str, steps: int, takeover) -> int:
     """Tick a real sim loop by hand, the scripted pilot's sticks as the person's input."""
@@ -78,43 +72,6 @@ def minari_root(tmp_path, monkeypatch):
     return tmp_path / "minari"
 
 
-READ_BACK = r"""
-import json, sys
-import numpy as np, minari
-from col_core.envs.quadrotor.state import set_mj_state
-ds = minari.load_dataset(sys.argv[1])
-out = {}
-for ep in ds.iterate_episodes():
-    i = ep.id
-    out[f"{i}/observations"], out[f"{i}/actions"] = ep.observations, ep.actions
-    out[f"{i}/rewards"], out[f"{i}/terminations"], out[f"{i}/truncations"] = ep.rewards, ep.terminations, ep.truncations
-    for k, v in ep.infos.items():
-        out[f"{i}/infos/{k}"] = np.asarray(v)
-meta = list(ds.storage.get_episode_metadata(ds.episode_indices))
-# replay episode 0 from its stored MuJoCo state in the recovered env
-env = ds.recover_environment()
-ep = next(ds.iterate_episodes([0]))
-env.reset(seed=int(meta[0]["seed"]))
-set_mj_state(env, ep.infos["mj_state"][0])
-for a in ep.actions:
-    obs, *_ = env.step(a)
-out["replayed_final_obs"] = obs
-out["replayed_position"] = env.unwrapped.drone_position()
-np.savez(sys.argv[2], **out)
-print(json.dumps({"n": ds.total_episodes, "meta": [{k: (v.item() if hasattr(v, "item") else v) for k, v in m.items()}
-                  for m in meta], "kwargs": env.spec.kwargs}))
-"""
-
-
-def _fresh_process_read(dataset_id: str, tmp_path: Path) -> tuple[dict, dict]:
-    out = tmp_path / "read.npz"
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    r = subprocess.run([sys.executable, "-c", READ_BACK, dataset_id, str(out)], capture_output=True, text=True,
-                       env=env, cwd=tmp_path, timeout=120)  # fmt: skip
-    assert r.returncode == 0, r.stderr
-    return json.loads(r.stdout.strip().splitlines()[-1]), dict(np.load(out))
-
-
 def test_the_final_state_is_stored_and_a_replay_from_the_seed_recomputes_it_bit_for_bit(recorded):
     store, run, path = recorded
     data = read_run(store, run)
@@ -146,7 +103,7 @@ def test_minari_export_reads_back_bit_for_bit_in_a_fresh_process_and_replays(rec
     out = export_minari(store, run, "col/landing-v0", data_format=fmt)
     data = read_run(store, run)
     assert out["episodes"] == len(data.episodes) and out["steps"] == data.steps
-    summary, got = _fresh_process_read("col/landing-v0", tmp_path)
+    summary, got = minari_in_fresh_process("col/landing-v0", tmp_path)
     assert summary["n"] == len(data.episodes) and summary["kwargs"]["gusts"] is True
     labels_seen = 0
     for i, ep in enumerate(data.episodes):
@@ -359,3 +316,39 @@ def test_d3rlpy_trains_on_an_exported_dataset(recorded, minari_root, tmp_path, m
     assert len(losses) == 3 and all(np.isfinite(v) for _, m in losses for v in m.values())
     actions = algo.predict(t.obs[:32])
     assert actions.shape == (32, 4) and np.abs(actions).max() <= 1.0
+
+
+def test_the_export_and_import_commands(recorded, minari_root, tmp_path, capsys):
+    from app.cli import main
+
+    store, run, path = recorded
+    db = ["--db", f"sqlite:///{path}"]
+    assert main(["export", "minari", *db, "--run", str(run), "--modes", "intervention", "--format", "arrow",
+                 "col/cli-v0"]) == 0  # fmt: skip
+    assert json.loads(capsys.readouterr().out)["episodes"] == len(read_run(store, run).episodes)
+    with pytest.raises(SystemExit):  # exists: a usage error naming --overwrite, not a traceback
+        main(["export", "minari", *db, "--run", str(run), "col/cli-v0"])
+    assert "--overwrite" in capsys.readouterr().err
+    assert main(["import", "minari", *db, "col/cli-v0", "--run-name", "from-cli"]) == 0
+    new_run = json.loads(capsys.readouterr().out)["run_id"]
+    assert store.get_run(new_run)["name"] == "from-cli"
+    assert main(["export", "lerobot", *db, "--run", str(run), str(tmp_path / "lr")]) == 0
+    assert (tmp_path / "lr" / "meta" / "info.json").is_file()
+    for fmt in ("csv", "parquet"):
+        assert main(["export", fmt, *db, "--run", str(run), str(tmp_path / fmt)]) == 0
+        assert {p.name for p in (tmp_path / fmt).iterdir()} == {f"{n}.{fmt}" for n in ("episodes", "steps", "labels")}
+
+
+def test_col_train_seeds_its_demonstrations_from_a_minari_export(recorded, minari_root, tmp_path):
+    from col_core.learn.run import RunConfig
+    from col_core.learn.run import run as train
+    from col_core.learn.trainer import TrainConfig
+
+    store, run, _ = recorded
+    export_minari(store, run, "col/train-v0")
+    cfg = RunConfig(env_id="col/QuadrotorLanding-v0", algo="bc", demos_from="minari:col/train-v0",
+                    algo_overrides={"epochs": 2}, train=TrainConfig(final_eval_episodes=1))  # fmt: skip
+    final = train(cfg, out=tmp_path / "run")
+    human = sum(e.row["human_steps"] for e in read_run(store, run).episodes)
+    assert final["demo_samples"] == human and final["history"] == 1
+    assert (tmp_path / "run" / "checkpoints" / "final.pt").is_file()
