@@ -168,7 +168,7 @@ for a in ep.actions:
 out["replayed_final_obs"] = obs
 out["replayed_position"] = env.unwrapped.drone_position()
 np.savez(sys.argv[2], **out)
-print(json.dumps({"n": ds.total_episodes, "meta": [{k: (v.item() if hasattr(v, "item") else v) for k, v in m.items()}
+print(json.dumps({"n": ds.total_episodes, "size_mb": ds.storage.metadata["dataset_size"], "meta": [{k: (v.item() if hasattr(v, "item") else v) for k, v in m.items()}
                   for m in meta], "kwargs": env.spec.kwargs}))
 """
 

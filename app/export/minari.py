@@ -12,11 +12,11 @@ label with its labeler (JSON). Minari's episode ids are 0..n-1 in the run's epis
 reads ids as a range); the store's id is ``store_episode_id``.
 
 Minari 0.5.4's traps, avoided here (and tested): HDF5 fails on ``infos=None`` (every episode has
-infos); Arrow cannot read back 1-D numpy infos (1-D infos are written as lists); Pillow is imported
-but not declared (our ``export`` extra installs it); Arrow reads nested info dicts back as
-flat arrays (the infos are flat); a namespace needs >= 2 characters (checked
-first, with a clear error); ``DataCollector`` needs jax (we build ``EpisodeBuffer``s from whole
-arrays). A dataset is written under a temporary name and renamed into place: a reader never sees
+infos); Arrow cannot read back 1-D numpy infos (1-D infos are written as lists) nor nested info
+dicts (the infos are flat); Arrow re-measures the whole folder after every episode (quadratic:
+measured once here); Pillow is imported but not declared (our ``export`` extra installs it); a
+namespace needs >= 2 characters (checked first, with a clear error); ``DataCollector`` needs jax
+(we build ``EpisodeBuffer``s from whole arrays). A dataset is written under a temporary name and renamed into place: a reader never sees
 a partial one; an existing dataset is refused unless ``overwrite``.
 """
 
@@ -146,8 +146,15 @@ def _write(path: Path, dataset_id: str, data: RunExport, data_format: str) -> No
     storage = MinariStorage.new(path, observation_space=env.observation_space, action_space=env.action_space,
                                 env_spec=spec, data_format=data_format)
     storage.update_metadata(meta)
-    storage.update_episodes(episode_buffer(i, ep) for i, ep in enumerate(data.episodes))
-    storage.update_episode_metadata([episode_metadata(ep) for ep in data.episodes], range(len(data.episodes)))
+    # Minari 0.5.4 re-measures the whole dataset folder after every episode (Arrow: quadratic, 40 of
+    # 48 s for an hour of flying); the size is measured once, at the end, instead.
+    storage.get_size = lambda: 0
+    try:
+        storage.update_episodes(episode_buffer(i, ep) for i, ep in enumerate(data.episodes))
+        storage.update_episode_metadata([episode_metadata(ep) for ep in data.episodes], range(len(data.episodes)))
+    finally:
+        del storage.get_size
+    storage.update_metadata({"dataset_size": storage.get_size()})
 
 
 def _ensure_namespace(namespace: str | None) -> None:

@@ -7,8 +7,6 @@ bytes): the per-step dicts of ``Store.steps`` cost ~10x more per row.
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
-from typing import Any
-
 import numpy as np
 from sqlalchemy import select
 
@@ -33,17 +31,21 @@ class ColumnsMixin:
         q = select(*_COLS).where(Step.run_id == run_id).order_by(Step.episode_id, Step.id)
         if episode_ids is not None:
             q = q.where(Step.episode_id.in_(list(episode_ids)))
-        current, rows = None, []
+        current, pending = None, None  # the episode still open at a chunk's end, as column tuples
         with self._engine.connect() as conn:
             for chunk in conn.execution_options(yield_per=CHUNK).execute(q).partitions():
-                for r in chunk:
-                    if r[0] != current and rows:
-                        yield current, _columns(rows)
-                        rows = []
-                    current = r[0]
-                    rows.append(r)
-        if rows:
-            yield current, _columns(rows)
+                cols = list(zip(*chunk, strict=True))  # rows -> columns in C, no per-row Python
+                eids = np.asarray(cols[0], np.int64)
+                bounds = [0, *(np.flatnonzero(eids[1:] != eids[:-1]) + 1).tolist(), len(eids)]
+                for a, b in zip(bounds, bounds[1:]):
+                    seg, eid = [c[a:b] for c in cols], int(eids[a])
+                    if pending is not None and eid != current:
+                        yield current, _columns(pending)
+                        pending = None
+                    pending = seg if pending is None else [p + s for p, s in zip(pending, seg, strict=True)]
+                    current = eid
+        if pending is not None:
+            yield current, _columns(pending)
 
     def final_states(self, run_id: int) -> dict[int, tuple[np.ndarray | None, np.ndarray | None]]:
         """``{episode_id: (final_obs float32[15], final_mj_state float64[S])}`` of a run; None
@@ -68,8 +70,9 @@ def _blobs(values: list[bytes | None], dtype: np.dtype, width: int) -> np.ndarra
     return out
 
 
-def _columns(rows: list[Any]) -> dict[str, np.ndarray]:
-    (_, t, wall, who, reward, term, trunc, hand, stall, obs, act, agent, state, gust) = zip(*rows, strict=True)
+def _columns(cols: list[tuple]) -> dict[str, np.ndarray]:
+    """One episode's columns (tuples in ``_COLS`` order) as arrays."""
+    (_, t, wall, who, reward, term, trunc, hand, stall, obs, act, agent, state, gust) = cols
     widths = {len(s) for s in state}
     if len(widths) != 1:
         raise ValueError("an episode's MuJoCo states differ in length")

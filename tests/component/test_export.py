@@ -105,6 +105,8 @@ def test_minari_export_reads_back_bit_for_bit_in_a_fresh_process_and_replays(rec
     assert out["episodes"] == len(data.episodes) and out["steps"] == data.steps
     summary, got = minari_in_fresh_process("col/landing-v0", tmp_path)
     assert summary["n"] == len(data.episodes) and summary["kwargs"]["gusts"] is True
+    size = sum(p.stat().st_size for p in Path(out["path"]).rglob("*") if p.is_file()) / 1e6
+    assert abs(summary["size_mb"] - size) < 0.2  # measured once, at the end, yet the whole dataset's
     labels_seen = 0
     for i, ep in enumerate(data.episodes):
         c = ep.columns
