@@ -24,6 +24,7 @@ import json
 import os
 import shutil
 import uuid
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +35,7 @@ import pyarrow.parquet as pq
 from col_core.envs.quadrotor.landing import ACTION_NAMES, CONTROL_HZ, OBS_NAMES
 
 from app.export.source import MODES, DatasetExists, EpisodeExport, read_run
+from app.export.tables import list_column
 from app.store import Store
 
 CODEBASE_VERSION = "v3.0"
@@ -71,16 +73,16 @@ def frames(ep: EpisodeExport, episode_index: int, first_index: int) -> pa.Table:
     """One episode's frames (rows ``first_index`` ..)."""
     c, n = ep.columns, len(ep)
     cols: dict[str, Any] = {
-        "observation.state": _vectors(c["obs"]), "action": _vectors(c["action"]), "next.reward": c["reward"],
+        "observation.state": list_column(c["obs"]), "action": list_column(c["action"]), "next.reward": c["reward"],
         "next.done": c["terminated"] | c["truncated"], "timestamp": (np.arange(n) / CONTROL_HZ).astype(np.float32),
         "frame_index": np.arange(n, dtype=np.int64), "episode_index": np.full(n, episode_index, np.int64),
         "index": np.arange(first_index, first_index + n, dtype=np.int64), "task_index": np.zeros(n, np.int64),
-        "complementary_info.human": c["human"], "complementary_info.agent_action": _vectors(c["agent_action"]),
+        "complementary_info.human": c["human"], "complementary_info.agent_action": list_column(c["agent_action"]),
         "complementary_info.handover": c["handover"], "complementary_info.stalled": c["stalled"],
         "complementary_info.terminated": c["terminated"], "complementary_info.truncated": c["truncated"],
         "complementary_info.mode": np.full(n, MODES.index(ep.row["mode"]), np.int64),
-        "complementary_info.gust": _vectors(c["gust"]), "complementary_info.wall_time": c["wall_time"],
-        "complementary_info.mj_state": _vectors(c["mj_state"]),
+        "complementary_info.gust": list_column(c["gust"]), "complementary_info.wall_time": c["wall_time"],
+        "complementary_info.mj_state": list_column(c["mj_state"]),
     }  # fmt: skip
     for key, counts in ep.label_counts().items():
         cols[f"complementary_info.label_{key}"] = counts
@@ -188,16 +190,18 @@ class _Stats:
             self.parts.setdefault(name, []).append(a.astype(np.float64))
 
     def result(self) -> dict[str, dict[str, list]]:
+        """NaN (an agent's proposal where none was recorded) left out; a column of nothing but NaN
+        has null statistics (strict JSON has no NaN)."""
         out = {}
         for name, parts in self.parts.items():
             a = np.concatenate(parts)
-            out[name] = {"min": np.nanmin(a, 0).tolist(), "max": np.nanmax(a, 0).tolist(),
-                         "mean": np.nanmean(a, 0).tolist(), "std": np.nanstd(a, 0).tolist(), "count": [len(a)]}  # fmt: skip
+            with warnings.catch_warnings():  # an all-NaN column warns, and gives NaN: null below
+                warnings.simplefilter("ignore", RuntimeWarning)
+                values = {"min": np.nanmin(a, 0), "max": np.nanmax(a, 0), "mean": np.nanmean(a, 0),
+                          "std": np.nanstd(a, 0)}  # fmt: skip
+            out[name] = {k: [None if np.isnan(x) else float(x) for x in v] for k, v in values.items()}
+            out[name]["count"] = [len(a)]
         return out
-
-
-def _vectors(a: np.ndarray) -> pa.FixedSizeListArray:
-    return pa.FixedSizeListArray.from_arrays(pa.array(np.ascontiguousarray(a).reshape(-1)), a.shape[1])
 
 
 def _write_parquet(table: pa.Table, path: Path) -> None:

@@ -110,6 +110,8 @@ def read_run(store: Store, run_id: int, modes: Sequence[str] | None = None) -> R
         if len(cols["t"]) != e["n_steps"] or not np.array_equal(cols["t"], np.arange(e["n_steps"])):
             raise StoreError(f"episode {e['id']} has {len(cols['t'])} stored steps of {e['n_steps']}: not exported")
         obs, state = finals.get(e["id"], (None, None))
+        if obs is not None and state is None and cols["mj_state"].shape[1] == 0:
+            state = np.empty(0)  # imported from a dataset without MuJoCo states: nothing to replay
         if obs is None or state is None:
             env = env or gym.make(run["env_id"], **out.env_kwargs)
             obs_all, states = replay(env, e["seed"], cols["action"], cols["mj_state"])

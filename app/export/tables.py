@@ -42,7 +42,7 @@ def steps_table(store: Store, run_id: int, *, mj_state: bool = True) -> pa.Table
         cols |= _named("obs", OBS_NAMES, c["obs"]) | _named("action", ACTION_NAMES, c["action"])
         cols |= _named("agent_action", ACTION_NAMES, c["agent_action"]) | _named("gust", GUST_AXES, c["gust"])
         if mj_state:
-            cols["mj_state"] = _list_column(c["mj_state"])
+            cols["mj_state"] = list_column(c["mj_state"])
         parts.append(pa.table(cols))
     if not parts:
         raise StoreError(f"run {run_id} has no steps")
@@ -112,6 +112,9 @@ def _named(prefix: str, names, a: np.ndarray) -> dict[str, np.ndarray]:
     return {f"{prefix}_{n}": np.ascontiguousarray(a[:, i]) for i, n in enumerate(names)}
 
 
-def _list_column(a: np.ndarray) -> pa.FixedSizeListArray:
-    """float[N, S] as one fixed-size list column (no copy per row)."""
+def list_column(a: np.ndarray) -> pa.Array:
+    """[N, S] values as one fixed-size list column (no copy per row); S = 0 (a run imported
+    without MuJoCo states) as empty lists, which a fixed-size list cannot hold."""
+    if a.shape[1] == 0:
+        return pa.array([[]] * len(a), pa.list_(pa.from_numpy_dtype(a.dtype)))
     return pa.FixedSizeListArray.from_arrays(pa.array(np.ascontiguousarray(a).reshape(-1)), a.shape[1])

@@ -354,3 +354,38 @@ def test_col_train_seeds_its_demonstrations_from_a_minari_export(recorded, minar
     human = sum(e.row["human_steps"] for e in read_run(store, run).episodes)
     assert final["demo_samples"] == human and final["history"] == 1
     assert (tmp_path / "run" / "checkpoints" / "final.pt").is_file()
+
+
+def test_a_dataset_recorded_elsewhere_imports_as_demonstrations_and_trains(minari_root, tmp_path):
+    """A Minari dataset made by someone else (Minari's own writer, no col infos): every step is a
+    person's, no MuJoCo state; it becomes a run of demonstrations and D_H."""
+    import minari
+    from minari.data_collector.episode_buffer import EpisodeBuffer
+
+    from col_core.learn.demos import collect
+
+    env = gym.make("col/QuadrotorLanding-v0")
+    demos, _ = collect(env, QuadrotorPilot(), 2, seed=7)
+    buffers = []
+    for i in range(2):
+        sel = demos.episode == i
+        obs = np.vstack([demos.obs[sel], demos.next_obs[sel][-1:]])
+        buffers.append(EpisodeBuffer(id=i, observations=obs, actions=demos.action[sel], rewards=demos.reward[sel],
+                                     terminations=demos.done[sel].astype(bool), truncations=demos.truncated[sel],
+                                     infos={"step": list(range(sel.sum() + 1))}))  # fmt: skip
+    minari.create_dataset_from_buffers("elsewhere/pilot-v0", buffers, env="col/QuadrotorLanding-v0",
+                                       algorithm_name="scripted", description="not col")  # fmt: skip
+    t = minari_transitions("elsewhere/pilot-v0", env)
+    assert t.human.all() and len(t) == len(demos)
+    np.testing.assert_array_equal(t.obs, demos.obs)
+    store = Store(f"sqlite:///{tmp_path / 'col.db'}")
+    out = import_minari(store, "elsewhere/pilot-v0")
+    back = read_run(store, out["run_id"])
+    assert [e.row["mode"] for e in back.episodes] == ["demonstration"] * 2
+    assert all(e.columns["human"].all() and e.columns["mj_state"].shape[1] == 0 for e in back.episodes)
+    np.testing.assert_array_equal(np.concatenate([e.columns["obs"] for e in back.episodes]), demos.obs)
+    tables.export_tables(store, out["run_id"], tmp_path / "t", "parquet")  # the imported run exports like any
+    export_lerobot(store, out["run_id"], tmp_path / "lr")
+    steps = pq.read_table(tmp_path / "t" / "steps.parquet")
+    assert steps.num_rows == len(demos) and steps.column("mj_state").to_pylist()[0] == []
+    store.close()
