@@ -448,6 +448,42 @@ def test_metrics_after_id_and_nan_refused(store):
     assert len(store.metrics(run)) == 2
 
 
+# ----------------------------------------------------------------------------- columns for the exports
+
+
+def test_episode_columns_and_final_states_are_the_stored_steps(store, monkeypatch):
+    from app.store import columns
+
+    monkeypatch.setattr(columns, "CHUNK", 3)  # episodes cut across chunks
+    run, ep = _episode(store)
+    _, ep2 = _episode(store, run, index=1, mode="intervention")
+    agent = np.array([0.1, 0.2, 0.3, 0.4], np.float32)
+    store.add_steps(ep, [_rec(t, "human") for t in range(5)])
+    store.add_steps(ep2, [_rec(t, "agent", k=1.0, agent=agent) for t in range(4)])
+    final, state = np.full(15, 2.5, np.float32), np.linspace(0, 1, 7)
+    store.end_episode(ep, "landed", True, 1.0, 5, 5, 0, final_obs=final, final_mj_state=state)
+    store.end_episode(ep2, "timeout", False, 0.0, 4, 0, 0)  # no final state (as before migration 0006)
+    cols = dict(store.episode_columns(run))
+    assert list(cols) == [ep, ep2]
+    for eid in (ep, ep2):
+        rows = store.steps(eid)
+        np.testing.assert_array_equal(cols[eid]["obs"], np.stack([r["obs"] for r in rows]))
+        np.testing.assert_array_equal(cols[eid]["mj_state"], np.stack([r["mj_state"] for r in rows]))
+        assert cols[eid]["t"].tolist() == [r["t"] for r in rows]
+        assert cols[eid]["human"].tolist() == [r["controller"] == "human" for r in rows]
+    assert np.isnan(cols[ep]["agent_action"]).all() and (cols[ep2]["agent_action"] == agent).all()
+    assert np.isnan(cols[ep]["gust"]).all()
+    finals = store.final_states(run)
+    np.testing.assert_array_equal(finals[ep][0], final)
+    np.testing.assert_array_equal(finals[ep][1], state)
+    assert finals[ep2] == (None, None)
+    assert "final_obs" not in store.get_episode(ep) and "final_obs" not in store.episodes(run)[0]  # JSON-safe rows
+    assert list(dict(store.episode_columns(run, [ep2]))) == [ep2]
+    with pytest.raises(StoreError, match="final_obs"):
+        _, ep3 = _episode(store, run, index=2)
+        store.end_episode(ep3, "landed", True, 1.0, 0, 0, 0, final_obs=np.zeros(3))
+
+
 # ----------------------------------------------------------------------------- CSV export
 
 
