@@ -190,8 +190,12 @@ def test_budget_switching_moves_from_demonstrations_to_interventions(store):
 
 
 def test_a_store_that_refuses_steps_makes_the_dropped_count_rise_not_vanish(store, monkeypatch, caplog):
-    sim, control = make_sim(store, mode="demonstration")
+    # The input's clock stands still, so a slow tick on a busy machine never makes the sticks
+    # stale (which would skip a step), and no time-based flush commits the steps early.
+    control = ControlState(clock=lambda: 100.0)
+    sim = SimLoop(store, control, SimConfig(mode="demonstration"))
     sim.writer.backoff_s = 0.0  # retry at once: the test need not wait out the backoff
+    sim.recorder.flush_every_s = float("inf")
     for i in range(3):
         control.submit(human_msg([0, 0, 0, 0.5], seq=i))
         sim.tick()
