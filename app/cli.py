@@ -15,6 +15,8 @@ Subcommands:
     col eval        evaluate a checkpoint over seeded episodes
     col bench learn the seed's learning comparisons (lunar, quadrotor, throughput tables)
     col bench label many remote labelers at once while the trainer flies (labels stored once, latency, jitter)
+    col export      a run out of the store: Minari, LeRobot v3, CSV, parquet (docs/data.md)
+    col import      a Minari dataset into the store as a new run of demonstrations
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ def _train(args: argparse.Namespace) -> int:
     import time
     from pathlib import Path
 
+    from col_core.learn.registry import ALGORITHMS
     from col_core.learn.run import RunConfig, run
     from col_core.learn.trainer import TrainConfig
 
@@ -68,14 +71,20 @@ def _train(args: argparse.Namespace) -> int:
         overrides["noise"] = args.noise
     if args.pretrain_loss is not None:
         overrides["pretrain_loss"] = args.pretrain_loss
+    spec = ALGORITHMS[args.algo]
     if args.ensemble is not None:
-        if args.algo != "bc":
-            raise SystemExit("--ensemble is a BC setting (--algo bc)")
+        if spec.off_policy:
+            raise SystemExit("--ensemble is a BC setting (--algo bc or hg-dagger)")
         overrides["ensemble"] = args.ensemble
+    if args.critic_ensemble is not None:
+        if not spec.off_policy:
+            raise SystemExit("--critic-ensemble is an actor-critic setting (not --algo bc or hg-dagger)")
+        overrides["critic_ensemble"] = args.critic_ensemble
+    utd = args.updates_per_step if args.updates_per_step is not None else spec.updates_per_step
     train = TrainConfig(env_steps=args.env_steps, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
-                        final_eval_episodes=args.final_eval_episodes, seed=args.seed)
+                        final_eval_episodes=args.final_eval_episodes, seed=args.seed, updates_per_step=utd)
     config = RunConfig(env_id=args.env, algo=args.algo, demos=args.demos, demonstrator=args.demonstrator,
-                       train=train, algo_overrides=overrides, history=args.history)
+                       train=train, algo_overrides=overrides, history=args.history, demos_from=args.demos_from)
     name = args.name or f"{args.algo}-{args.env.replace('/', '_')}-s{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
     out = Path(args.out) / name
     bar = _Bar(args.env_steps)
@@ -145,6 +154,7 @@ BENCHES = {
     "label": ("app.bench_label", "many remote labelers at once while the trainer flies (auth on)"),
     "cycle-live": ("app.bench_cycle", "the whole cycle through a real server, flown by simulated people"),
     "browser": ("app.bench_browser", "what the trainer page's person waits for, in a real browser (loopback)"),
+    "export": ("app.export.bench", "export speed (rows/s) of an hour of flying in every format"),
 }
 
 
@@ -294,6 +304,10 @@ def build_parser() -> argparse.ArgumentParser:
     rvt.add_argument("prefix", help="the first 6 characters, as `col users list` shows them")
     usr.set_defaults(func=_users)
 
+    from app.export.cli import add_parsers as export_parsers
+
+    export_parsers(sub, store_args)  # col export minari|lerobot|csv|parquet, col import minari
+
     fly = sub.add_parser("fly", help="fly the quadrotor task with a scripted pilot and print outcomes")
     fly.add_argument("--episodes", type=int, default=10)
     fly.add_argument("--seed", type=int, default=0)
@@ -326,9 +340,16 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--ensemble", type=int, default=None, metavar="N",
                     help="BC only: the mean action of N networks trained independently (default 1)")
+    tr.add_argument("--critic-ensemble", type=int, default=None, metavar="N",
+                    help="actor-critics: N critics, TD target the minimum of 2 random ones (default: the algorithm's)")
+    tr.add_argument("--updates-per-step", type=int, default=None, metavar="U",
+                    help="gradient updates per environment step (default: the algorithm's, 1 but for rlpd's 4)")
     tr.add_argument("--history", type=int, default=None, metavar="K",
                     help=f"observation history: the last K observations and actions besides the current one "
                          f"(default: {DEFAULT_HISTORY} on the quadrotor tasks, 0 elsewhere)")
+    tr.add_argument("--demos-from", default=None, metavar="minari:ID",
+                    help="demonstrations from a Minari dataset (its human steps; its spaces must be the env's) "
+                         "instead of --demos episodes of the demonstrator")
     tr.add_argument("--out", default="data/runs", help="parent directory of the run directory")
     tr.add_argument("--name", default=None, help="run directory name (default: algo-env-seed-time)")
     tr.set_defaults(func=_train)

@@ -308,7 +308,7 @@ class SimLoop:
 
     def _end_episode(self, outcome: str, success: bool | None, distance_m: float) -> None:
         """``distance_m``: the drone's horizontal distance from the pad's centre at the end."""
-        ep = self.recorder.end(outcome, success)
+        ep = self.recorder.end(outcome, success, final_mj_state=mj_state(self.env))
         self.last_outcome = outcome
         self.last_episode = (ep.ref, episode_summary(ep, outcome, success, distance_m))
         self._emit({"type": "episode_end", "episode": ep.index, "mode": ep.mode.value, "outcome": outcome,

@@ -12,6 +12,16 @@
 | col+qnorm | as col, L_A / mean|Q|    | as col, L_A / mean|Q|    | fixed 25/75   |
 | col+cons  | as col+qnorm, l_A 0.01   | as col+qnorm, l_A 0.01, actor lr 1e-5 | fixed 25/75 |
 | X+qnorm   | the ablation X (col-pt, col+per, col-bc, bc+ddpg) with col+qnorm's remedies  |  |
+| rlpd      | none                     | L_Q1 + L_A, 10 LayerNorm critics, target min of 2, 4 updates per step | 50/50 |
+| rlif      | as rlpd, rewards only from the person's take-overs (-1), the person watching | | 50/50 |
+| hg-dagger | L_BC (3x128 ELU)         | L_BC refitted on the person's steps after each supervised episode | none |
+
+``rlpd`` is not CoL: it is RLPD's recipe (Ball et al. 2023, the replay of HIL-SERL) on our
+deterministic actor, as a baseline for the intervention learners: no pre-training and no BC term,
+each batch half expert and half agent data, an ensemble of 10 critics with LayerNorm whose TD
+target is the minimum of 2 random target members, and several updates per environment step
+(``AlgoSpec.updates_per_step``). RLPD uses 20 updates per step and SAC's entropy; on two CPU
+cores we use 4, and the exploration noise is Gaussian as in col+qnorm.
 
 ``col+qnorm`` is not in the seed: it is CoL with the documented remedies ``q_scale="mean_abs"``
 (the actor's Q term normalised by its mean magnitude) and Gaussian exploration noise (sigma 0.2)
@@ -42,6 +52,12 @@ class AlgoSpec:
     config: Callable[[], object]
     needs_demos: bool
     off_policy: bool = True
+    updates_per_step: int = 1
+    """Gradient updates per environment step the recipe is meant with (``TrainConfig``'s unless
+    the caller says otherwise; ``col train --updates-per-step``)."""
+    supervised: str | None = None
+    """A person watches the roll-outs and takes over (``interventions.py``): "hg-dagger" (BC
+    refitted on their steps) or "rlif" (RL from the take-overs alone); None: nobody watches."""
 
 
 ALGORITHMS: dict[str, AlgoSpec] = {
@@ -56,7 +72,12 @@ ALGORITHMS: dict[str, AlgoSpec] = {
                                                expert_fraction=0.0), True),
     "ddpg": AlgoSpec(DDPG, DDPGConfig, False),
     "bc": AlgoSpec(None, None, True, off_policy=False),
+    "rlpd": AlgoSpec(CoL, lambda: CoLConfig(pretrain_steps=0, weights=LossWeights(bc=0.0), expert_fraction=0.5,
+                                            critic_ensemble=10, critic_layer_norm=True, target_subset=2,
+                                            noise="gaussian"), True, updates_per_step=4),
+    "hg-dagger": AlgoSpec(None, None, True, off_policy=False, supervised="hg-dagger"),
 }
+ALGORITHMS["rlif"] = replace(ALGORITHMS["rlpd"], supervised="rlif")
 
 #: col+qnorm's remedies, applied to each of the seed's ablations of CoL.
 REMEDIES = {"q_scale": "mean_abs", "noise": "gaussian"}
@@ -73,6 +94,18 @@ def algo_config(name: str, **overrides):
     if spec.config is None:
         raise ValueError(f"{name} has no actor-critic config")
     return replace(spec.config(), **overrides) if overrides else spec.config()
+
+
+def supervisor_person(env_id: str, n_actions: int, seed: int = 0):
+    """The simulated participant who watches the roll-outs of a supervised algorithm (hg-dagger,
+    rlif) and takes over by their take-over rule."""
+    from col_core.pilots import lunar_human, quadrotor_human
+
+    if env_id.startswith("col/QuadrotorLanding"):
+        return quadrotor_human(n_actions=n_actions, seed=seed)
+    if "LunarLander" in env_id:
+        return lunar_human(seed=seed)
+    raise ValueError(f"no simulated person who takes over is known for {env_id!r}")
 
 
 def demonstrator(env_id: str, kind: str, n_actions: int | None = None, seed: int = 0):
