@@ -121,6 +121,10 @@ class ActorCritic:
         self.agent = ReplayBuffer(col.buffer_size, dim, act_dim, seed=seed + 3)
         self.sampler = RelabelledSampler(MixedSampler(self.expert, self.agent, col.expert_fraction),
                                          human_reward(self.reward_model))
+        # Before the person has flown a step (a run that starts in Evaluation or RL) R_E is empty:
+        # the batches come from R alone, relabelled alike, instead of failing on an empty R_E.
+        self._agent_only = RelabelledSampler(MixedSampler(self.expert, self.agent, 0.0),
+                                             human_reward(self.reward_model))
         self.data = RewardData(dim, act_dim)
         self.rng = np.random.default_rng(seed + 4)
         self.loss: dict[str, float] = {}
@@ -201,10 +205,11 @@ class ActorCritic:
         if self.empty():
             return 0
         batch_size = self.algo.config.batch_size
+        sampler = self.sampler if len(self.expert) else self._agent_only
         for i in range(n):
             if should_stop is not None and should_stop():
                 return i
-            self.loss = self.algo.update(self.sampler.sample(batch_size), pretraining=pretraining)
+            self.loss = self.algo.update(sampler.sample(batch_size), pretraining=pretraining)
             if progress is not None:
                 progress(i + 1, n)
         return n

@@ -163,3 +163,17 @@ def test_pretraining_and_the_reward_fit_report_their_progress():
     stopped = []  # a stopped loop reports only the steps it ran
     assert ph.train(10, should_stop=lambda: len(stopped) >= 3, progress=lambda d, n: stopped.append((d, n))) == 3
     assert stopped == [(1, 10), (2, 10), (3, 10)]
+
+
+def test_an_evaluation_before_any_demonstration_trains_on_the_agents_steps_alone():
+    # A run that starts in Evaluation: R_E is empty. Pre-training and training draw from R alone
+    # instead of failing on the empty expert buffer (the worker used to crash and restart).
+    from col_core.learn.bc import BC, BCConfig
+
+    ph = ActorCriticPhase(TINY, seed=0, bc_actor=BC(15, 4, BCConfig.realtime()).actor.state_dict())
+    ph.add_episode(episode_data({"id": 1, "mode": "evaluation"}, _steps(["agent"] * 6)))
+    ph.add_labels([{"id": 1, "episode_id": 1, "label": "good", "t_start": 0, "t_end": 5, "source": "replay",
+                    "window_s": None, "user_id": None}])
+    ph.pretrain()
+    assert ph.train(5) == 5 and np.isfinite(list(ph.loss.values())).all()
+    assert len(ph.expert) == 0 and len(ph.agent) == 6
