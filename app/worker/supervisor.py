@@ -21,7 +21,7 @@ class WorkerSupervisor:
     worker's output goes to ``<ckpt_dir>/worker.log``. All methods are thread-safe.
     """
 
-    POLL_S, BACKOFF_MIN, BACKOFF_MAX, STABLE_S, TERM_WAIT_S = 0.2, 0.5, 5.0, 30.0, 3.0
+    POLL_S, BACKOFF_MIN, BACKOFF_MAX, STABLE_S, TERM_WAIT_S = 0.2, 0.5, 5.0, 30.0, 10.0
 
     def __init__(self, db_url: str, run_id: int, ckpt_dir: str | os.PathLike,
                  python: str = sys.executable, extra_args=()):
@@ -53,7 +53,8 @@ class WorkerSupervisor:
             self._thread.start()
 
     def stop(self) -> None:
-        """SIGTERM, wait up to 3 s, then SIGKILL; always reaps the process."""
+        """SIGTERM, wait up to ``TERM_WAIT_S`` (10 s: the worker saves what it learnt since its last
+        version, which takes seconds on a loaded machine), then SIGKILL; always reaps the process."""
         with self._ctl:
             self._halt.set()  # first, so that the watcher restarts nothing
             thread, self._thread = self._thread, None
