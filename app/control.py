@@ -6,7 +6,10 @@ only: a 400-digit integer is refused like NaN), and the websocket route answers 
 with an ``error`` message instead of crashing. A frame over ``MAX_MESSAGE_BYTES`` is the one
 exception: it closes the connection (1009), as uvicorn's frame limit, set to the same number by
 ``col serve``, does before the route sees it.
-``FloodGuard`` closes a connection that sends more than ``FLOOD_LIMIT`` messages in a second.
+``FloodGuard`` closes a connection that sends more than ``FLOOD_LIMIT`` messages in a second;
+``SharedFloodLimit`` is the same limit over all the connections of one user (or, sign-in off, of
+one client address): a token bucket of ``USER_FLOOD_RATE`` messages a second, ``USER_FLOOD_BURST``
+deep, so fifty connections at 190 messages a second no longer all get through.
 
 Dead-man rule: a sample counts from ``received - age_ms`` (the browser says how old the state it
 sends is, so the rule holds whatever the two clocks read). A sample older than ``DEADMAN_S`` is
@@ -34,6 +37,13 @@ MAX_MESSAGE_BYTES = 1024
 """Largest websocket frame: ``parse_message``'s limit and uvicorn's ``ws_max_size`` (``col serve``)."""
 FLOOD_LIMIT = 200
 """Messages per second above which a connection is closed."""
+USER_FLOOD_RATE = 200.0
+"""Messages per second that all the connections of one user (or address) may send together..."""
+USER_FLOOD_BURST = 200.0
+"""... with a burst of this many on top of the rate. The trainer's page sends at most ~66 input
+frames a second (``input_worker.js``: 15 ms between frames) and a ping every 2 s, a third of it."""
+MAX_FLOOD_KEYS = 10_000
+"""Users or addresses whose buckets are kept (a full bucket is forgotten: it is a fresh one)."""
 DEADMAN_S = 0.25
 INPUT_SOURCES = ("gamepad", "keyboard")
 N_AXES = ACT_DIM  # roll, pitch, yaw, throttle (the env's action order)
@@ -165,6 +175,49 @@ class FloodGuard:
         while self._times and now - self._times[0] > self.window:
             self._times.popleft()
         return len(self._times) > self.limit
+
+
+class SharedFloodLimit:
+    """A token bucket per key (a user id, or a client address when sign-in is off), shared by all
+    of that key's websocket connections; thread-safe.
+
+    Each message takes one token; tokens come back at ``rate`` a second up to ``burst``. A message
+    that finds its bucket empty is refused (the route then closes that connection with 1008, as
+    ``FloodGuard`` does), and the refused message takes no token, so the key's other connections
+    at a normal rate are back as soon as the flooding one is gone.
+    """
+
+    def __init__(self, rate: float = USER_FLOOD_RATE, burst: float = USER_FLOOD_BURST,
+                 max_keys: int = MAX_FLOOD_KEYS, clock=time.monotonic):  # fmt: skip
+        if rate <= 0 or burst < 1 or max_keys < 1:
+            raise ValueError("rate > 0, burst >= 1 and max_keys >= 1 required")
+        self.rate, self.burst, self.max_keys, self.clock = rate, burst, max_keys, clock
+        self._buckets: dict[object, tuple[float, float]] = {}  # key -> (tokens, when counted)
+        self._lock = threading.Lock()
+        self.refused = 0
+
+    def take(self, key, now: float | None = None) -> bool:
+        """Count one message of ``key``; False when its bucket is empty (the message is refused)."""
+        now = self.clock() if now is None else now
+        with self._lock:
+            tokens, then = self._buckets.get(key, (self.burst, now))
+            tokens = min(self.burst, tokens + max(0.0, now - then) * self.rate)
+            if tokens < 1.0:
+                self._buckets[key] = (tokens, now)
+                self.refused += 1
+                return False
+            if key not in self._buckets and len(self._buckets) >= self.max_keys:
+                self._forget(now)
+            self._buckets[key] = (tokens - 1.0, now)
+            return True
+
+    def _forget(self, now: float) -> None:
+        """Drop the buckets that are full again; if none is, the one counted longest ago."""
+        full = [k for k, (t, then) in self._buckets.items() if t + (now - then) * self.rate >= self.burst]
+        for k in full:
+            del self._buckets[k]
+        if not full:
+            del self._buckets[min(self._buckets, key=lambda k: self._buckets[k][1])]
 
 
 class ControlState:

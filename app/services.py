@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from app import auth, security
-from app.control import ControlState
+from app.control import ControlState, SharedFloodLimit
 from app.sim import SimConfig, SimLoop
 from app.store import Store, default_url
 from app.worker.status import Heartbeat
@@ -82,6 +82,8 @@ class Services:
         if settings.auth == "on" and not any(u["revoked_at"] is None for u in self.store.users()):
             log.warning("auth is on and the store has no active user: add one with `col users add NAME --role trainer`")
         self.control = ControlState()
+        self.flood = SharedFloodLimit()
+        """The websocket's per-user (per-address with sign-in off) message limit, across connections."""
         self.viewer = None
         if settings.viewer:
             import mujoco  # noqa: F401  (the viewer builds from the env's model)

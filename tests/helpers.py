@@ -5,6 +5,7 @@ Test modules import these from ``tests.helpers``, never from one another.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
@@ -111,6 +112,25 @@ def wait_for(pred, timeout, what):
             return v
         time.sleep(0.2)
     raise AssertionError(f"timed out waiting for {what}")
+
+
+# ----------------------------------------------------------------------------- real servers
+
+
+@contextlib.contextmanager
+def signed_server(data: Path, names=("tess", "rex"), role: str = "trainer"):
+    """A real `col serve` with sign-in on (no viewer, worker or gusts) and users ``names`` of
+    ``role``, for the ``with`` block: ``(server, {name: token})``; it sends the first one's token."""
+    from app.serverproc import Server
+    from app.store import default_url
+
+    with Store(default_url(data)) as store:
+        tokens = {name: store.create_user(name, role)[1] for name in names}
+    srv = Server(data, "--auth", "on", "--no-viewer", "--no-worker", "--no-gusts", token=tokens[names[0]]).start()
+    try:
+        yield srv, tokens
+    finally:
+        srv.stop()
 
 
 # ----------------------------------------------------------------------------- sockets and viser

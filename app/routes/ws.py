@@ -3,7 +3,9 @@
 Every frame is checked by ``control.parse_message`` (size, type, range, NaN) before it reaches
 the sim; a refused one gets an ``error`` reply, except a frame over ``MAX_MESSAGE_BYTES``, which
 closes the connection with 1009 (as uvicorn's frame limit does on a real server); more than
-``FLOOD_LIMIT`` messages a second close it with 1008. The HUD state goes out at ``STATE_HZ``. A
+``FLOOD_LIMIT`` messages a second close it with 1008, and so does a message that finds the
+shared bucket of its user (sign-in off: its client address) empty (``SharedFloodLimit``: many
+connections together get no more than one). The HUD state goes out at ``STATE_HZ``. A
 signed-in connection is closed with 4401 within ``auth.REVALIDATE_S`` of its token's revoke.
 """
 
@@ -17,7 +19,8 @@ import time
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from app import auth
-from app.control import FLOOD_LIMIT, FloodGuard, InputError, MessageTooLarge, parse_message
+from app.control import (FLOOD_LIMIT, USER_FLOOD_RATE, FloodGuard, InputError, MessageTooLarge,
+                         parse_message)
 from app.services import Services
 from app.sim import SimLoop
 
@@ -34,6 +37,7 @@ async def control_ws(ws: WebSocket):
     await ws.accept()
     s = ws.app.state.col
     guard = FloodGuard()
+    flood_key = ("user", user.user_id) if user.user_id is not None else ("address", auth.client_address(ws))
     sender = asyncio.create_task(_send_state(ws, s))
     watcher = asyncio.create_task(auth.close_when_revoked(ws))
     stream: StepStream | None = None
@@ -43,9 +47,9 @@ async def control_ws(ws: WebSocket):
             if frame["type"] == "websocket.disconnect":
                 break
             received = time.monotonic()
-            if guard.hit(received):
-                await ws.send_text(json.dumps({"type": "error", "error":
-                                               f"more than {FLOOD_LIMIT} messages per second; closing"}))
+            flood = _flood_error(guard.hit(received), s.flood.take(flood_key, received))
+            if flood is not None:
+                await ws.send_text(json.dumps({"type": "error", "error": flood}))
                 await ws.close(code=1008)
                 break
             raw = frame.get("text") if frame.get("text") is not None else frame.get("bytes")
@@ -79,6 +83,15 @@ async def control_ws(ws: WebSocket):
         watcher.cancel()
         if stream is not None:
             stream.close()
+
+
+def _flood_error(connection_over: bool, user_ok: bool) -> str | None:
+    """The error of a flooding connection (closed with 1008 after it), or None."""
+    if connection_over:
+        return f"more than {FLOOD_LIMIT} messages per second; closing"
+    if not user_ok:
+        return f"more than {USER_FLOOD_RATE:g} messages per second from this user or address; closing"
+    return None
 
 
 class StepStream:

@@ -30,6 +30,7 @@ from app.control import MAX_MESSAGE_BYTES, InputError, parse_message
 from app.main import ASSETS, Settings, create_app
 from app.serverproc import Server
 from app.store import Store, default_url
+from tests.helpers import signed_server as start_signed_server
 
 LIMIT = 16 * 1024  # docs/api.md: the request body limit
 EVIL = "http://evil.example"
@@ -346,12 +347,8 @@ def test_revoking_a_user_or_a_token_closes_their_open_websocket_within_a_second(
 @pytest.fixture(scope="module")
 def signed_server(tmp_path_factory):
     """A real `col serve` with sign-in on and two trainers; their tokens."""
-    data = tmp_path_factory.mktemp("signed-srv")
-    with Store(default_url(data)) as store:
-        tokens = {name: store.create_user(name, "trainer")[1] for name in ("tess", "rex")}
-    srv = Server(data, "--auth", "on", "--no-viewer", "--no-worker", "--no-gusts", token=tokens["tess"]).start()
-    yield srv, tokens
-    srv.stop()
+    with start_signed_server(tmp_path_factory.mktemp("signed-srv")) as started:
+        yield started
 
 
 def test_col_users_revoke_closes_the_websocket_on_a_real_server(signed_server):

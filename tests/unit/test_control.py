@@ -5,8 +5,8 @@ import re
 
 import pytest
 
-from app.control import (DEADMAN_S, FLOOD_LIMIT, MAX_MESSAGE_BYTES, ControlState, FloodGuard, InputError,
-                         parse_message)
+from app.control import (DEADMAN_S, FLOOD_LIMIT, MAX_MESSAGE_BYTES, USER_FLOOD_BURST, USER_FLOOD_RATE,
+                         ControlState, FloodGuard, InputError, SharedFloodLimit, parse_message)
 
 
 def msg(**kw):
@@ -63,6 +63,39 @@ def test_flood_guard_trips_above_the_limit_and_recovers():
     for i in range(FLOOD_LIMIT):
         g2.hit(i * 0.01)
     assert not g2.hit(10.0)  # the window slid
+
+
+def test_shared_flood_limit_refuses_many_connections_of_one_key_together():
+    """Issue 15, finding 9: 50 connections x 190 messages a second each pass the per-connection
+    guard; together, in one user's (or address's) bucket, all but the rate and the burst are refused."""
+    lim = SharedFloodLimit()
+    passed = sum(lim.take("tess", (c + 50 * i) / (50 * 190)) for i in range(190) for c in range(50))  # 1 s
+    assert passed <= USER_FLOOD_BURST + USER_FLOOD_RATE + 1
+    assert lim.refused == 50 * 190 - passed
+    assert lim.take("rex", 1.0), "another user has a bucket of their own"
+    assert lim.take("tess", 1.0 + 1.0 / USER_FLOOD_RATE), "tokens come back at the rate"
+
+
+def test_shared_flood_limit_never_refuses_the_trainer_page_at_its_rate():
+    """The page (input_worker.js): a new frame at most every 15 ms (~66/s) and a ping every 2 s;
+    two tabs of it at once, for ten minutes, after a burst of the burst's size at the start."""
+    lim = SharedFloodLimit()
+    assert all(lim.take("local", 0.0) for _ in range(int(USER_FLOOD_BURST)))
+    times = sorted([i * 0.015 for i in range(40_000)] * 2 + [i * 2.0 for i in range(300)])
+    refused = [t for t in times if not lim.take("local", 1.0 + t)]
+    assert not refused, refused[:5]
+
+
+def test_shared_flood_limit_forgets_full_buckets_first():
+    lim = SharedFloodLimit(max_keys=3)
+    for key in "abc":
+        lim.take(key, 0.0)
+    for _ in range(int(USER_FLOOD_BURST)):
+        lim.take("c", 10.0)  # c is empty at 10 s; a and b are full again
+    assert lim.take("d", 10.0)
+    assert not lim.take("c", 10.0), "an empty bucket was forgotten (a flooding key would start afresh)"
+    with pytest.raises(ValueError):
+        SharedFloodLimit(rate=0)
 
 
 class Clock:
