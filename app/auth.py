@@ -40,7 +40,7 @@ from fastapi.responses import FileResponse
 from fastapi.security import APIKeyCookie, HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import BaseModel, Field
 
-from app import security
+from app import openapi, security
 from app.security import is_loopback
 
 log = logging.getLogger("col.auth")
@@ -311,7 +311,8 @@ class Me(BaseModel):
 router = APIRouter(prefix="/api/auth", tags=["auth"])
 
 
-@router.post("/login", summary="Sign in with a token: sets the HttpOnly col_token cookie")
+@router.post("/login", summary="Sign in with a token: sets the HttpOnly col_token cookie",
+             responses=openapi.answers(401, 429, description_401="an unknown or revoked token"))
 def login(body: LoginBody, request: Request, response: Response) -> Me:
     auth = _authenticator(request)
     user = auth.identify(body.token, client_address(request))  # 401 / 429 for a bad token

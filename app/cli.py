@@ -154,6 +154,7 @@ BENCHES = {
     "label": ("app.bench_label", "many remote labelers at once while the trainer flies (auth on)"),
     "cycle-live": ("app.bench_cycle", "the whole cycle through a real server, flown by simulated people"),
     "export": ("app.export.bench", "export speed (rows/s) of an hour of flying in every format"),
+    "attack": ("app.bench_attack", "schemathesis, a websocket fuzzer, large bodies, label storm, flood on a real server"),
 }
 
 

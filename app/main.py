@@ -6,6 +6,7 @@ and stops it. Routes (``routes/``: ``pages``, ``sim``, ``runs``, ``ws``, ``label
 ``sim``, ``store/`` and ``worker/``. Who may call what is ``auth.py``'s: every route names the
 least role it needs (viewer, labeler, trainer). Before any route, ``security``'s middlewares
 check the Host, the Origin of state-changing requests and websockets, and the body's size.
+``openapi`` declares what that answers on every route and serves ``/docs`` without a CDN.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
-from app import auth, security
+from app import auth, openapi, security
 from app.routes import labels, pages, runs, sim, ws
 from app.services import ASSETS, ROOT, Services, Settings
 
@@ -36,13 +37,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             await asyncio.to_thread(services.close)
 
-    app = FastAPI(title="col — the Cycle-of-Learning trainer", version="0.1.0", lifespan=lifespan)
+    app = FastAPI(title="col — the Cycle-of-Learning trainer", version="0.1.0", lifespan=lifespan,
+                  docs_url=None, redoc_url=None)  # /docs from our own files: openapi.install
     # The browser code under /static is public (the sign-in page needs none of it); data is not.
     if ASSETS.is_dir():
         app.mount("/static", StaticFiles(directory=ASSETS), name="static")
     app.state.auth = auth.Authenticator(settings.auth, lambda token: app.state.col.store.user_for_token(token))
     for module in (auth, labels, pages, sim, runs, ws):
         app.include_router(module.router)
+    openapi.install(app)
     # Outermost last: headers on every reply (refusals too), then Host and Origin, then the body.
     app.add_middleware(security.BodyLimit)
     app.add_middleware(security.RequestGuard, hosts=settings.host_rule())

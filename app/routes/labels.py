@@ -27,8 +27,9 @@ from pydantic import BaseModel, Field, StrictInt
 
 from app import auth
 from app.auth import Labeler, Principal, page_user
-from app.control import InputError, parse_client_id
+from app.openapi import answers, invalid
 from app.routes.deps import StoreId
+from app.routes.schemas import ClientId
 from app.store import Store, StoreError
 from col_core import vocab
 
@@ -54,7 +55,7 @@ class ReplayLabelCreate(BaseModel):
     label: Literal[vocab.values(vocab.Label)]
     t_start: StrictInt = Field(ge=0)
     t_end: StrictInt = Field(ge=0)
-    client_id: str
+    client_id: ClientId
     """Idempotency key (1-64 characters of ``[A-Za-z0-9-_.:]``): a retry with it is stored once."""
 
 
@@ -181,7 +182,7 @@ def queue(user: Labeler, store: StoreDep, run_id: StoreId | None = None,
 
 
 @router.get("/api/episodes/{episode_id}/replay", summary="An ended episode's flight, for the 3D replay",
-            response_class=Response, responses={200: {"content": {"application/json": {}}}})  # fmt: skip
+            response_class=Response, responses={200: {"content": {"application/json": {}}}, **answers(404, 409)})  # fmt: skip
 def episode_replay(episode_id: StoreId, request: Request, user: Labeler, store: StoreDep) -> Response:
     ep = _ended_or_409(_episode_or_404(store, episode_id))
     body = replay(ep, _replays(request).get(store, episode_id), request.app.state.col.sim.config.control_hz)
@@ -189,17 +190,13 @@ def episode_replay(episode_id: StoreId, request: Request, user: Labeler, store: 
 
 
 @router.post("/api/episodes/{episode_id}/labels", status_code=201, summary="Label steps of an ended episode",
-             responses={200: {"description": "a retry: the label stored under this client_id"}})  # fmt: skip
+             responses={200: {"description": "a retry: the label stored under this client_id"}, **answers(404, 409)})  # fmt: skip
 def add_label(episode_id: StoreId, body: ReplayLabelCreate, response: Response, user: Labeler,
               store: StoreDep) -> LabelCreated:  # fmt: skip
-    try:
-        parse_client_id(body.client_id)
-    except InputError as exc:
-        raise HTTPException(422, str(exc)) from None
     ep = _ended_or_409(_episode_or_404(store, episode_id))
     if body.t_start > body.t_end or body.t_end >= ep["n_steps"]:
-        raise HTTPException(422, f"need 0 <= t_start <= t_end < {ep['n_steps']} (the episode's steps), "
-                                 f"got {body.t_start}..{body.t_end}")  # fmt: skip
+        raise invalid(("body", "t_end"), f"need 0 <= t_start <= t_end < {ep['n_steps']} (the episode's steps), "
+                                         f"got {body.t_start}..{body.t_end}", body.t_end)  # fmt: skip
     try:
         label_id, created = store.add_label(episode_id, user.user_id, body.label, body.t_start, body.t_end,
                                             source="replay", window_s=None, client_id=body.client_id)  # fmt: skip
@@ -210,7 +207,8 @@ def add_label(episode_id: StoreId, body: ReplayLabelCreate, response: Response, 
     return LabelCreated(id=label_id, created=created)
 
 
-@router.get("/api/episodes/{episode_id}/labels", summary="An episode's labels (with user names) and agreement")
+@router.get("/api/episodes/{episode_id}/labels", summary="An episode's labels (with user names) and agreement",
+            responses=answers(404, description_404="no such episode"))
 def episode_labels(episode_id: StoreId, user: Labeler, store: StoreDep) -> dict:
     _episode_or_404(store, episode_id)
     return {"episode_id": episode_id, "labels": store.labels(episode_id), "agreement": store.agreement(episode_id)}

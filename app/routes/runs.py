@@ -7,9 +7,11 @@ import tempfile
 from fastapi import APIRouter
 from fastapi.responses import StreamingResponse
 
+from app.openapi import answers
 from app.routes.deps import VIEWER, ServicesDep, StoreId, run_or_404
 
 router = APIRouter(dependencies=VIEWER)
+NOT_FOUND = answers(404, description_404="no such run")
 
 
 @router.get("/api/runs", summary="All runs, with counts")
@@ -17,36 +19,36 @@ def runs(s: ServicesDep) -> list[dict]:
     return s.store.list_runs()
 
 
-@router.get("/api/runs/{run_id}", summary="One run")
+@router.get("/api/runs/{run_id}", summary="One run", responses=NOT_FOUND)
 def run(s: ServicesDep, run_id: StoreId) -> dict:
     return run_or_404(s, run_id)
 
 
-@router.get("/api/runs/{run_id}/episodes", summary="A run's episodes")
+@router.get("/api/runs/{run_id}/episodes", summary="A run's episodes", responses=NOT_FOUND)
 def episodes(s: ServicesDep, run_id: StoreId) -> list[dict]:
     run_or_404(s, run_id)
     return s.store.episodes(run_id)
 
 
-@router.get("/api/runs/{run_id}/metrics", summary="A run's training metrics after an id")
+@router.get("/api/runs/{run_id}/metrics", summary="A run's training metrics after an id", responses=NOT_FOUND)
 def metrics(s: ServicesDep, run_id: StoreId, after: StoreId = 0) -> list[dict]:
     run_or_404(s, run_id)
     return s.store.metrics(run_id, after_id=after)
 
 
-@router.get("/api/runs/{run_id}/switches", summary="A run's modality switches (stages), in order")
+@router.get("/api/runs/{run_id}/switches", summary="A run's modality switches (stages), in order", responses=NOT_FOUND)
 def switches(s: ServicesDep, run_id: StoreId) -> list[dict]:
     run_or_404(s, run_id)
     return s.store.switches(run_id)
 
 
-@router.get("/api/runs/{run_id}/checkpoints", summary="A run's policy versions")
+@router.get("/api/runs/{run_id}/checkpoints", summary="A run's policy versions", responses=NOT_FOUND)
 def checkpoints(s: ServicesDep, run_id: StoreId) -> list[dict]:
     run_or_404(s, run_id)
     return s.store.checkpoints(run_id)
 
 
-@router.get("/api/runs/{run_id}/export.csv", summary="Every step of a run as CSV", response_class=StreamingResponse)
+@router.get("/api/runs/{run_id}/export.csv", summary="Every step of a run as CSV", responses=NOT_FOUND, response_class=StreamingResponse)
 def export(s: ServicesDep, run_id: StoreId):
     run_or_404(s, run_id)
     tmp = tempfile.SpooledTemporaryFile(max_size=8 << 20, mode="w+", newline="")

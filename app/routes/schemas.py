@@ -4,12 +4,15 @@ page relies on have ``...Public`` models."""
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, Field
 
 from col_core import vocab
 
+ClientId = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")]
+"""An idempotency key from the browser: 1-64 characters of [A-Za-z0-9-_.:] (as
+``control.parse_client_id``, the websocket's check)."""
 MAX_RUN_NAME = 200
 """Characters of a run's name (the dashboard shows it in a select; nothing needs more)."""
 
@@ -20,7 +23,7 @@ class ModeBody(BaseModel):
 
 class LabelBody(BaseModel):
     label: Literal[vocab.values(vocab.Label)]
-    client_id: str
+    client_id: ClientId
 
 
 class SwitchingBody(BaseModel):

@@ -3,10 +3,10 @@ trainer's commands (pause, resume, reset, new run, modality, switching function,
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException
+from fastapi import APIRouter
 
 from app.auth import Trainer
-from app.control import InputError, parse_client_id
+from app.openapi import invalid
 from app.routes.deps import TRAINER, VIEWER, ServicesDep
 from app.routes.schemas import ConfigPublic, LabelAckPublic, LabelBody, ModeBody, NewRunBody, SwitchingBody
 from app.services import Services
@@ -40,11 +40,13 @@ def stats(s: ServicesDep) -> dict:
     return out
 
 
-def _cmd(s: Services, name: str, value=None) -> dict:
+def _cmd(s: Services, name: str, value=None, field: str | None = None) -> dict:
+    """Run a sim command; a value the sim refuses (advantage switching on a server not started
+    with it) is a 422 on the body's ``field``."""
     try:
         s.sim.command(name, value)
     except ValueError as exc:
-        raise HTTPException(422, str(exc)) from None
+        raise invalid(("body", field) if field else ("body",), str(exc), value) from None
     return s.state()
 
 
@@ -65,24 +67,20 @@ def reset(s: ServicesDep) -> dict:
 
 @router.post("/api/sim/new-run", summary="Start a new run (new policy from scratch)", dependencies=TRAINER)
 def new_run(s: ServicesDep, body: NewRunBody | None = None) -> dict:
-    return _cmd(s, "new_run", body.name if body else None)
+    return _cmd(s, "new_run", body.name if body else None, "name")
 
 
 @router.post("/api/sim/mode", summary="Switch the modality by hand (restarts the episode)", dependencies=TRAINER)
 def mode(s: ServicesDep, body: ModeBody) -> dict:
-    return _cmd(s, "mode", body.mode)
+    return _cmd(s, "mode", body.mode, "mode")
 
 
 @router.post("/api/sim/switching", summary="Choose the switching function", dependencies=TRAINER)
 def switching(s: ServicesDep, body: SwitchingBody) -> dict:
-    return _cmd(s, "switching", body.kind)
+    return _cmd(s, "switching", body.kind, "kind")
 
 
 @router.post("/api/sim/label", summary="A live good / bad judgement of the agent (Evaluation mode)")
 def label(s: ServicesDep, body: LabelBody, user: Trainer) -> LabelAckPublic:
-    try:
-        parse_client_id(body.client_id)
-    except InputError as exc:
-        raise HTTPException(422, str(exc)) from None
     s.sim.label(body.label, body.client_id, user.user_id)
     return LabelAckPublic(ok=True, client_id=body.client_id)

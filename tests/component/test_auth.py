@@ -25,7 +25,7 @@ from app.routes import labels as label_routes
 from app.store import Store, default_url
 
 # Routes that answer without a sign-in: the API's own description, sign-in itself, the browser code.
-DOCS = {"/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc"}
+DOCS = {"/openapi.json", "/docs"}  # /docs from our own files, no ReDoc (app/openapi.py)
 PUBLIC_API = {"/api/auth/login", "/api/auth/logout"}
 PUBLIC_MOUNTS = {"/static"}
 PAGES = {"/", "/dashboard", "/label"}
@@ -120,7 +120,7 @@ def test_every_route_refuses_a_request_without_a_token(client):
         else:
             assert r.headers["www-authenticate"] == "Bearer"
     assert ws_refused(client) == 4401
-    for path in DOCS - {"/docs/oauth2-redirect"}:
+    for path in DOCS:
         assert client.get(path).status_code == 200
     assert client.get("/static/style.css").status_code == 200
 
