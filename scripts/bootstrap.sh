@@ -26,7 +26,7 @@ stamp="$venv/.col-install-stamp"
 want="$(cat pyproject.toml | sha256sum | cut -d' ' -f1)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ] || ! "$vpy" -c 'import col_core, app' >/dev/null 2>&1; then
   echo "[bootstrap] installing col and its dependencies" >&2
-  "$vpy" -m pip install --quiet -e ".[dev,export]"
+  "$vpy" -m pip install --quiet -e ".[dev,export,attack]"
   # d3rlpy (the outside user of an export in tests/component/test_export.py) pins gymnasium==1.0.0
   # and the old gym; it runs on our gymnasium, so it goes in without its pins (gym 0.26 beside it).
   "$vpy" -m pip install --quiet --no-deps "d3rlpy==2.8.1" "gym==0.26.2"
