@@ -29,7 +29,9 @@ step in the store, while the sim records; the recorder commits at least every 2 
 from __future__ import annotations
 
 import asyncio
+import itertools
 import json
+import os
 import random
 import socket
 import sqlite3
@@ -97,20 +99,31 @@ class Monitor:
     def __init__(self, srv: Server, every_s: float = 0.25):
         import psutil
 
-        self.srv, self.every_s, self.samples = srv, every_s, []
+        self.srv, self.every_s, self.samples, self.rss = srv, every_s, [], []
         self.proc = psutil.Process(srv.proc.pid)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="attack-monitor", daemon=True)
+        self._rss_thread = threading.Thread(target=self._run_rss, name="attack-rss", daemon=True)
         self._db = sqlite3.connect(f"file:{srv.data_dir / 'col.db'}?mode=ro", uri=True, check_same_thread=False)
 
     def start(self) -> Monitor:
         self._thread.start()
+        self._rss_thread.start()
         return self
 
     def stop(self) -> None:
         self._stop.set()
         self._thread.join(10)
+        self._rss_thread.join(10)
         self._db.close()
+
+    def _run_rss(self, every_s: float = 0.05) -> None:
+        """Memory on its own, every 50 ms: the HTTP samples wait behind an attack, this does not."""
+        while not self._stop.wait(every_s):
+            try:
+                self.rss.append((time.monotonic(), self.proc.memory_info().rss / 2**20))
+            except Exception:
+                return
 
     def _run(self) -> None:
         while not self._stop.wait(self.every_s):
@@ -134,12 +147,13 @@ class Monitor:
         s = [x for x in self.samples if t0 <= x["t"] <= t1]
         if len(s) < 2:
             return {"samples": len(s)}
-        pairs = [(a, b) for a, b in zip(s, s[1:], strict=False) if a["recording"] and b["recording"]]
+        pairs = [(a, b) for a, b in itertools.pairwise(s) if a["recording"] and b["recording"]]
         flying = sum(b["t"] - a["t"] for a, b in pairs)
         spans = _uncommitted(s)
         return {"samples": len(s), "ticks_per_s": sum(b["ticks"] - a["ticks"] for a, b in pairs) / flying
                 if flying > 0 else None, "flying_s": flying,
-                "overruns": s[-1]["overruns"] - s[0]["overruns"], "peak_rss_mb": max(x["rss_mb"] for x in s),
+                "overruns": s[-1]["overruns"] - s[0]["overruns"],
+                "peak_rss_mb": max([mb for t, mb in self.rss if t0 <= t <= t1] + [x["rss_mb"] for x in s]),
                 "max_uncommitted_s": max(spans) if spans else None,
                 "max_store_queue": max(x["store_queue"] for x in s),
                 "dropped_writes": s[-1]["dropped_writes"] - s[0]["dropped_writes"],
@@ -186,8 +200,11 @@ def _fuzz(srv: Server, op, mode, n: int, headers: dict, codes: Counter, failures
     """``n`` cases of one operation: each sent, its status counted, the response checked."""
     from hypothesis import HealthCheck, Phase, given, settings
     from schemathesis.checks import not_a_server_error
-    from schemathesis.specs.openapi.checks import (content_type_conformance, response_schema_conformance,
-                                                   status_code_conformance)  # fmt: skip
+    from schemathesis.specs.openapi.checks import (
+        content_type_conformance,
+        response_schema_conformance,
+        status_code_conformance,  # fmt: skip
+    )
 
     checks = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance]
 
@@ -418,7 +435,7 @@ def run(cfg: AttackConfig, out_dir: Path | None = None) -> dict:
             t1 = time.monotonic()
             if name == "openapi":
                 _restore(srv)
-            out.update(seconds=t1 - t0, sim=monitor.window(t0, t1))
+            out.update(seconds=t1 - t0, sim=monitor.window(t0, t1), load_avg_1min=os.getloadavg()[0])
             result["phases"][name] = out
             time.sleep(1.0)
         result["server_alive"] = srv.proc.poll() is None
@@ -465,13 +482,13 @@ def failures_of(result: dict) -> list[str]:
 def report(result: dict, command: str) -> str:
     lines = [f"`{command}`", "",
              "| attack | cases | 5xx / failures | ticks/s | overruns | peak RSS MB | longest uncommitted s | "
-             "store queue max | dropped writes |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+             "store queue max | dropped writes | load (1 min) |", "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for name, p in result["phases"].items():
         sim = p["sim"]
         bad = p.get("5xx", p.get("failures", 0))
         lines.append(f"| {name} | {p['cases']} | {bad} | {_f(sim.get('ticks_per_s'), '.2f')} | {sim.get('overruns', '-')} "
                      f"| {_f(sim.get('peak_rss_mb'), '.0f')} | {_f(sim.get('max_uncommitted_s'), '.2f')} "
-                     f"| {sim.get('max_store_queue', '-')} | {sim.get('dropped_writes', '-')} |")  # fmt: skip
+                     f"| {sim.get('max_store_queue', '-')} | {sim.get('dropped_writes', '-')} | {p['load_avg_1min']:.1f} |")  # fmt: skip
     ph = result["phases"]
     lines += ["", f"openapi: statuses {ph['openapi']['status']}; failed checks {ph['openapi']['check_failures']}",
               f"websocket: {ph['websocket']['outcomes']}; failed {ph['websocket']['failed']}",
