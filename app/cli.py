@@ -155,6 +155,7 @@ BENCHES = {
     "cycle-live": ("app.bench_cycle", "the whole cycle through a real server, flown by simulated people"),
     "browser": ("app.bench_browser", "what the trainer page's person waits for, in a real browser (loopback)"),
     "export": ("app.export.bench", "export speed (rows/s) of an hour of flying in every format"),
+    "attack": ("app.bench_attack", "schemathesis, a websocket fuzzer, large bodies, label storm, flood on a real server"),
 }
 
 
