@@ -20,7 +20,7 @@ import pyarrow as pa
 from col_core.envs.quadrotor.landing import ACTION_NAMES, OBS_NAMES
 
 from app.store import Store, StoreError
-from app.store.repo import FINAL_STATE
+from app.store.codec import FINAL_STATE
 
 FORMATS = ("csv", "parquet")
 GUST_AXES = ("x", "y", "z")

@@ -135,6 +135,15 @@ def _as_dict(obj: Base) -> dict[str, Any]:
     return {c.key: getattr(obj, c.key) for c in obj.__table__.columns}
 
 
+FINAL_STATE = ("final_obs", "final_mj_state")  # bulky blobs: read by ``final_states`` only
+
+
+def _episode_dict(ep) -> dict[str, Any]:
+    """An episode row as the API and the worker see it: every column but the final-state blobs
+    (``ColumnsMixin.final_states`` reads those)."""
+    return {k: v for k, v in _as_dict(ep).items() if k not in FINAL_STATE}
+
+
 def _csv_rows(chunk: Sequence[Any]) -> list[list[Any]]:
     """Rows of export_steps_csv for one chunk; arrays written as shortest float32 strings."""
     # Rows are unpacked by position: Row.index and Row.t are taken by the tuple/Row API.

@@ -15,7 +15,7 @@ from sqlalchemy.orm import Session
 
 from col_core import vocab
 
-from app.store.codec import StoreError, _as_dict
+from app.store.codec import StoreError, _as_dict, _episode_dict
 from app.store.models import Episode, Label, Step, User
 
 LABELS = vocab.values(vocab.Label)
@@ -128,7 +128,7 @@ class LabelsMixin:
         if run_id is not None:
             q = q.where(Episode.run_id == run_id)
         with self._read() as s:
-            return [_as_dict(ep) | {"good": g, "bad": b} for ep, g, b in s.execute(q)]
+            return [_episode_dict(ep) | {"good": g, "bad": b} for ep, g, b in s.execute(q)]
 
     def agreement(self, episode_id: int) -> dict[str, Any]:
         """Votes on an episode: {"good": n, "bad": n, "agreement": majority share, None without votes}.

@@ -38,7 +38,7 @@ from sqlalchemy.orm import Session, aliased, sessionmaker
 from col_core.envs.quadrotor.landing import ACTION_NAMES, OBS_NAMES
 
 from app.store.codec import (_F32, _F64, ACT_DIM, CONTROLLERS, GUST_DIM, MODES, OBS_DIM, OUTCOMES, StepRecord, StoreError,
-                             _as_dict, _csv_rows, _decode, _decode_many, _encode_steps, _vector)
+                             _as_dict, _csv_rows, _decode, _decode_many, _encode_steps, _episode_dict, _vector)
 from app.store.engine import BUSY_TIMEOUT_MS, MIGRATION_LOCK_KEY, _make_engine, alembic_config, default_url
 from app.store.columns import ColumnsMixin
 from app.store.labels import LABEL_SOURCES, LABELS, LIVE_SLACK_STEPS, LabelsMixin, _votes
@@ -62,13 +62,6 @@ def step_array_columns() -> list[str]:
     ``action_roll`` .. ``action_throttle``, ``agent_action_roll`` .. (names: ``landing.OBS_NAMES``)."""
     return ([f"obs_{n}" for n in OBS_NAMES] + [f"action_{n}" for n in ACTION_NAMES]
             + [f"agent_action_{n}" for n in ACTION_NAMES])  # fmt: skip
-
-FINAL_STATE = ("final_obs", "final_mj_state")  # bulky blobs: read by ``final_states`` only
-
-
-def _episode_dict(ep: Episode) -> dict[str, Any]:
-    return {k: v for k, v in _as_dict(ep).items() if k not in FINAL_STATE}
-
 
 def _final_state(obs: np.ndarray | None, state: np.ndarray | None) -> dict[str, bytes]:
     """The end_episode values of an episode's final observation and state (validated)."""
