@@ -70,6 +70,10 @@ class Settings:
         return self.db or default_url(self.data_dir)
 
 
+class LabelKeyTaken(ValueError):
+    """A live label's ``client_id`` already names another of this user's labels."""
+
+
 class Services:
     """What the lifespan starts; the routes reach it through ``app.state.col``."""
 
@@ -124,6 +128,20 @@ class Services:
     def _on_new_run(self, run_id: int) -> None:
         if self.supervisor is not None:
             self.supervisor.switch_run(run_id, self.ckpt_dir(run_id))
+
+    def live_label(self, label: str, client_id: str | None, user_id: int | None) -> None:
+        """A live judgement to the sim, once: a resend of a live label already in the store is
+        answered from the store (not stored again); a ``client_id`` this user already gave
+        another label (a replay label) is refused with ``LabelKeyTaken`` instead of being
+        acknowledged and then dropped by the store."""
+        if client_id is not None:
+            stored = self.store.label_by_key(user_id, client_id)
+            if stored is not None:
+                if stored["source"] == "live":
+                    return
+                raise LabelKeyTaken(f"client_id {client_id!r} already names your {stored['source']} label "
+                                    f"{stored['id']}; send a new client_id")
+        self.sim.label(label, client_id, user_id)
 
     def state(self) -> dict:
         s = self.sim.state()

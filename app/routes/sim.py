@@ -3,13 +3,13 @@ trainer's commands (pause, resume, reset, new run, modality, switching function,
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, HTTPException
 
 from app.auth import Trainer
-from app.openapi import invalid
+from app.openapi import answers, invalid
 from app.routes.deps import TRAINER, VIEWER, ServicesDep
 from app.routes.schemas import ConfigPublic, LabelAckPublic, LabelBody, ModeBody, NewRunBody, SwitchingBody
-from app.services import Services
+from app.services import LabelKeyTaken, Services
 from app.sim import MODES
 from col_core import vocab
 
@@ -80,7 +80,11 @@ def switching(s: ServicesDep, body: SwitchingBody) -> dict:
     return _cmd(s, "switching", body.kind, "kind")
 
 
-@router.post("/api/sim/label", summary="A live good / bad judgement of the agent (Evaluation mode)")
+@router.post("/api/sim/label", summary="A live good / bad judgement of the agent (Evaluation mode)",
+             responses=answers(409, description_409="the client_id already names another of your labels"))
 def label(s: ServicesDep, body: LabelBody, user: Trainer) -> LabelAckPublic:
-    s.sim.label(body.label, body.client_id, user.user_id)
+    try:
+        s.live_label(body.label, body.client_id, user.user_id)
+    except LabelKeyTaken as exc:
+        raise HTTPException(409, str(exc)) from None
     return LabelAckPublic(ok=True, client_id=body.client_id)

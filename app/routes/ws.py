@@ -21,7 +21,7 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from app import auth
 from app.control import (FLOOD_LIMIT, USER_FLOOD_RATE, FloodGuard, InputError, MessageTooLarge,
                          parse_message)
-from app.services import Services
+from app.services import LabelKeyTaken, Services
 from app.sim import SimLoop
 
 log = logging.getLogger("col.server")
@@ -72,7 +72,11 @@ async def control_ws(ws: WebSocket):
                     stream.close()
                     stream = None
             elif msg["type"] == "label":
-                await asyncio.to_thread(s.sim.label, msg["label"], msg["client_id"], user.user_id)
+                try:
+                    await asyncio.to_thread(s.live_label, msg["label"], msg["client_id"], user.user_id)
+                except LabelKeyTaken as exc:
+                    await ws.send_text(json.dumps({"type": "error", "error": str(exc), "client_id": msg["client_id"]}))
+                    continue
                 await ws.send_text(json.dumps({"type": "label_ack", "client_id": msg["client_id"]}))
             else:
                 await ws.send_text(json.dumps({"type": "pong", "t": msg["t"], "server_time": time.time()}))

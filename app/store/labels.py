@@ -47,7 +47,7 @@ class LabelsMixin:
         last committed step (the sim writes steps in batches, a live label may run ahead).
         """
         row = _label_row(episode_id, user_id, label, t_start, t_end, source, window_s, client_id)
-        existing = self._label_by_key(user_id, row["client_id"])
+        existing = self.label_by_key(user_id, row["client_id"])
         if existing is not None:
             return _same_label(existing, row), False
         try:
@@ -61,12 +61,13 @@ class LabelsMixin:
                 s.flush()
                 return new.id, True
         except IntegrityError as e:  # a concurrent insert of the same key won the race (or a bad user_id)
-            existing = self._label_by_key(user_id, row["client_id"])
+            existing = self.label_by_key(user_id, row["client_id"])
             if existing is None:
                 raise StoreError(f"add_label: {e.orig}") from e
             return _same_label(existing, row), False
 
-    def _label_by_key(self, user_id: int | None, client_id: str) -> dict[str, Any] | None:
+    def label_by_key(self, user_id: int | None, client_id: str) -> dict[str, Any] | None:
+        """The label this user stored under ``client_id``, or None."""
         with self._read() as s:
             found = s.scalars(select(Label).where(_label_key(user_id, client_id))).first()
             return None if found is None else _as_dict(found)

@@ -243,3 +243,22 @@ def test_auth_off_the_local_trainer_labels(tmp_path):
         assert [(lab["user_id"], lab["user"], lab["source"]) for lab in labs["labels"]] == [(None, None, "replay")]
         assert labs["agreement"] == {"good": 0, "bad": 1, "agreement": 1.0}
         assert client.get("/api/label/queue").json() == []  # the local trainer labelled it
+
+
+def test_a_live_label_under_a_replay_labels_key_is_refused_not_acknowledged_and_dropped(env):
+    client, tokens, _, episodes = env
+    store = client.app.state.col.store
+    body = {"label": "good", "t_start": 0, "t_end": 5, "client_id": "shared-key-1"}
+    assert client.post(f"/api/episodes/{episodes[0]}/labels", json=body, headers=h(tokens, "tess")).status_code == 201
+    r = client.post("/api/sim/label", json={"label": "bad", "client_id": "shared-key-1"}, headers=h(tokens, "tess"))
+    assert r.status_code == 409 and "replay label" in r.json()["detail"]
+    with client.websocket_connect("/ws/control", headers={**h(tokens, "tess"), "origin": "http://testserver"}) as ws:
+        ws.send_json({"type": "label", "label": "bad", "client_id": "shared-key-1"})
+        reply = ws.receive_json()
+        while reply["type"] not in ("error", "label_ack"):
+            reply = ws.receive_json()
+    assert reply["type"] == "error" and reply["client_id"] == "shared-key-1"
+    # nothing reached the sim's recorder: the key still names the one replay label
+    assert client.app.state.col.sim.stats()["dropped_writes"] == 0
+    rows = [lab for lab in store.labels(episodes[0]) if lab["client_id"] == "shared-key-1"]
+    assert len(rows) == 1 and rows[0]["source"] == "replay" and rows[0]["label"] == "good"

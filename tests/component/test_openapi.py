@@ -18,9 +18,11 @@ from fastapi.testclient import TestClient
 from app.main import Settings, create_app
 from app.security import MAX_BODY_BYTES
 from app.store import Store, default_url
+from tests.helpers import fly_episode
 
 ERRORS = {400, 401, 403, 404, 409, 413, 429}
 UNKNOWN = 999_999
+TAKEN_KEY = "replay-key-1"
 BODIES = {  # a valid body of each route that takes one
     "/api/auth/login": {"token": "not-a-token"},
     "/api/sim/new-run": {"name": "probe"},
@@ -50,7 +52,11 @@ def signed(tmp_path_factory):
     """The app with sign-in on, flying on its own; a trainer's and a viewer's token."""
     data = tmp_path_factory.mktemp("openapi")
     with Store(default_url(data)) as store:
-        tokens = {role: store.create_user(role, role)[1] for role in ("trainer", "viewer")}
+        users = {role: store.create_user(role, role) for role in ("trainer", "viewer")}
+        tokens = {role: token for role, (_, token) in users.items()}
+        # a replay label whose key a live label may not reuse (the live label route's 409)
+        episode = fly_episode(store, store.create_run("recorded", "test/Recorded-v0", {}), 0, max_steps=20)
+        store.add_label(episode, users["trainer"][0], "good", 0, 5, source="replay", client_id=TAKEN_KEY)
     settings = Settings(data_dir=data, viewer=False, worker=False, auth="on", mode="autonomous")
     with TestClient(create_app(settings)) as c:
         yield c, tokens
@@ -79,6 +85,8 @@ def probes(client: TestClient, tokens: dict, path: str, method: str) -> set[int]
     seen = set()
     for headers, ident, raw in calls:
         seen.add(call(client, method, path, fill(path, ident), headers, raw=raw).status_code)
+    if path == "/api/sim/label":  # a live label under a replay label's key
+        seen.add(call(client, method, path, path, trainer, body={"label": "good", "client_id": TAKEN_KEY}).status_code)
     return seen
 
 
