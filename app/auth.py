@@ -234,11 +234,11 @@ def page_response(request: Request, user: Principal | None, file: Path) -> Respo
     """``file`` for a signed-in user; otherwise the sign-in form, with status 401 (or 403: wrong role).
     Either with its Content-Security-Policy (``security.page_csp``)."""
     viewer = getattr(getattr(request.app.state, "col", None), "viewer", None)
-    viser_port = viewer.port if viewer is not None else None
+    frames = security.loopback_twins(request.url.scheme, request.headers.get("host")) if viewer else None
     if user is not None:
-        return FileResponse(file, headers=security.page_headers(file, viser_port))
+        return FileResponse(file, headers=security.page_headers(file, frames))
     resp = FileResponse(LOGIN_PAGE, status_code=getattr(request.state, "signin_status", 401),
-                        headers={"Cache-Control": "no-store", **security.page_headers(LOGIN_PAGE, viser_port)})
+                        headers={"Cache-Control": "no-store", **security.page_headers(LOGIN_PAGE, frames)})
     if getattr(request.state, "bad_cookie", False):
         resp.delete_cookie(COOKIE, path="/", httponly=True, samesite="strict")
     return resp

@@ -168,6 +168,7 @@ def _serve(args: argparse.Namespace) -> int:
         raise ValueError("--pace must be in (0, 100]")
     auth = resolve_mode(args.auth, args.host)  # refuses auth off on a non-loopback host, before any import
     allowed_hosts(args.host, args.allowed_host)  # refuses a malformed --allowed-host
+    tls = _tls_files(args.tls_cert, args.tls_key)
 
     import torch
     import uvicorn
@@ -175,9 +176,6 @@ def _serve(args: argparse.Namespace) -> int:
     from app.control import MAX_MESSAGE_BYTES
     from app.main import Settings, create_app
 
-    if auth == "on" and not args.no_viewer:
-        print("note: the 3D view (viser, its own port) has no sign-in; it shows the flight only",
-              file=sys.stderr)  # fmt: skip
     torch.set_num_threads(1)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     settings = Settings(db=args.db or "", data_dir=Path(args.data_dir), host=args.host,
@@ -189,11 +187,35 @@ def _serve(args: argparse.Namespace) -> int:
     from sqlalchemy.engine import make_url
 
     store = make_url(settings.db_url()).render_as_string(hide_password=True)
-    print(f"col trainer on http://{args.host}:{args.port}/  (store: {store}, sign-in {auth})", flush=True)
+    scheme = "https" if tls else "http"
+    print(f"col trainer on {scheme}://{args.host}:{args.port}/  (store: {store}, sign-in {auth})", flush=True)
     # No access log: its lines carry query strings, and the websocket may pass ?token=. A frame over
     # the message limit closes the connection (1009) before it is ever buffered whole.
     uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="warning", access_log=False,
-                ws_max_size=MAX_MESSAGE_BYTES, ws_ping_interval=20)
+                ws_max_size=MAX_MESSAGE_BYTES, ws_ping_interval=20,
+                ssl_certfile=tls[0] if tls else None, ssl_keyfile=tls[1] if tls else None)
+    return 0
+
+
+def _tls_files(cert: str | None, key: str | None) -> tuple[str, str] | None:
+    """``--tls-cert`` and ``--tls-key``: both or neither, each an existing file."""
+    from pathlib import Path
+
+    if cert is None and key is None:
+        return None
+    if cert is None or key is None:
+        raise ValueError("--tls-cert and --tls-key go together")
+    for flag, f in (("--tls-cert", cert), ("--tls-key", key)):
+        if not Path(f).is_file():
+            raise ValueError(f"{flag}: no file {f}")
+    return cert, key
+
+
+def _tls_selfsigned(args: argparse.Namespace) -> int:
+    from app.tls import DEFAULT_NAMES, self_signed
+
+    cert, key = self_signed(args.dir, args.name or DEFAULT_NAMES, days=args.days)
+    print(f"wrote {cert} and {key} (self-signed); serve with: col serve --tls-cert {cert} --tls-key {key}")
     return 0
 
 
@@ -250,7 +272,8 @@ def build_parser() -> argparse.ArgumentParser:
     srv.add_argument("--allowed-host", action="append", default=[], metavar="NAME[:PORT]",
                      help="another name the Host header may carry (a reverse proxy's, a LAN name); "
                           "repeatable. The bound names always are (loopback: 127.0.0.1, localhost, [::1])")
-    srv.add_argument("--viser-port", type=int, default=8080, help="the 3D view's port (moves up if taken)")
+    srv.add_argument("--viser-port", type=int, default=8080, help="the 3D view's own port, on 127.0.0.1 only (moves up if taken); "
+                          "browsers reach it through this server at /view/")
     srv.add_argument("--db", default=None, help="SQLAlchemy URL (default: SQLite file data/col.db)")
     srv.add_argument("--data-dir", default="data", help="where the store, checkpoints and logs go")
     srv.add_argument("--new-run", action="store_true", help="start a new run instead of resuming the latest")
@@ -271,9 +294,20 @@ def build_parser() -> argparse.ArgumentParser:
     srv.add_argument("--auth", choices=("on", "off", "auto"), default="auto",
                      help="sign-in with tokens (default auto: on unless --host is loopback; off is refused "
                           "on a non-loopback host)")  # fmt: skip
+    srv.add_argument("--tls-cert", default=None, metavar="FILE",
+                     help="serve https and wss with this PEM certificate (with --tls-key; `col tls-selfsigned`)")
+    srv.add_argument("--tls-key", default=None, metavar="FILE", help="the certificate's PEM private key")
     srv.add_argument("--pace", type=float, default=1.0, help=argparse.SUPPRESS)  # benchmarks: x real time
     srv.add_argument("--worker-args", default="", help=argparse.SUPPRESS)  # tests: e.g. "--ac-pretrain-steps 50"
     srv.set_defaults(func=_serve)
+
+    tls = sub.add_parser("tls-selfsigned", help="write a self-signed cert.pem and key.pem for col serve --tls-*")
+    tls.add_argument("dir", help="directory to write them into (created; an existing pair is not overwritten)")
+    tls.add_argument("--name", action="append", default=[], metavar="NAME",
+                     help="a DNS name or IP address the certificate is for; repeatable "
+                          "(default: localhost, 127.0.0.1, ::1)")  # fmt: skip
+    tls.add_argument("--days", type=int, default=365)
+    tls.set_defaults(func=_tls_selfsigned)
 
     usr = sub.add_parser("users", help="who may sign in when auth is on: add, list, revoke")
     usr_sub = usr.add_subparsers(dest="users", required=True)

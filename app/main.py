@@ -1,8 +1,8 @@
 """The FastAPI app: ``create_app(settings)`` wires the parts and the routes together.
 
 The lifespan starts ``Services`` (``services.py``: store, viewer, sim loop, worker supervisor)
-and stops it. Routes (``routes/``: ``pages``, ``sim``, ``runs``, ``ws``, ``labels``, and
-``auth``'s) only translate HTTP to calls on those objects; all rules live in ``control.py``,
+and stops it. Routes (``routes/``: ``pages``, ``sim``, ``runs``, ``ws``, ``labels``, ``view`` (the
+3D view, proxied), and ``auth``'s) only translate HTTP to calls on those objects; all rules live in ``control.py``,
 ``sim``, ``store/`` and ``worker/``. Who may call what is ``auth.py``'s: every route names the
 least role it needs (viewer, labeler, trainer). Before any route, ``security``'s middlewares
 check the Host, the Origin of state-changing requests and websockets, and the body's size.
@@ -17,7 +17,7 @@ from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
 from app import auth, security
-from app.routes import labels, pages, runs, sim, ws
+from app.routes import labels, pages, runs, sim, view, ws
 from app.services import ASSETS, ROOT, Services, Settings
 
 __all__ = ["ASSETS", "ROOT", "Services", "Settings", "create_app"]
@@ -41,7 +41,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     if ASSETS.is_dir():
         app.mount("/static", StaticFiles(directory=ASSETS), name="static")
     app.state.auth = auth.Authenticator(settings.auth, lambda token: app.state.col.store.user_for_token(token))
-    for module in (auth, labels, pages, sim, runs, ws):
+    for module in (auth, labels, pages, sim, runs, ws, view):
         app.include_router(module.router)
     # Outermost last: headers on every reply (refusals too), then Host and Origin, then the body.
     app.add_middleware(security.BodyLimit)

@@ -10,8 +10,9 @@ curl and the test client send no ``Origin``; they are not a browser being misuse
 The ASGI middlewares, in the order a request meets them (``create_app`` installs them):
 
 - ``SecurityHeaders``: ``X-Content-Type-Options: nosniff``, ``Referrer-Policy: same-origin`` and
-  ``X-Frame-Options: DENY`` on every response (no page of ours is ever framed; the 3D view that
-  the trainer page frames is viser's own server). HTML pages add ``page_csp``'s policy.
+  ``X-Frame-Options: DENY`` on every response (no page of ours is ever framed), except the 3D
+  view under ``/view/``, which the trainer page frames: its ``frame-ancestors`` names our own
+  origins instead. HTML pages add ``page_csp``'s policy.
 - ``RequestGuard``: 400 for a ``Host`` the server does not answer to (DNS rebinding), 403 for a
   cross-origin state-changing request; a websocket handshake with either is refused before it is
   accepted (close 4400 / 4403; uvicorn answers HTTP 403).
@@ -255,8 +256,10 @@ class SecurityHeaders:
         async def send_with_headers(message: Message) -> None:
             if message["type"] == "http.response.start":
                 headers = MutableHeaders(scope=message)
+                framed = "frame-ancestors" in headers.get("content-security-policy", "")
                 for name, value in HEADERS.items():
-                    headers.setdefault(name, value)
+                    if not (framed and name == "X-Frame-Options"):  # the CSP says who may frame it
+                        headers.setdefault(name, value)
             await send(message)
 
         await self.app(scope, receive, send_with_headers)
@@ -272,15 +275,31 @@ def inline_script_hashes(html: str) -> list[str]:
             for m in _INLINE_SCRIPT.findall(html)]  # fmt: skip
 
 
-def page_csp(html: str, viser_port: int | None) -> str:
+def loopback_twins(scheme: str, host: str | None) -> list[str]:
+    """The origin of a request to a loopback name under the other loopback names, same port
+    (the trainer page frames the 3D view under the twin name: docs/api.md "The 3D view"); [] for
+    any other name."""
+    try:
+        name, port = split_host(host or "")
+    except ValueError:
+        return []
+    if not is_loopback(name) or scheme not in DEFAULT_PORTS:
+        return []
+    scheme = "https" if scheme in ("https", "wss") else "http"
+    port = port or DEFAULT_PORTS[scheme]
+    return [f"{scheme}://{n}:{port}" for n in LOOPBACK_NAMES if n != name]
+
+
+def page_csp(html: str, view_frames: list[str] | None) -> str:
     """The Content-Security-Policy of one of our HTML pages.
 
     Scripts: ``/static`` and the page's own inline scripts by hash. Styles may be inline (the pages
     have style attributes; a style cannot run code). ``connect-src 'self'`` covers the page's own
-    websocket. Frames: only the 3D view, viser on its own port, on any host (the page picks the
-    loopback twin name or ``?view_host=``, docs/api.md "The 3D view"). Nobody may frame the page.
+    websocket. Frames: only the 3D view, ``/view/`` on this server (``'self'``) or under the
+    loopback twin name (``view_frames``: ``loopback_twins``); None: the server has no view, no
+    frames. Nobody may frame the page.
     """
-    frames = f"http://*:{viser_port} https://*:{viser_port}" if viser_port else "'none'"
+    frames = " ".join(["'self'", *view_frames]) if view_frames is not None else "'none'"
     return "; ".join([
         "default-src 'self'", "script-src " + " ".join(["'self'", *inline_script_hashes(html)]),
         "style-src 'self' 'unsafe-inline'", "img-src 'self' data: blob:", "connect-src 'self'",
@@ -294,7 +313,7 @@ def _page_text(path: str, mtime_ns: int) -> str:
     return Path(path).read_text(encoding="utf-8")
 
 
-def page_headers(file: Path, viser_port: int | None) -> dict[str, str]:
+def page_headers(file: Path, view_frames: list[str] | None) -> dict[str, str]:
     """The headers of an HTML page served from ``file`` (re-read only when the file changes)."""
     html = _page_text(str(file), file.stat().st_mtime_ns)
-    return {"Content-Security-Policy": page_csp(html, viser_port)}
+    return {"Content-Security-Policy": page_csp(html, view_frames)}

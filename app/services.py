@@ -1,7 +1,7 @@
 """The server's parts and their settings: ``Services`` is what the app's lifespan starts (the
 store, migrated, with open episodes of a crashed server marked interrupted; the viser viewer on
-its own port; the sim loop thread; the supervised training worker), and what every route reaches
-through ``deps.ServicesDep``."""
+its own loopback port, proxied at ``/view/``; the sim loop thread; the supervised training
+worker), and what every route reaches through ``deps.ServicesDep``."""
 
 from __future__ import annotations
 
@@ -35,6 +35,7 @@ class Settings:
     ``col.example.org``), as "name" (any port) or "name:port"; the bound ones, on the server's
     port, always may (``security.allowed_hosts``)."""
     viser_port: int = 8080
+    """The 3D view's own port, on 127.0.0.1 only (moves up if taken); pages reach it at ``/view/``."""
     viewer: bool = True
     worker: bool = True
     new_run: bool = False
@@ -90,8 +91,8 @@ class Services:
 
             from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
 
-            self.viewer = Viewer(QuadrotorLandingEnv(gusts=False).model, host=settings.host,
-                                 port=settings.viser_port)
+            # on loopback whatever settings.host is: browsers reach it through /view/ (routes/view.py)
+            self.viewer = Viewer(QuadrotorLandingEnv(gusts=False).model, port=settings.viser_port)
             self.viewer.start()
         self.supervisor = None
         self._beat_read: tuple[float, str | None] = (-1e9, None)

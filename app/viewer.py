@@ -1,5 +1,9 @@
 """The 3D view of the landing sim: a viser scene (ground, van, pad, drone, trail) on its own port.
 
+That port is bound to loopback (``VIEW_HOST``) whatever the app's ``--host``: browsers reach the
+view only through the app's ``/view/`` proxy (``app/routes/view.py``), behind its sign-in and its
+Host and Origin checks, and over TLS when the app serves TLS.
+
 viser is a view (docs/architecture.md): the scene is built once from the MuJoCo model, one node
 per body with its visual geoms as children, so moving the drone is one pose update. After that
 only the drone's pose and its trail change; our own daemon thread pushes them at ``rate_hz``
@@ -36,6 +40,8 @@ FRUSTUM_COLOR = (90, 170, 255)
 #: the pad and the start height (8 m above it), so that both are in view.
 CAMERA_POSITION = (-11.0, -7.0, 9.0)
 CAMERA_LOOK_AT = (0.0, 0.0, 3.5)
+VIEW_HOST = "127.0.0.1"
+"""Where viser listens, always: only the app's proxy connects to it."""
 
 
 class FramePlayer:
@@ -137,7 +143,6 @@ class Viewer:
 
     Args:
         model: The task's MuJoCo model (static bodies, drone geoms and its cameras are read from it).
-        host: Interface to serve on.
         port: Port asked for; viser moves to the next free one if it is taken (see ``port``).
         rate_hz: Push rate to the browsers.
         drone_body: Name of the moving body; by default the model's one free-joint body.
@@ -149,7 +154,6 @@ class Viewer:
     def __init__(
         self,
         model: mujoco.MjModel,
-        host: str = "127.0.0.1",
         port: int = 8080,
         rate_hz: float = 30.0,
         *,
@@ -161,7 +165,7 @@ class Viewer:
         if rate_hz <= 0 or trail_hz <= 0:
             raise ValueError("rate_hz and trail_hz must be > 0")
         self.model = model
-        self.host = host
+        self.host = VIEW_HOST
         self.requested_port = port
         self.rate_hz = rate_hz
         self.trail_hz = trail_hz

@@ -179,7 +179,7 @@ function startWorker() {
     if (m.kind === "server") onServerMessage(m.msg);
     else if (m.kind === "stats") T.sent = m.sent;
     else if (m.kind === "rtt") { T.rttMs = m.ms; renderLink(); }
-    else if (m.kind === "ws") { T.wsOpen = m.open; renderLink(); }
+    else if (m.kind === "ws") { if (m.open && m.attempt > 0) reloadView(); T.wsOpen = m.open; renderLink(); }
   };
   const proto = location.protocol === "https:" ? "wss" : "ws";
   worker.postMessage({ kind: "connect", url: `${proto}://${location.host}/ws/control` });
@@ -278,15 +278,23 @@ function viewHost() {
 }
 
 function setupView(config) {
-  if (config.viser_port == null) {  // the server runs without its viewer
+  if (config.view_path == null) {  // the server runs without its viewer
     $("view-off").hidden = false;
     $("view-link").hidden = true;
     return;
   }
-  const proto = location.protocol === "https:" ? "https" : "http";
-  const src = `${proto}://${viewHost()}:${config.viser_port}/`;
+  const url = new URL(config.view_path, location.href);  // this server's /view/, https when the page is
+  if (config.view_twin) url.hostname = viewHost();  // sign-in off only: the cookie stays on this host
+  const src = url.href;
   $("view").src = src;
   $("view-link").href = src;
+}
+
+// After a server restart viser's client does not reconnect by itself inside the iframe (it retries
+// only while its own document has focus): load it again once our websocket is back.
+function reloadView() {
+  const view = $("view");
+  if (view.getAttribute("src")) view.src = view.getAttribute("src");
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -39,7 +39,11 @@ class LabelAckPublic(BaseModel):
 class ConfigPublic(BaseModel):
     """What the page needs to connect (``GET /api/config``)."""
 
-    viser_port: int | None
+    view_path: str | None
+    """Where the 3D view is on this server (``/view/``); None when it runs without its viewer."""
+    view_twin: bool
+    """Whether the page may frame the view under its loopback twin name (sign-in off: no cookie
+    needs to reach it); with sign-in on it frames it on its own host, where the cookie goes."""
     control_hz: float
     input_hz: int
     deadman_ms: int

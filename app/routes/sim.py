@@ -8,6 +8,7 @@ from fastapi import APIRouter, HTTPException
 from app.auth import Trainer
 from app.control import InputError, parse_client_id
 from app.routes.deps import TRAINER, VIEWER, ServicesDep
+from app.routes.view import PATH as VIEW_PATH
 from app.routes.schemas import ConfigPublic, LabelAckPublic, LabelBody, ModeBody, NewRunBody, SwitchingBody
 from app.services import Services
 from app.sim import MODES
@@ -18,7 +19,8 @@ router = APIRouter()
 
 @router.get("/api/config", summary="What the page needs to connect", dependencies=VIEWER)
 def config(s: ServicesDep) -> ConfigPublic:
-    return ConfigPublic(viser_port=s.viewer.port if s.viewer else None, control_hz=s.sim.config.control_hz,
+    return ConfigPublic(view_path=VIEW_PATH if s.viewer else None, view_twin=s.settings.auth == "off",
+                        control_hz=s.sim.config.control_hz,
                         input_hz=30, deadman_ms=int(s.control.deadman_s * 1000), modes=[m.value for m in MODES],
                         switching=list(vocab.values(vocab.Switching)), history=s.sim.run_history.k,
                         vocabularies=vocab.vocabularies())

@@ -524,5 +524,6 @@ def test_every_response_carries_the_security_headers(client, signed):
 def test_the_page_policy_frames_only_the_3d_view():
     from app.security import page_csp
 
-    assert "frame-src http://*:8081 https://*:8081;" in page_csp("<p>", 8081)
+    assert "frame-src 'self' http://localhost:8081;" in page_csp("<p>", ["http://localhost:8081"])
+    assert "frame-src 'self';" in page_csp("<p>", [])
     assert "frame-src 'none'" in page_csp("<p>", None)
