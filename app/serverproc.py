@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import socket
+import ssl
 import subprocess
 import sys
 import time
@@ -20,9 +21,13 @@ def free_port() -> int:
 
 class Server:
     def __init__(self, data_dir: Path, *args: str, port: int | None = None, viser_port: int | None = None,
-                 token: str | None = None):
+                 token: str | None = None, tls: tuple[Path, Path] | None = None):
         self.data_dir = Path(data_dir)
         self.token = token
+        self.tls = tls
+        """``(cert, key)``: serve https / wss with them (``col serve --tls-cert --tls-key``); get and
+        post then trust that certificate only."""
+        self._ssl = ssl.create_default_context(cafile=str(tls[0])) if tls else None
         """Sent as ``Authorization: Bearer`` by get/post (for a server with auth on)."""
         self.port = port or free_port()
         self.viser_port = viser_port or free_port()
@@ -32,7 +37,7 @@ class Server:
 
     @property
     def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
+        return f"{'https' if self.tls else 'http'}://127.0.0.1:{self.port}"
 
     @property
     def db(self) -> str:
@@ -42,6 +47,8 @@ class Server:
         self.data_dir.mkdir(parents=True, exist_ok=True)
         cmd = [sys.executable, "-m", "app", "serve", "--port", str(self.port), "--viser-port",
                str(self.viser_port), "--data-dir", str(self.data_dir), *self.args]
+        if self.tls:
+            cmd += ["--tls-cert", str(self.tls[0]), "--tls-key", str(self.tls[1])]
         self._logf = open(self.log, "ab")
         self.proc = subprocess.Popen(cmd, stdout=self._logf, stderr=subprocess.STDOUT,
                                      env={**__import__("os").environ, "OMP_NUM_THREADS": "1"})
@@ -65,14 +72,14 @@ class Server:
 
     def get(self, path: str):
         req = urllib.request.Request(self.url + path, headers=self._headers())
-        with urllib.request.urlopen(req, timeout=5) as r:
+        with urllib.request.urlopen(req, timeout=5, context=self._ssl) as r:
             return json.loads(r.read())
 
     def post(self, path: str, body: dict | None = None):
         data = json.dumps(body).encode() if body is not None else b""
         req = urllib.request.Request(self.url + path, data=data, method="POST",
                                      headers={"Content-Type": "application/json", **self._headers()})
-        with urllib.request.urlopen(req, timeout=5) as r:
+        with urllib.request.urlopen(req, timeout=5, context=self._ssl) as r:
             return json.loads(r.read())
 
     def wait(self, pred, timeout: float = 10.0, path: str = "/api/state"):
