@@ -142,6 +142,7 @@ BENCHES = {
     "cybersteer": ("col_core.bench.cybersteer", "CyberSteer #1 / #2 vs DDPG on the avoidance task"),
     "onpolicy": ("col_core.bench.onpolicy", "DAPG, PPO, TRPO, GAIL and GCL tables"),
     "serve": ("app.bench_serve", "the web app's latency, jitter, real-time factor and memory"),
+    "browser": ("app.bench_browser", "page load, first state, 3D view, key to HUD, take-over in Chromium, https and http"),
     "label": ("app.bench_label", "many remote labelers at once while the trainer flies (auth on)"),
     "cycle-live": ("app.bench_cycle", "the whole cycle through a real server, flown by simulated people"),
 }
