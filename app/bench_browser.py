@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -67,6 +68,9 @@ def _quantiles(values: list[float]) -> tuple[float, float] | None:
     return statistics.median(values), statistics.quantiles(values, n=10, method="inclusive")[-1]
 
 
+MISS_S = 30.0
+
+
 def _view_clients(srv: Server) -> int:
     return srv.get("/api/stats").get("viewer", {}).get("clients", 0)
 
@@ -96,21 +100,24 @@ def _load(ctx, srv: Server) -> tuple[object, dict[str, float]]:
 
 
 def _takeovers(page, srv: Server, tries: int) -> dict[str, list[float]]:
-    """``tries`` Space holds; per try the latencies (ms) read back from the page's probe."""
+    """``tries`` Space holds; per try the latencies (ms) read back from the page's probe. A hold or
+    release the server did not see within ``MISS_S`` counts as missed (reported, not timed)."""
     srv.post("/api/sim/resume")
-    _wait(lambda: srv.get("/api/state")["controller"] == "agent", 20, "the agent to fly")
+    _wait(lambda: srv.get("/api/state")["controller"] == "agent", 30, "the agent to fly")
     page.bring_to_front()  # the page, not the view, has the keyboard
     page.evaluate("document.activeElement && document.activeElement.blur()")
+    missed = 0
     for _ in range(tries):
-        page.keyboard.down("Space")
-        _wait(lambda: srv.get("/api/state")["controller"] == "human", 10, "the take-over", every=0.05)
-        time.sleep(1.0)
-        page.keyboard.up("Space")
-        _wait(lambda: srv.get("/api/state")["controller"] == "agent", 10, "the release", every=0.05)
-        time.sleep(1.0)
+        for key, who in ((page.keyboard.down, "human"), (page.keyboard.up, "agent")):
+            key("Space")
+            try:
+                _wait(lambda w=who: srv.get("/api/state")["controller"] == w, MISS_S, "the hand-over", every=0.05)
+            except RuntimeError:
+                missed += 1
+            time.sleep(1.0)
     time.sleep(0.3)
     b = page.evaluate("window.__bench")
-    out = {"key to HUD": [], "take-over on": [], "take-over off": []}
+    out = {"key to HUD": [], "take-over on": [], "take-over off": [], "missed hand-overs": [missed]}
     for kind, code, t in b["keys"]:
         if code != "Space":
             continue
@@ -172,7 +179,10 @@ def report(by_scheme: dict[str, dict[str, list[float]]], cmd: str) -> str:
         cells = []
         for r in by_scheme.values():
             q = _quantiles(r.get(name, []))
-            cells.append(f"{q[0]:.0f} / {q[1]:.0f} (n={len(r[name])})" if q else "–")
+            if name == "missed hand-overs":
+                cells.append(str(r[name][0]))
+            else:
+                cells.append(f"{q[0]:.0f} / {q[1]:.0f} (n={len(r[name])})" if q else "–")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -189,6 +199,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.loads < 1 or args.tries < 1:
         ap.error("--loads and --tries must be >= 1")
     with tempfile.TemporaryDirectory(prefix="col-bench-browser-") as tmp:
-        by_scheme = {v: run_variant(v, args.loads, args.tries, Path(tmp)) for v in args.variants}
+        by_scheme = {}
+        for v in args.variants:
+            by_scheme[v] = run_variant(v, args.loads, args.tries, Path(tmp))
+            print(f"{v}: done", file=sys.stderr, flush=True)
     print(report(by_scheme, command_line("browser", argv)))
     return 0

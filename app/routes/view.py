@@ -24,7 +24,6 @@ import httpx
 import websockets
 from fastapi import APIRouter, HTTPException, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import RedirectResponse, StreamingResponse
-from starlette.background import BackgroundTask
 from websockets.asyncio.client import ClientConnection, connect
 
 from app import auth, security
@@ -77,13 +76,17 @@ async def view_http(path: str, request: Request, s: ServicesDep) -> StreamingRes
     ancestors = " ".join(["'self'", *security.loopback_twins(request.url.scheme, request.headers.get("host"))])
     headers["Content-Security-Policy"] = f"frame-ancestors {ancestors}"
     headers["Cache-Control"] = "no-store"
-    return StreamingResponse(upstream.aiter_raw(), status_code=upstream.status_code, headers=headers,
-                             background=BackgroundTask(_close, upstream, client))  # fmt: skip
+    return StreamingResponse(_relay(upstream, client), status_code=upstream.status_code, headers=headers)
 
 
-async def _close(upstream: httpx.Response, client: httpx.AsyncClient) -> None:
-    await upstream.aclose()
-    await client.aclose()
+async def _relay(upstream: httpx.Response, client: httpx.AsyncClient):
+    """viser's answer in the chunks it comes in; closed also when the browser leaves mid-way."""
+    try:
+        async for chunk in upstream.aiter_raw():
+            yield chunk
+    finally:
+        await upstream.aclose()
+        await client.aclose()
 
 
 @router.websocket(PATH.rstrip("/"))
