@@ -93,7 +93,7 @@ def _load(ctx, srv: Server) -> tuple[object, dict[str, float]]:
     loaded = page.evaluate("performance.timeOrigin + performance.getEntriesByType('navigation')[0].loadEventEnd")
     _wait(lambda: _view_clients(srv) >= 1, 60, "the 3D view to connect")
     view = time.time() * 1000
-    probe = _wait(lambda: (lambda b: b if b["ws"] and b["state"] else None)(page.evaluate("window.__bench")),
+    probe = _wait(lambda: page.evaluate("window.__bench.ws && window.__bench.state && window.__bench"),
                   30, "the page's websocket and first state")  # fmt: skip
     return page, {"page load": loaded - t0, "websocket open": probe["ws"] - t0,
                   "first state": probe["state"] - t0, "3D view connected": view - t0}
