@@ -256,9 +256,10 @@ class SecurityHeaders:
         async def send_with_headers(message: Message) -> None:
             if message["type"] == "http.response.start":
                 headers = MutableHeaders(scope=message)
-                framed = "frame-ancestors" in headers.get("content-security-policy", "")
+                csp = headers.get("content-security-policy", "")
+                framed = "frame-ancestors" in csp and "frame-ancestors 'none'" not in csp  # the 3D view
                 for name, value in HEADERS.items():
-                    if not (framed and name == "X-Frame-Options"):  # the CSP says who may frame it
+                    if not (framed and name == "X-Frame-Options"):  # its CSP says who may frame it
                         headers.setdefault(name, value)
             await send(message)
 
@@ -278,7 +279,7 @@ def inline_script_hashes(html: str) -> list[str]:
 def loopback_twins(scheme: str, host: str | None) -> list[str]:
     """The origin of a request to a loopback name under the other loopback names, same port
     (the trainer page frames the 3D view under the twin name: docs/api.md "The 3D view"); [] for
-    any other name."""
+    any other name. Not ``[::1]``: a CSP source cannot name an IPv6 address (Chromium ignores it)."""
     try:
         name, port = split_host(host or "")
     except ValueError:
@@ -287,7 +288,7 @@ def loopback_twins(scheme: str, host: str | None) -> list[str]:
         return []
     scheme = "https" if scheme in ("https", "wss") else "http"
     port = port or DEFAULT_PORTS[scheme]
-    return [f"{scheme}://{n}:{port}" for n in LOOPBACK_NAMES if n != name]
+    return [f"{scheme}://{n}:{port}" for n in LOOPBACK_NAMES if n != name and not n.startswith("[")]
 
 
 def page_csp(html: str, view_frames: list[str] | None) -> str:

@@ -112,8 +112,8 @@ def test_the_view_on_loopback_may_be_framed_under_the_twin_name_and_checks_the_h
         assert client.get("/api/config").json()["view_path"] == "/view/"
         assert client.get("/api/config").json()["view_twin"] is True
         csp = client.get("/view/").headers["content-security-policy"]
-        assert csp == "frame-ancestors 'self' http://localhost:8123 http://[::1]:8123"
+        assert csp == "frame-ancestors 'self' http://localhost:8123"
         page_csp = client.get("/").headers["content-security-policy"]
-        assert "frame-src 'self' http://localhost:8123 http://[::1]:8123;" in page_csp
+        assert "frame-src 'self' http://localhost:8123;" in page_csp
         # DNS rebinding: a foreign name is refused for the view as for every route
         assert client.get("/view/", headers={"Host": "evil.example"}).status_code == 400

@@ -31,9 +31,11 @@ def test_a_self_signed_pair_loads_names_its_hosts_and_keeps_its_key_private(tmp_
 
 
 def test_the_view_may_be_framed_from_the_loopback_twins_only():
-    assert loopback_twins("https", "127.0.0.1:8443") == ["https://localhost:8443", "https://[::1]:8443"]
-    assert loopback_twins("http", "localhost:8000") == ["http://127.0.0.1:8000", "http://[::1]:8000"]
-    assert loopback_twins("https", "localhost") == ["https://127.0.0.1:443", "https://[::1]:443"]
+    # an IPv6 address cannot be a CSP source (Chromium ignores it with a warning): never listed
+    assert loopback_twins("https", "127.0.0.1:8443") == ["https://localhost:8443"]
+    assert loopback_twins("http", "localhost:8000") == ["http://127.0.0.1:8000"]
+    assert loopback_twins("https", "localhost") == ["https://127.0.0.1:443"]
+    assert loopback_twins("http", "[::1]:8000") == ["http://127.0.0.1:8000", "http://localhost:8000"]
     assert loopback_twins("https", "col.lan:8443") == [] and loopback_twins("http", "") == []
     assert "frame-src 'self' https://localhost:8443;" in page_csp("<p>", ["https://localhost:8443"])
 
