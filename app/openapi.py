@@ -103,11 +103,22 @@ def schema_with_answers(app: FastAPI) -> dict[str, Any]:
             if not isinstance(route.original_route, APIRoute) or not route.include_in_schema:
                 continue
             for method in route.methods:
-                responses = schema["paths"][route.path_format][method.lower()]["responses"]
+                op = schema["paths"][route.path_format][method.lower()]
+                responses = op["responses"]
                 for code, html in guard_answers(route, method).items():
                     responses.setdefault(str(code), _response(code, html))
+                if _takes_any_input(op):
+                    responses.pop("422", None)  # FastAPI declares it for any parameter; none is refused
         app.openapi_schema = schema
     return app.openapi_schema
+
+
+def _takes_any_input(op: dict[str, Any]) -> bool:
+    """True when no request can fail the operation's validation: no body, and only plain string
+    parameters without constraints (the 3D view's file path)."""
+    keys = {"type", "title"}
+    return "requestBody" not in op and all(set(p.get("schema", {})) <= keys and p["schema"].get("type") == "string"
+                                           for p in op.get("parameters", []))
 
 
 def install(app: FastAPI) -> None:

@@ -27,6 +27,7 @@ from fastapi.responses import RedirectResponse, StreamingResponse
 from websockets.asyncio.client import ClientConnection, connect
 
 from app import auth, security
+from app.openapi import answers
 from app.routes.deps import VIEWER, ServicesDep
 from app.services import Services
 
@@ -56,7 +57,8 @@ def view_slash() -> RedirectResponse:
 
 
 @router.get(PATH + "{path:path}", summary="The 3D view: viser's client, proxied (viewer role)",
-            dependencies=VIEWER, response_class=StreamingResponse)  # fmt: skip
+            dependencies=VIEWER, response_class=StreamingResponse,
+            responses=answers(404, description_404="no such file of the view, or the server runs without its viewer"))  # fmt: skip
 async def view_http(path: str, request: Request, s: ServicesDep) -> StreamingResponse:
     viser = _viser(s)
     if viser is None:

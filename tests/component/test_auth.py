@@ -32,6 +32,14 @@ PAGES = {"/", "/dashboard", "/label"}
 # The remote labeling routes need the labeler role; the replay of episode 1, still being flown here, is a 409.
 LABELER_ONLY = {re.sub(r"\{[^}]+\}", "1", r.path) for r in label_routes.router.routes}
 RUNNING = {"/api/episodes/1/replay"}
+# The 3D view's proxy (routes/view.py): past the sign-in, a server without its viewer (as here)
+# answers 404 (GET /view redirects to /view/ first). Its own tests: tests/component/test_view_proxy.py.
+NO_VIEWER = {"/view", "/view/1"}
+
+
+def expected_read(path: str) -> int:
+    """What a signed-in reader gets from a GET of ``path`` here."""
+    return 409 if path in RUNNING else 404 if path in NO_VIEWER else 200
 
 
 @pytest.fixture(scope="module")
@@ -145,8 +153,7 @@ def test_a_labeler_reads_but_never_commands_the_sim_nor_flies(client, tokens):
         assert r.status_code == 403 and "trainer" in r.json()["detail"], (method, path)
     for method, path in routes:
         if method == "GET":
-            assert call(client, method, path, bearer(tokens["labeler"])).status_code == (
-                409 if path in RUNNING else 200), path
+            assert call(client, method, path, bearer(tokens["labeler"])).status_code == expected_read(path), path
     assert ws_refused(client, headers=bearer(tokens["labeler"])) == 4403
     assert ws_refused(client, f"/ws/control?token={tokens['labeler']}") == 4403
 
@@ -157,7 +164,7 @@ def test_a_viewer_reads_everything_and_changes_nothing(client, tokens):
         if path in LABELER_ONLY:
             assert r.status_code == 403, path
         elif method == "GET":
-            assert r.status_code == 200, path
+            assert r.status_code == expected_read(path), path
         elif path.startswith("/api/sim/"):
             assert r.status_code == 403, path
     r = client.get(f"/api/runs/{client.get('/api/state', headers=bearer(tokens['viewer'])).json()['run_id']}"
@@ -172,7 +179,7 @@ def test_a_trainer_may_do_everything(client, tokens):
         r = call(client, method, path, h)
         assert r.status_code not in (401, 403, 429) and r.status_code < 500, (method, path, r.status_code)
         if method == "GET":
-            assert r.status_code == (409 if path in RUNNING else 200), path
+            assert r.status_code == expected_read(path), path
     assert client.post("/api/sim/mode", json={"mode": "intervention"}, headers=h).json()["mode"] == "intervention"
     assert client.post("/api/sim/pause", headers=h).json()["paused"] is True
     assert client.post("/api/sim/resume", headers=h).json()["paused"] is False
@@ -203,9 +210,9 @@ def test_openapi_declares_the_security_schemes_on_every_route(client):
     assert set(spec["components"]["securitySchemes"]) == {"bearer", "cookie"}
     assert spec["components"]["securitySchemes"]["cookie"]["name"] == auth.COOKIE
     for route, path, methods in all_routes(client.app):
-        if isinstance(route, APIRoute):
+        if isinstance(route, APIRoute) and route.include_in_schema:
             for method in methods - {"HEAD"}:
-                op = spec["paths"][path][method.lower()]
+                op = spec["paths"][re.sub(r":\w+}", "}", path)][method.lower()]  # {path:path} -> {path}
                 assert path in PUBLIC_API or op.get("security"), (method, path)
 
 

@@ -124,7 +124,7 @@ def refusals(client: TestClient, episode_id: int):
     takes them, and the values the routes refuse themselves."""
     schema = client.get("/openapi.json").json()
     for path, method, op in operations(schema):
-        if "{" in path:
+        if re.search(r"\{\w+_id\}", path):  # store ids (the view's file path is free text)
             yield path, method, client.request(method, fill(path, "x"), json=BODIES.get(path))
             yield path, method, client.request(method, fill(path, 2**63), json=BODIES.get(path))
         if "requestBody" in op:
