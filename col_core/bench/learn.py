@@ -16,13 +16,12 @@ from __future__ import annotations
 import json
 import math
 import time
-from concurrent.futures import as_completed
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
-from col_core.bench.runner import mean_se, process_pool
+from col_core.bench.runner import check_ray_address, mean_se, parallel, require_ray
 from col_core.learn.run import RunConfig, run
 from col_core.learn.trainer import TrainConfig
 
@@ -48,10 +47,15 @@ class LearnBenchConfig:
     demos: int = 20
     history: int | None = None
     """Observation history k of every learner (None: each env's default, ``run.default_history``)."""
+    ray: str | None = None
+    """None: ``workers`` processes; else the runs as Ray tasks: ``"local"`` (a local Ray of
+    ``workers`` CPUs) or a cluster's address (``bench.runner.parallel``)."""
 
     def __post_init__(self) -> None:
         if min(self.env_steps, self.seeds, self.eval_every, self.workers, self.demos) < 1:
             raise ValueError("env_steps, seeds, eval_every, workers and demos must be >= 1")
+        if self.ray is not None:
+            check_ray_address(self.ray)
 
 
 def _job(args) -> dict:
@@ -99,19 +103,10 @@ def _done(k: int, n: int, r: dict) -> None:
           f"final {r['final']:.1f} ({r['wall_s']:.0f} s)", flush=True)
 
 
-def _map(fn, jobs, workers: int) -> list[dict]:
-    """Run ``fn`` over ``jobs`` (in order of ``jobs``), printing a line as each finishes."""
-    if workers == 1:
-        out = []
-        for j in jobs:
-            out.append(fn(j))
-            _done(len(out), len(jobs), out[-1])
-        return out
-    with process_pool(workers) as pool:  # spawn, one torch thread each (``bench/runner.py``)
-        futures = [pool.submit(fn, j) for j in jobs]
-        for k, f in enumerate(as_completed(futures), 1):
-            _done(k, len(jobs), f.result())
-        return [f.result() for f in futures]
+def _map(fn, jobs, workers: int, ray: str | None = None) -> list[dict]:
+    """Run ``fn`` over ``jobs`` (results in order of ``jobs``) in this process, a process pool
+    or Ray (``bench.runner.parallel``), printing a line as each finishes."""
+    return parallel(fn, jobs, workers, ray, on_done=_done)
 
 
 def _pretrained(algo: str) -> bool:
@@ -135,12 +130,12 @@ def lunar_jobs(cfg: LearnBenchConfig, reward: str, methods, demonstrators):
 def run_lunar(cfg: LearnBenchConfig, reward: str = "dense", methods=LUNAR_METHODS,
               demonstrators=("clean", "human"), td3: bool = True) -> list[dict]:
     env_id, jobs = lunar_jobs(cfg, reward, methods, demonstrators)
-    results = _map(_job, jobs, cfg.workers)
+    results = _map(_job, jobs, cfg.workers, cfg.ray)
     for r in results:
         if r["algo"] == "ddpg":
             r["demonstrator"] = "-"
     if td3:
-        results += _map(_td3_job, [(env_id, s, cfg) for s in range(cfg.seeds)], cfg.workers)
+        results += _map(_td3_job, [(env_id, s, cfg) for s in range(cfg.seeds)], cfg.workers, cfg.ray)
     return results
 
 
@@ -149,7 +144,7 @@ def run_quadrotor(cfg: LearnBenchConfig, methods=("bc", "ddpg", "col", "col+qnor
     jobs = [("col/QuadrotorLanding-v0", algo, "clean", seed, qcfg,
              {"pretrain_steps": cfg.pretrain_steps} if _pretrained(algo) else {})
             for algo in methods for seed in range(cfg.seeds)]
-    return _map(_job, jobs, cfg.workers)
+    return _map(_job, jobs, cfg.workers, cfg.ray)
 
 
 def _ms(values) -> str:
@@ -215,13 +210,19 @@ def main(argv: list[str] | None = None) -> int:
                         f"0 on Lunar)")
     p.add_argument("--calm", action="store_true",
                    help="protocol table in calm air, like the seed's demonstrations + interventions study")
+    p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help="runs (and protocol sessions) as Ray tasks (extra col[ray]): alone, a local Ray of "
+                        "--workers CPUs; with ADDRESS (auto, HOST:PORT, ray://HOST:10001) that cluster's CPUs")
     a = p.parse_args(argv)
     cmd = command_line("learn", argv)
     try:
         cfg = LearnBenchConfig(env_steps=a.env_steps, pretrain_steps=a.pretrain_steps, seeds=a.seeds,
                                eval_every=a.eval_every, eval_episodes=a.eval_episodes,
-                               final_eval_episodes=a.final_eval_episodes, workers=a.workers, history=a.history)
-    except ValueError as e:
+                               final_eval_episodes=a.final_eval_episodes, workers=a.workers, history=a.history,
+                               ray=a.ray)
+        if a.ray is not None:
+            require_ray()
+    except (ValueError, ImportError) as e:
         p.error(str(e))
     if a.table in ("throughput", "all"):
         print(throughput.report(throughput.run()), flush=True)
@@ -245,6 +246,6 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         k = DEFAULT_HISTORY if a.history is None else a.history
         rows = protocol.run(participants=a.participants, episode_counts=tuple(a.episode_counts), workers=a.workers,
-                            eval_episodes=a.final_eval_episodes, gusts=not a.calm, history=k)
+                            eval_episodes=a.final_eval_episodes, gusts=not a.calm, history=k, ray=a.ray)
         print(protocol.report(rows, cmd, time.perf_counter() - t0, history=k), flush=True)
     return 0

@@ -1,11 +1,23 @@
-"""What the benchmarks share: one process pool for independent runs, and mean ± s.e.
+"""What the benchmarks share: one executor seam for independent runs, and mean ± s.e.
 
-``process_pool(workers)`` is a ``ProcessPoolExecutor`` of ``workers`` spawned processes, each
-with one torch thread (``worker_init``): spawn, not fork, because a forked child of a process
-that has used torch's threads can hang; one thread, because there is one process per core and
-torch's own threads would fight them. Used by ``col_core.cycle``'s ``run_protocol`` and
-``run_full_cycles`` and by ``col_core.bench.learn``'s ``_map`` (``col bench learn`` and
-``col bench onpolicy``).
+``parallel(fn, jobs, workers, ray=None, on_done=None)`` is the one way a benchmark runs its
+independent jobs (seeds, participants, full cycles): in this process when ``workers == 1``,
+else in ``pool(workers, ray)``, printing nothing itself (``on_done(k, n, result)`` is called as
+each job finishes) and returning the results in the order of ``jobs``. ``pool`` is either
+
+- ``process_pool(workers)``: a ``ProcessPoolExecutor`` of ``workers`` spawned processes, each
+  with one torch thread (``worker_init``): spawn, not fork, because a forked child of a process
+  that has used torch's threads can hang; one thread, because there is one process per core and
+  torch's own threads would fight them; or
+- ``RayExecutor(workers, address)`` (``ray`` given; the optional extra ``col[ray]``): each job a
+  Ray task of one CPU that calls ``worker_init`` first, so a task computes exactly what a pool
+  process computes (every job is seeded). ``address`` ``"local"`` starts a local Ray of
+  ``workers`` CPUs (no dashboard) and shuts it down after; anything else (``auto``,
+  ``HOST:PORT``, ``ray://HOST:10001``) joins that cluster, whose CPUs then set the parallelism.
+
+Used by ``col_core.cycle``'s ``run_protocol`` and ``run_full_cycles`` and by
+``col_core.bench.learn``'s ``_map`` (``col bench learn`` and ``col bench onpolicy``). Nothing
+imports Ray until a ``RayExecutor`` is made (``require_ray`` names the extra when it is missing).
 
 ``mean_se(values)``: the mean and the standard error of the mean (sample std with ``ddof=1``
 over sqrt(n); 0 for a single value), the one formula of the benchmark tables.
@@ -16,12 +28,19 @@ from __future__ import annotations
 import concurrent.futures as cf
 import math
 import multiprocessing
+import re
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
+#: ``--ray`` without an address: a local Ray started (and stopped) by the bench.
+LOCAL = "local"
+RAY_EXTRA = "pip install 'col[ray]'"
+_ADDRESS = re.compile(r"^(local|auto|(ray://)?[A-Za-z0-9.\-\[\]:]+:\d{1,5})$")
+
 
 def worker_init() -> None:
-    """A pool process's initializer: one torch thread."""
+    """A pool process's initializer (and every Ray task's first step): one torch thread."""
     import torch
 
     torch.set_num_threads(1)  # one process per core; torch's own threads would fight them
@@ -34,6 +53,90 @@ def process_pool(workers: int) -> cf.ProcessPoolExecutor:
     # spawn, not fork: a forked child of a process that has used torch's threads can hang.
     ctx = multiprocessing.get_context("spawn")
     return cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=worker_init)
+
+
+def require_ray():
+    """``import ray``, or an ``ImportError`` that names the optional extra."""
+    try:
+        import ray
+    except ImportError as e:
+        raise ImportError(f"--ray needs Ray, the optional extra col[ray]: {RAY_EXTRA}") from e
+    return ray
+
+
+def check_ray_address(address: str) -> str:
+    """``address`` if it is ``local``, ``auto``, ``HOST:PORT`` or ``ray://HOST:PORT``, else ``ValueError``."""
+    if not _ADDRESS.match(address):
+        raise ValueError(f"--ray ADDRESS: expected local, auto, HOST:PORT or ray://HOST:PORT, got {address!r} "
+                         f"(put --ray after the positional arguments)")
+    return address
+
+
+def ray_init(workers: int, address: str = LOCAL) -> bool:
+    """Connect to Ray (start a local one of ``workers`` CPUs for ``LOCAL``); True if this call did."""
+    ray = require_ray()
+    if ray.is_initialized():
+        return False
+    if check_ray_address(address) == LOCAL:
+        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=True, configure_logging=False)
+    else:  # a cluster: its CPUs set the parallelism; the nodes run the col installed on them
+        ray.init(address=address, log_to_driver=True, configure_logging=False)
+    return True
+
+
+def _ray_job(fn, args):
+    """A Ray task's body: the pool process's initializer, then the job."""
+    worker_init()
+    return fn(args)
+
+
+class RayExecutor(cf.Executor):
+    """``concurrent.futures.Executor`` over Ray tasks of one CPU each (use it in ``with``)."""
+
+    def __init__(self, workers: int, address: str = LOCAL):
+        if workers < 1:
+            raise ValueError("workers must be >= 1")
+        self._ray = require_ray()
+        self._started = ray_init(workers, address)
+        self._task = self._ray.remote(num_cpus=1, max_retries=0)(_ray_job)
+
+    def submit(self, fn, /, *args, **kwargs) -> cf.Future:
+        if kwargs or len(args) != 1:
+            raise TypeError("RayExecutor.submit(fn, job): one positional job")
+        return self._task.remote(fn, args[0]).future()
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        if self._started and self._ray.is_initialized():
+            self._ray.shutdown()
+        self._started = False
+
+
+def pool(workers: int, ray: str | None = None) -> cf.Executor:
+    """The executor of a bench: ``process_pool(workers)``, or ``RayExecutor`` when ``ray`` is an address."""
+    return process_pool(workers) if ray is None else RayExecutor(workers, ray)
+
+
+def parallel(fn: Callable, jobs: Sequence, workers: int = 1, ray: str | None = None,
+             on_done: Callable[[int, int, object], None] | None = None) -> list:
+    """``[fn(job) for job in jobs]`` in this process (``workers == 1``, no Ray) or in ``pool``.
+
+    ``fn`` must be a module-level function of one argument (it is pickled by reference);
+    ``on_done(k, n, result)`` runs in this process as the k-th of n jobs finishes.
+    """
+    jobs, on_done = list(jobs), on_done or (lambda k, n, r: None)
+    if workers < 1:
+        raise ValueError("workers must be >= 1")
+    if workers == 1 and ray is None:
+        out = []
+        for job in jobs:
+            out.append(fn(job))
+            on_done(len(out), len(jobs), out[-1])
+        return out
+    with pool(workers, ray) as ex:
+        futures = [ex.submit(fn, job) for job in jobs]
+        for k, f in enumerate(cf.as_completed(futures), 1):
+            on_done(k, len(jobs), f.result())
+        return [f.result() for f in futures]
 
 
 def command_line(name: str, argv: list[str] | None) -> str:

@@ -98,7 +98,7 @@ from col_core.cycle.modality import (
     _streak,
     schedule,
 )
-from col_core.cycle.protocol import ProtocolRow, _protocol_configs, _protocol_job, _row, _run_jobs, run_protocol
+from col_core.cycle.protocol import ProtocolRow, _protocol_configs, _protocol_job, _row, run_protocol
 from col_core.cycle.session import (
     ACT_DIM,
     EVAL_SEED,

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from col_core.bench.runner import process_pool
+from col_core.bench.runner import parallel
 from col_core.cycle.modality import Modality
 from col_core.cycle.session import (
     ACT_DIM,
@@ -353,13 +353,8 @@ def _full_cycle_job(config: FullCycleConfig) -> dict:
     return full_cycle_summary(run_full_cycle(config))
 
 
-def run_full_cycles(configs, workers: int = 1) -> list[dict]:
+def run_full_cycles(configs, workers: int = 1, ray: str | None = None) -> list[dict]:
     """``full_cycle_summary`` of ``run_full_cycle`` for each config (a bench's rows), in this
-    process or in a spawn pool of ``workers`` processes (one torch thread each)."""
-    configs = list(configs)
-    if workers < 1:
-        raise ValueError("workers must be >= 1")
-    if workers == 1:
-        return [_full_cycle_job(c) for c in configs]
-    with process_pool(workers) as pool:
-        return list(pool.map(_full_cycle_job, configs))
+    process, in a spawn pool of ``workers`` processes (one torch thread each) or as Ray tasks
+    (``ray``: ``"local"`` or an address; ``bench.runner.parallel``)."""
+    return parallel(_full_cycle_job, list(configs), workers, ray)

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-from col_core.bench.runner import mean_se, process_pool
+from col_core.bench.runner import mean_se, parallel
 from col_core.cycle.modality import CONDITIONS
 from col_core.cycle.session import SessionConfig, evaluate_model, run_session
 from col_core.learn.bc import BCConfig
@@ -42,6 +42,11 @@ def _protocol_job(config: SessionConfig, eval_episodes: int) -> tuple[float, int
     return completion, result.human_samples
 
 
+def _protocol_task(job: tuple[SessionConfig, int]) -> tuple[float, int]:
+    """``_protocol_job`` of one ``(config, eval_episodes)`` (what ``parallel`` hands a worker)."""
+    return _protocol_job(*job)
+
+
 def _protocol_configs(participants, episode_counts, conditions, base: SessionConfig):
     """One session per (participant, condition, N), each from a random policy, like the seed.
 
@@ -55,8 +60,8 @@ def _protocol_configs(participants, episode_counts, conditions, base: SessionCon
 
 def run_protocol(participants: int = 4, episode_counts=(4, 8, 12, 20), conditions=CONDITIONS,
                  eval_episodes: int = 100, workers: int = 1, bc: BCConfig | None = None,
-                 update_rule: str = "segment", gusts: bool = True, history: int = DEFAULT_HISTORY
-                 ) -> list[ProtocolRow]:
+                 update_rule: str = "segment", gusts: bool = True, history: int = DEFAULT_HISTORY,
+                 ray: str | None = None) -> list[ProtocolRow]:
     """The seed's experimental protocol with simulated participants (SPEC §2).
 
     Args:
@@ -64,13 +69,15 @@ def run_protocol(participants: int = 4, episode_counts=(4, 8, 12, 20), condition
         episode_counts: episodes per session (the seed: 4, 8, 12, 20).
         conditions: among "demo", "int", "col".
         eval_episodes: evaluation runs per final model (the seed: 100).
-        workers: processes; >1 runs sessions in a ``ProcessPoolExecutor``.
+        workers: processes; >1 runs sessions in a ``ProcessPoolExecutor`` (or local Ray CPUs).
         bc: policy and update rule (default ``BCConfig.realtime()``).
         update_rule: see ``SessionConfig.update_rule``.
         gusts: gusts in training and evaluation. The seed's demonstrations + interventions
             study ran in calm air; its gusts came with the later CoL chapter, whose task is "a
             modified version" of this one "in a simulated gusty environment".
         history: the policies' observation history k (``SessionConfig.history``).
+        ray: None (processes), or sessions as Ray tasks: ``"local"`` or a cluster's address
+            (``bench.runner.parallel``); the same rows either way (every session is seeded).
 
     Returns:
         One row per (condition, N), in the order of ``conditions`` then ``episode_counts``.
@@ -78,7 +85,9 @@ def run_protocol(participants: int = 4, episode_counts=(4, 8, 12, 20), condition
     if participants < 1 or eval_episodes < 1 or workers < 1:
         raise ValueError("participants, eval_episodes and workers must be >= 1")
     base = SessionConfig(bc=bc or BCConfig.realtime(), update_rule=update_rule, gusts=gusts, history=history)
-    out = _run_jobs(_protocol_configs(participants, episode_counts, conditions, base), eval_episodes, workers)
+    configs = _protocol_configs(participants, episode_counts, conditions, base)
+    results = parallel(_protocol_task, [(cfg, eval_episodes) for cfg in configs.values()], workers, ray)
+    out = dict(zip(configs, results))
     rows = []
     for c in conditions:
         for n in episode_counts:
@@ -86,11 +95,3 @@ def run_protocol(participants: int = 4, episode_counts=(4, 8, 12, 20), condition
             rows.append(_row(c, n, [r[0] for r in runs], [r[1] for r in runs]))
     return rows
 
-
-def _run_jobs(configs: dict, eval_episodes: int, workers: int) -> dict:
-    """``_protocol_job`` for every config, in this process or in a pool of ``workers``."""
-    if workers == 1:
-        return {k: _protocol_job(cfg, eval_episodes) for k, cfg in configs.items()}
-    with process_pool(workers) as pool:  # spawn, one torch thread each (``bench/runner.py``)
-        futures = {k: pool.submit(_protocol_job, cfg, eval_episodes) for k, cfg in configs.items()}
-        return {k: f.result() for k, f in futures.items()}
