@@ -14,6 +14,7 @@ Subcommands:
     col train       train one algorithm on one env from demonstrations (checkpoints, CSV under data/)
     col eval        evaluate a checkpoint over seeded episodes
     col bench learn the seed's learning comparisons (lunar, quadrotor, throughput tables)
+    col sweep       hyper-parameter search over a run's configs with Ray Tune and ASHA (extra col[ray])
     col bench label many remote labelers at once while the trainer flies (labels stored once, latency, jitter)
 """
 
@@ -307,6 +308,8 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (_, text) in BENCHES.items():  # listed here; main() hands their arguments over
         bench_sub.add_parser(name, help=text + " (--help: its options)")
 
+    sub.add_parser("sweep", help="hyper-parameter search with Ray Tune and ASHA (--help: its options)")
+
     from col_core.learn.registry import ALGORITHMS
 
     tr = sub.add_parser("train", help="train one algorithm on one env")
@@ -347,6 +350,10 @@ def main(argv: list[str] | None = None) -> int:
         import importlib
 
         return int(importlib.import_module(BENCHES[argv[1]][0]).main(argv[2:]) or 0)
+    if argv[:1] == ["sweep"]:  # parses its own arguments, like the benches
+        from col_core.learn import sweep
+
+        return int(sweep.main(argv[1:]) or 0)
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "episodes", 1) < 1:

@@ -26,7 +26,7 @@ stamp="$venv/.col-install-stamp"
 want="$(cat pyproject.toml | sha256sum | cut -d' ' -f1)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ] || ! "$vpy" -c 'import col_core, app' >/dev/null 2>&1; then
   echo "[bootstrap] installing col and its dependencies" >&2
-  "$vpy" -m pip install --quiet -e ".[dev]"
+  "$vpy" -m pip install --quiet -e ".[dev,ray]"  # ray: col bench learn --ray, col sweep
   # (the browser tests use Debian's chromium, installed by .ci/run or `apt-get install -y chromium`)
   echo "$want" > "$stamp"
 fi

@@ -117,6 +117,16 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def port_is_free(port: int) -> bool:
+    """Whether a loopback port can be bound now."""
+    with socket.socket() as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+        return True
+
+
 def viser_messages(raw: bytes) -> list[dict]:
     """viser's wire format: two little-endian sizes, zstd-compressed msgpack, raw array buffers."""
     size = int.from_bytes(raw[0:8], "little")

@@ -78,9 +78,10 @@ def ray_init(workers: int, address: str = LOCAL) -> bool:
     if ray.is_initialized():
         return False
     if check_ray_address(address) == LOCAL:
-        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=True, configure_logging=False)
+        # "local", not None: None would join a Ray that someone started on this machine
+        ray.init(address="local", num_cpus=workers, include_dashboard=False, configure_logging=False)
     else:  # a cluster: its CPUs set the parallelism; the nodes run the col installed on them
-        ray.init(address=address, log_to_driver=True, configure_logging=False)
+        ray.init(address=address, configure_logging=False)
     return True
 
 

@@ -4,7 +4,6 @@ frame player and the trail alone are tests/unit/test_viewer.py)."""
 
 from __future__ import annotations
 
-import socket
 import time
 import urllib.request
 
@@ -18,16 +17,7 @@ from websockets.sync.client import connect
 from app.viewer import Viewer
 from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
 from col_core.pilots import QuadrotorPilot
-from tests.helpers import free_port, viser_messages
-
-
-def _port_is_free(port: int) -> bool:
-    with socket.socket() as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-        return True
+from tests.helpers import free_port, port_is_free, viser_messages
 
 
 @pytest.fixture(scope="module")
@@ -155,6 +145,6 @@ def test_taken_port_moves_to_another_and_stop_frees_it(env):
     finally:
         second.stop()
         first.stop()
-    assert _wait(lambda: _port_is_free(port)) and _wait(lambda: _port_is_free(second.port))
+    assert _wait(lambda: port_is_free(port)) and _wait(lambda: port_is_free(second.port))
     assert first.server is None and first.stats()["push_hz"] >= 0.0
     first.stop()  # idempotent
