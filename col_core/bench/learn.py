@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from col_core.bench.runner import check_ray_address, mean_se, parallel, require_ray
+from col_core.bench.runner import add_ray_argument, check_ray_address, mean_se, parallel, require_ray
 from col_core.learn.run import RunConfig, run
 from col_core.learn.trainer import TrainConfig
 
@@ -210,9 +210,7 @@ def main(argv: list[str] | None = None) -> int:
                         f"0 on Lunar)")
     p.add_argument("--calm", action="store_true",
                    help="protocol table in calm air, like the seed's demonstrations + interventions study")
-    p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
-                   help="runs (and protocol sessions) as Ray tasks (extra col[ray]): alone, a local Ray of "
-                        "--workers CPUs; with ADDRESS (auto, HOST:PORT, ray://HOST:10001) that cluster's CPUs")
+    add_ray_argument(p)  # the runs, or the protocol's sessions, as Ray tasks
     a = p.parse_args(argv)
     cmd = command_line("learn", argv)
     try:

@@ -72,6 +72,14 @@ def check_ray_address(address: str) -> str:
     return address
 
 
+def add_ray_argument(parser, default: str | None = None) -> None:
+    """The ``--ray [ADDRESS]`` option of a command (``default``: without the option)."""
+    parser.add_argument("--ray", nargs="?", const=LOCAL, default=default, metavar="ADDRESS",
+                        help=f"run as Ray tasks (extra col[ray]: {RAY_EXTRA}): alone, a local Ray of --workers "
+                             f"CPUs; with ADDRESS (auto, HOST:PORT, ray://HOST:10001) that cluster; after the "
+                             f"positional arguments")
+
+
 def ray_init(workers: int, address: str = LOCAL) -> bool:
     """Connect to Ray (start a local one of ``workers`` CPUs for ``LOCAL``); True if this call did."""
     ray = require_ray()

@@ -154,20 +154,21 @@ def write_csv(rows: list[dict], path: Path) -> Path:
     return path
 
 
-def _specs(a: argparse.Namespace) -> tuple[dict, dict]:
-    """({name: spec} of the YAML file updated by ``--param``, the file's other settings)."""
+def specs_from(config: str | None, params: list[str]) -> tuple[dict, dict]:
+    """({name: spec} of the YAML file ``config`` updated by the ``--param`` texts, the file's
+    other settings: samples, metric); ``SpaceError`` for a file of another shape."""
     settings: dict = {}
-    if a.config:
+    if config:
         import yaml
 
-        settings = yaml.safe_load(Path(a.config).read_text()) or {}
+        settings = yaml.safe_load(Path(config).read_text()) or {}
         if not isinstance(settings, dict) or not isinstance(settings.get("params", {}), dict):
-            raise sp.SpaceError(f"{a.config}: expected a mapping with a 'params' mapping")
+            raise sp.SpaceError(f"{config}: expected a mapping with a 'params' mapping")
         unknown = set(settings) - {"params", "samples", "metric"}
         if unknown:
-            raise sp.SpaceError(f"{a.config}: unknown keys {', '.join(sorted(unknown))} (params, samples, metric)")
+            raise sp.SpaceError(f"{config}: unknown keys {', '.join(sorted(unknown))} (params, samples, metric)")
     specs = dict(settings.pop("params", {}) or {})
-    specs.update(sp.parse(t) for t in a.param)
+    specs.update(sp.parse(t) for t in params)
     return specs, settings
 
 
@@ -175,6 +176,8 @@ def main(argv: list[str] | None = None) -> int:
     """``col sweep``: parse, check the space, run the sweep, print the table, write the CSV."""
     import shlex
     import sys
+
+    from col_core.bench.runner import LOCAL, add_ray_argument, check_ray_address, require_ray
 
     p = argparse.ArgumentParser(prog="col sweep", description=__doc__.splitlines()[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -185,8 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--samples", type=int, default=None, help="trials (default 4; each grid value this many)")
     p.add_argument("--metric", choices=METRICS, default=None, help="what ASHA and the ranking maximise")
     p.add_argument("--workers", type=int, default=2, help="trials at once (CPUs of the local Ray)")
-    p.add_argument("--ray", nargs="?", const="local", default="local", metavar="ADDRESS",
-                   help="a Ray cluster's address (auto, HOST:PORT, ray://HOST:10001); default a local Ray")
+    add_ray_argument(p, default=LOCAL)  # trials on a local Ray unless an address is given
     p.add_argument("--grace", type=int, default=2, help="ASHA: evaluations before a trial can be stopped")
     p.add_argument("--reduction-factor", type=float, default=2.0, help="ASHA: keep the top 1/R at each rung")
     p.add_argument("--seed", type=int, default=0, help="the search's random state (the sampled configs)")
@@ -194,11 +196,9 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     command = "col sweep " + shlex.join(sys.argv[2:] if argv is None else list(argv))
     try:
-        from col_core.bench.runner import check_ray_address, require_ray
-
         require_ray()
         check_ray_address(a.ray)
-        specs, settings = _specs(a)
+        specs, settings = specs_from(a.config, a.param)
         params = sp.space(specs)
         samples = a.samples or int(settings.get("samples", 4))
         metric = a.metric or settings.get("metric", "eval_return")

@@ -44,7 +44,8 @@ def _free_range(base: int) -> bool:
 
 @pytest.fixture(scope="module")
 def ray_head():
-    """The address of a Ray head of 2 CPUs on a fixed port range (no dashboard), for this module."""
+    """A Ray head of 2 CPUs on a fixed port range (no dashboard), for this module:
+    ``{"address": "127.0.0.1:PORT", "client": "ray://127.0.0.1:PORT"}`` (Ray Client's port)."""
     require_ray()
     first = int(os.environ.get("COL_TEST_RAY_PORT", "47100"))
     base = next((b for b in range(first, first + 1000, 100) if _free_range(b)), None)
@@ -64,7 +65,7 @@ def ray_head():
 
     try:
         wait_for(accepting, 60, "the Ray head")
-        yield f"127.0.0.1:{base}"
+        yield {"address": f"127.0.0.1:{base}", "client": f"ray://127.0.0.1:{base + PORTS['ray-client-server-port']}"}
     finally:
         os.killpg(proc.pid, signal.SIGTERM)  # the head drains for up to 30 s: wait 5, then kill
         try:
@@ -84,8 +85,10 @@ def test_parallel_gives_results_in_job_order_inline_and_on_ray(ray_head):
     jobs = [[1.0, 2.0, 4.0], [3.0], [5.0, 7.0]]
     seen = []
     inline = parallel(mean_se, jobs)
-    assert parallel(mean_se, jobs, workers=2, ray=ray_head, on_done=lambda k, n, r: seen.append((k, n))) == inline
+    assert parallel(mean_se, jobs, workers=2, ray=ray_head["address"],
+                    on_done=lambda k, n, r: seen.append((k, n))) == inline
     assert seen == [(1, 3), (2, 3), (3, 3)]
+    assert parallel(mean_se, jobs, workers=2, ray=ray_head["client"]) == inline  # Ray Client, as ray://HEAD:10001
     import ray
 
     assert not ray.is_initialized()  # the executor let go of the cluster
@@ -94,7 +97,7 @@ def test_parallel_gives_results_in_job_order_inline_and_on_ray(ray_head):
 def test_protocol_on_ray_gives_the_process_pools_numbers(ray_head):
     kw = dict(participants=2, episode_counts=(1,), conditions=("demo", "col"), eval_episodes=2, bc=FAST_BC)
     pool = run_protocol(workers=2, **kw)
-    assert run_protocol(workers=2, ray=ray_head, **kw) == pool
+    assert run_protocol(workers=2, ray=ray_head["address"], **kw) == pool
     assert all(r.samples_mean > 0 for r in pool)
 
 
@@ -134,7 +137,8 @@ TINY = ["run.demos=2", "train.env_steps=200", "train.eval_every=50", "train.lear
 
 
 def test_a_four_trial_sweep_finishes_and_reports_its_best_config(ray_head, tmp_path, capsys):
-    argv = [x for p in TINY for x in ("--param", p)] + ["--samples", "4", "--ray", ray_head, "--out", str(tmp_path)]
+    argv = [x for p in TINY for x in ("--param", p)]
+    argv += ["--samples", "4", "--ray", ray_head["address"], "--out", str(tmp_path)]
     t0 = time.perf_counter()
     assert sweep.main(argv) == 0
     out = capsys.readouterr().out

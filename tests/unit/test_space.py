@@ -8,7 +8,7 @@ import pytest
 from col_core.bench.runner import check_ray_address
 from col_core.learn import space as sp
 from col_core.learn.losses import LossWeights
-from col_core.learn.sweep import evaluations
+from col_core.learn.sweep import evaluations, specs_from
 
 
 def test_specs_parse_to_typed_params():
@@ -76,3 +76,17 @@ def test_ray_addresses_are_checked():
     for bad in ("protocol", "ray://nohost", "http://x:1", ""):
         with pytest.raises(ValueError, match="--ray ADDRESS"):
             check_ray_address(bad)
+
+
+def test_a_yaml_file_gives_the_space_and_the_command_line_wins(tmp_path):
+    f = tmp_path / "sweep.yaml"
+    f.write_text("samples: 6\nmetric: eval_success\nparams:\n  algo.actor_lr: loguniform:1e-4:1e-2\n"
+                 "  algo.batch_size: [64, 128]\n  train.env_steps: 2000\n")
+    specs, settings = specs_from(str(f), ["train.env_steps=500"])
+    assert settings == {"samples": 6, "metric": "eval_success"}
+    ps = {p.name: p for p in sp.space(specs)}
+    assert ps["algo.batch_size"] == sp.Param("algo.batch_size", "choice", (64, 128))
+    assert ps["train.env_steps"].values == (500,) and ps["algo.actor_lr"].kind == "loguniform"
+    f.write_text("params: {}\nworkers: 3\n")
+    with pytest.raises(sp.SpaceError, match="unknown keys workers"):
+        specs_from(str(f), [])
