@@ -107,7 +107,7 @@ class RayExecutor(cf.Executor):
             raise ValueError("workers must be >= 1")
         self._ray = require_ray()
         self._started = ray_init(workers, address)
-        self._task = self._ray.remote(num_cpus=1, max_retries=0)(_ray_job)
+        self._task = self._ray.remote(num_cpus=1)(_ray_job)  # a lost node's task reruns: it is seeded
 
     def submit(self, fn, /, *args, **kwargs) -> cf.Future:
         if kwargs or len(args) != 1:

@@ -31,6 +31,9 @@ from col_core.learn.bc import BCConfig
 from tests.helpers import port_is_free, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
+# Ray Client gives up after ~60 s (5 + 10 + 15 s tries); a loaded CI box can take longer to
+# start the server process behind a client's connection. Read when ray is first imported.
+os.environ.setdefault("RAY_CLIENT_INITIAL_CONNECTION_TIMEOUT_S", "30")
 FAST_BC = replace(BCConfig.realtime(), max_updates=10)
 #: Offsets in the range of every port the head opens (workers: 10..60).
 PORTS = {"port": 0, "node-manager-port": 1, "object-manager-port": 2, "ray-client-server-port": 3,
