@@ -148,6 +148,7 @@ BENCHES = {
     "selection": ("col_core.bench.selection", "how often version selection keeps the worse version"),
     "cybersteer": ("col_core.bench.cybersteer", "CyberSteer #1 / #2 vs DDPG on the avoidance task"),
     "onpolicy": ("col_core.bench.onpolicy", "DAPG, PPO, TRPO, GAIL and GCL tables"),
+    "pendulum": ("col_core.bench.pendulum", "DDPG with the seed's settings on Pendulum-v1 and its three variants"),
     "serve": ("app.bench_serve", "the web app's latency, jitter, real-time factor and memory"),
     "label": ("app.bench_label", "many remote labelers at once while the trainer flies (auth on)"),
     "cycle-live": ("app.bench_cycle", "the whole cycle through a real server, flown by simulated people"),

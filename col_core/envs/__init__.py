@@ -10,6 +10,9 @@ ENV_IDS = (
     "col/QuadrotorLanding2Action-v0",
     "col/LunarLanderContinuousSparse-v0",
     "col/QuadrotorAvoidance-v0",
+    "col/PendulumHeavy-v0",
+    "col/PendulumLong-v0",
+    "col/PendulumLowGravity-v0",
 )
 
 
@@ -24,6 +27,12 @@ def _register() -> None:
     gym.register(ENV_IDS[3], entry_point="col_core.envs.lunar:make_sparse_lunar")
     # CyberSteer's task (SPEC §6); its time limit is part of the env, like the landing task's.
     gym.register(ENV_IDS[4], entry_point="col_core.envs.quadrotor.avoidance:QuadrotorAvoidanceEnv")
+    # The seed's DDPG validation pendulums (SPEC §8): Pendulum-v1 with one parameter changed.
+    from col_core.envs.pendulum import MAX_EPISODE_STEPS, VARIANTS
+
+    for env_id, params in VARIANTS.items():
+        gym.register(env_id, entry_point="col_core.envs.pendulum:PendulumVariantEnv", kwargs=params,
+                     max_episode_steps=MAX_EPISODE_STEPS)
 
 
 _register()

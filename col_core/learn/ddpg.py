@@ -35,6 +35,19 @@ class DDPGConfig(CoLConfig):
         if self.weights.bc != 0.0:
             raise ValueError("DDPG has no BC term: weights.bc must be 0")
 
+    @classmethod
+    def morphing_wing(cls) -> DDPGConfig:
+        """The seed's morphing-wing chapter (Table "Hyperparameter values used for DDPG
+        algorithm"): tau 0.001, actor lr 1e-4, critic lr 1e-3, buffer 1e5, batch 64, gamma 0.99;
+        used there on the pendulum variants and on the wing alike (SPEC §8).
+
+        The table's "Target Update Rate (Episodes) 100" is not kept: the seed's own description
+        of tau ("a relaxation factor for the copied network parameters") is DDPG's soft update,
+        which ``CoL.update`` applies after every gradient step, as Lillicrap et al. do. The
+        network sizes are not in the chapter's text (its figure is lost): DDPG's 400-300.
+        """
+        return cls(tau=0.001, actor_lr=1e-4, critic_lr=1e-3, buffer_size=100_000, batch_size=64, gamma=0.99)
+
 
 class DDPG(CoL):
     """DDPG: ``update(batch)`` is CoL's with the BC weight at zero."""

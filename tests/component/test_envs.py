@@ -26,6 +26,9 @@ SPACES = {
     "col/QuadrotorLanding2Action-v0": ((15,), (2,)),
     "col/LunarLanderContinuousSparse-v0": ((8,), (2,)),
     "col/QuadrotorAvoidance-v0": ((3, 36, 64), (1,)),
+    "col/PendulumHeavy-v0": ((3,), (1,)),
+    "col/PendulumLong-v0": ((3,), (1,)),
+    "col/PendulumLowGravity-v0": ((3,), (1,)),
 }
 # The envs the history wrapper is checked around: (observation size, action size).
 HISTORY_BASES = {"col/QuadrotorLanding-v0": (15, 4), "LunarLanderContinuous-v3": (8, 2)}
