@@ -13,6 +13,9 @@ ENV_IDS = (
     "col/PendulumHeavy-v0",
     "col/PendulumLong-v0",
     "col/PendulumLowGravity-v0",
+    "col/TargetTracking-v0",
+    "col/TargetTrackingLinear-v0",
+    "col/TargetTrackingRandom-v0",
 )
 
 
@@ -33,6 +36,9 @@ def _register() -> None:
     for env_id, params in VARIANTS.items():
         gym.register(env_id, entry_point="col_core.envs.pendulum:PendulumVariantEnv", kwargs=params,
                      max_episode_steps=MAX_EPISODE_STEPS)
+    # The strap-down camera's ground-target tracking (SPEC §8); the simulated minute is the env's own.
+    for env_id, motion in zip(ENV_IDS[8:11], ("static", "linear", "random")):
+        gym.register(env_id, entry_point="col_core.envs.tracking:TargetTrackingEnv", kwargs={"motion": motion})
 
 
 _register()
