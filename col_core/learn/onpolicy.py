@@ -144,8 +144,19 @@ class OnPolicyConfig:
     binary_reward: bool = False
     """Replace the env's reward by 1 at a successful episode's end, else 0 (``BinarySuccess``)."""
     env_kwargs: dict = field(default_factory=dict)
+    episodes_per_batch: int = 0
+    """PPO only: > 0 makes each roll-out that many whole episodes (``episodic_ppo.EpisodeBatchPPO``,
+    the tracking chapter's batch) instead of ``n_steps`` steps."""
+    total_episodes: int = 0
+    """With ``episodes_per_batch``: stop after this many training episodes, ``total_timesteps``
+    then ignored (0: ``total_timesteps`` decides)."""
+    ppo_target_kl: float | None = None
+    """PPO only: SB3's ``target_kl`` (stop an update's epochs once the KL to the old policy passes
+    1.5 x this); None: no limit (SB3's default). ``target_kl`` above is TRPO's trust region."""
 
     def __post_init__(self) -> None:
+        if self.episodes_per_batch < 0 or self.total_episodes < 0 or (self.ppo_target_kl is not None and self.ppo_target_kl <= 0):
+            raise ValueError("episodes_per_batch, total_episodes >= 0 and ppo_target_kl > 0 required")
         if min(self.total_timesteps, self.n_steps, self.batch_size, self.n_epochs) < 1:
             raise ValueError("total_timesteps, n_steps, batch_size and n_epochs must be >= 1")
         if not (0 <= self.gamma <= 1 and 0 <= self.gae_lambda <= 1) or self.learning_rate <= 0:
@@ -187,6 +198,14 @@ def make_env(env_id: str, cfg: OnPolicyConfig, reward_fn=None) -> gym.Env:
     return env
 
 
+def _max_episode_steps(env: gym.Env) -> int:
+    """The longest episode of ``env``: its own ``max_steps`` (the tracking task's minute) or its TimeLimit's."""
+    steps = getattr(env.unwrapped, "max_steps", None) or (env.spec.max_episode_steps if env.spec else None)
+    if not steps:
+        raise ValueError("episodes_per_batch needs an env with a known longest episode")
+    return int(steps)
+
+
 def _build(algo: str, env: gym.Env, cfg: OnPolicyConfig, seed: int):
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
@@ -199,10 +218,17 @@ def _build(algo: str, env: gym.Env, cfg: OnPolicyConfig, seed: int):
     common = dict(n_steps=cfg.n_steps, batch_size=cfg.batch_size, learning_rate=cfg.learning_rate, gamma=cfg.gamma,
                   gae_lambda=cfg.gae_lambda, policy_kwargs={"net_arch": list(cfg.hidden)}, seed=seed,
                   device="cpu", verbose=0)
-    if algo == "ppo":
+    if algo == "ppo" and cfg.episodes_per_batch:
+        from col_core.learn.episodic_ppo import EpisodeBatchPPO
+        common.pop("n_steps")
+        model = EpisodeBatchPPO("MlpPolicy", venv, episodes_per_batch=cfg.episodes_per_batch,
+                                max_episode_steps=_max_episode_steps(env), total_episodes=cfg.total_episodes,
+                                n_epochs=cfg.n_epochs, clip_range=cfg.clip_range, ent_coef=cfg.ent_coef,
+                                normalize_advantage=cfg.normalize_advantage, target_kl=cfg.ppo_target_kl, **common)
+    elif algo == "ppo":
         from stable_baselines3 import PPO
         model = PPO("MlpPolicy", venv, n_epochs=cfg.n_epochs, clip_range=cfg.clip_range, ent_coef=cfg.ent_coef,
-                    normalize_advantage=cfg.normalize_advantage,
+                    normalize_advantage=cfg.normalize_advantage, target_kl=cfg.ppo_target_kl,
                     **common)
     elif algo == "trpo":
         from sb3_contrib import TRPO
@@ -281,7 +307,10 @@ def train(algo: str, env_id: str, cfg: OnPolicyConfig | None = None, seed: int =
                 norm.training = True
 
     callback = _Callback(evaluate_now if eval_fn else None, eval_every, on_rollout)
-    model.learn(total_timesteps=cfg.total_timesteps, callback=callback)
+    steps = cfg.total_timesteps
+    if cfg.episodes_per_batch and cfg.total_episodes:  # the episode budget ends learn; no step limit before it
+        steps = cfg.total_episodes * _max_episode_steps(env)
+    model.learn(total_timesteps=steps, callback=callback)
     if norm is not None:
         norm.training = False
     if out is not None:
