@@ -16,6 +16,7 @@ ENV_IDS = (
     "col/TargetTracking-v0",
     "col/TargetTrackingLinear-v0",
     "col/TargetTrackingRandom-v0",
+    "col/MorphingWing-v0",
 )
 
 
@@ -39,6 +40,8 @@ def _register() -> None:
     # The strap-down camera's ground-target tracking (SPEC §8); the simulated minute is the env's own.
     for env_id, motion in zip(ENV_IDS[8:11], ("static", "linear", "random")):
         gym.register(env_id, entry_point="col_core.envs.tracking:TargetTrackingEnv", kwargs={"motion": motion})
+    # The morphing wing's SMA plant (SPEC §8); its 200-step episode is the env's own.
+    gym.register(ENV_IDS[11], entry_point="col_core.envs.morphing:MorphingWingEnv")
 
 
 _register()

@@ -32,6 +32,7 @@ SPACES = {
     "col/TargetTracking-v0": ((14,), (4,)),
     "col/TargetTrackingLinear-v0": ((14,), (4,)),
     "col/TargetTrackingRandom-v0": ((14,), (4,)),
+    "col/MorphingWing-v0": ((3,), (1,)),
 }
 # The envs the history wrapper is checked around: (observation size, action size).
 HISTORY_BASES = {"col/QuadrotorLanding-v0": (15, 4), "LunarLanderContinuous-v3": (8, 2)}
