@@ -1,0 +1,36 @@
+"""The seed's learned wing model (``col_core/learn/wing_model.py``): the 220-160-130 network with
+dropout 0.2, the plant's data, and a short fit that beats predicting no change on held-out
+episodes, one step ahead; the 200-step roll-out error is finite and reported in degrees and K."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from col_core.learn.wing_model import WingModel, fit, one_step_error, persistence_error, plant_data, rollout_error
+
+
+def test_architecture_is_the_seeds():
+    m = WingModel()
+    linears = [l.out_features for l in m.net if isinstance(l, torch.nn.Linear)]
+    drops = [l.p for l in m.net if isinstance(l, torch.nn.Dropout)]
+    assert linears == [220, 160, 130, 2] and drops == [0.2, 0.2, 0.2]
+
+
+def test_plant_data_shapes_and_held_voltages():
+    d = plant_data(2, seed=0)
+    assert d.states.shape == (2, 201, 2) and d.voltages.shape == (2, 200)
+    x, y = d.pairs()
+    assert x.shape == (400, 3) and y.shape == (400, 2)
+    assert np.all((0 <= d.voltages) & (d.voltages <= 1)) and np.mean(np.diff(d.voltages, axis=1) == 0) > 0.8
+
+
+def test_a_short_fit_beats_persistence_on_held_out_episodes():
+    torch.manual_seed(0)
+    model = WingModel()
+    losses = fit(model, plant_data(6, seed=0), steps=400, seed=0)
+    held_out = plant_data(2, seed=1)
+    err, floor = one_step_error(model, held_out), persistence_error(held_out)
+    assert losses[-1] < losses[0] and np.all(err < floor)
+    roll = rollout_error(model, held_out)
+    assert roll.shape == (2,) and np.all(np.isfinite(roll))
