@@ -34,3 +34,13 @@ def test_a_short_fit_beats_persistence_on_held_out_episodes():
     assert losses[-1] < losses[0] and np.all(err < floor)
     roll = rollout_error(model, held_out)
     assert roll.shape == (2,) and np.all(np.isfinite(roll))
+
+
+def test_the_bench_table_reports_mean_and_se_in_degrees_and_kelvin():
+    from types import SimpleNamespace
+
+    from col_core.bench.morphing import render
+
+    rows = [{"one_step": [0.1 + 0.1 * s, 0.5], "rollout_200": [2.0, 10.0], "persistence": [0.3, 1.6]} for s in (0, 1)]
+    text = render(rows, "col bench morphing", SimpleNamespace(train_episodes=20, test_episodes=5, fit_steps=1000))
+    assert "0.150 +- 0.050" in text and "10.000 +- 0.000" in text and "predicting no change" in text
