@@ -132,3 +132,45 @@ def persistence_error(data: PlantData) -> np.ndarray:
     """The one-step error of predicting no change (the floor a model must beat)."""
     return np.sqrt(((data.states[:, 1:] - data.states[:, :-1]) ** 2).mean(axis=(0, 1))) * _scale()
 
+
+
+class LearnedWingEnv(MorphingWingEnv):
+    """The wing task stepped by a learned ``WingModel`` instead of the plant (the seed's
+    simulation model): the same observation, action, reward and 200-step episode; starts and
+    set-points drawn from the plant's reset."""
+
+    def __init__(self, model: WingModel):
+        super().__init__()
+        self.model = model
+        self.state = np.zeros(2)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, info = super().reset(seed=seed, options=options)
+        self.state = obs[[0, 2]].astype(np.float64)
+        return obs, info
+
+    def step(self, action):
+        a = float(np.clip(np.asarray(action, dtype=np.float64).reshape(1)[0], -1.0, 1.0))
+        voltage = V_MAX / 2.0 * (a + 1.0)
+        nxt = self.model.step(self.state[None], np.array([voltage / V_MAX]))[0]
+        self.state = np.clip(nxt, [0.0, -1.0], [1.0, 2.0])
+        self.steps += 1
+        error = self.setpoint - self.state[0]
+        obs = np.array([self.state[0], self.setpoint, self.state[1]], np.float32)
+        info = {"deflection_deg": self.state[0] * DEFLECTION_MAX_DEG, "voltage": voltage, "error": error}
+        return obs, float(np.exp(-error ** 2 - voltage / V_MAX)), False, self.steps >= EPISODE_STEPS, info
+
+
+def tracking_error(env, policy, episodes: int, seed: int, tail: int = 50) -> float:
+    """Mean |set-point - deflection| (deg) over the last ``tail`` steps of seeded episodes."""
+    errs = []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed + i)
+        last = []
+        for _ in range(EPISODE_STEPS):
+            obs, _, _, truncated, info = env.step(policy.act(obs))
+            last.append(abs(info["error"]) * DEFLECTION_MAX_DEG)
+            if truncated:
+                break
+        errs.append(np.mean(last[-tail:]))
+    return float(np.mean(errs))

@@ -5,6 +5,7 @@ episodes, one step ahead; the 200-step roll-out error is finite and reported in 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from col_core.learn.wing_model import WingModel, fit, one_step_error, persistence_error, plant_data, rollout_error
@@ -44,3 +45,23 @@ def test_the_bench_table_reports_mean_and_se_in_degrees_and_kelvin():
     rows = [{"one_step": [0.1 + 0.1 * s, 0.5], "rollout_200": [2.0, 10.0], "persistence": [0.3, 1.6]} for s in (0, 1)]
     text = render(rows, "col bench morphing", SimpleNamespace(train_episodes=20, test_episodes=5, fit_steps=1000))
     assert "0.150 +- 0.050" in text and "10.000 +- 0.000" in text and "predicting no change" in text
+
+
+def test_the_learned_env_steps_by_the_model_and_pays_the_wing_reward():
+    from col_core.learn.wing_model import LearnedWingEnv
+
+    torch.manual_seed(0)
+    model = WingModel()
+    env = LearnedWingEnv(model)
+    obs, _ = env.reset(seed=2)
+    expected = model.step(obs[[0, 2]][None].astype(np.float64), np.array([0.75]))[0]
+    obs2, reward, terminated, truncated, info = env.step(np.array([0.5], np.float32))  # 6 V
+    assert np.allclose(obs2[[0, 2]], np.clip(expected, [0, -1], [1, 2]), atol=1e-6) and obs2[1] == obs[1]
+    assert reward == pytest.approx(np.exp(-info["error"] ** 2 - 0.75)) and not terminated and not truncated
+
+
+def test_the_bench_runs_ddpg_on_the_learned_model_and_measures_it_on_the_plant():
+    from col_core.bench.morphing import run_one
+
+    row = run_one((0, 2, 1, 100, 1))
+    assert row["ddpg_episodes"] == 1 and 0 <= row["error_plant_deg"] <= 10 and 0 <= row["error_learned_deg"] <= 10
