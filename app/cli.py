@@ -149,7 +149,7 @@ BENCHES = {
     "cybersteer": ("col_core.bench.cybersteer", "CyberSteer #1 / #2 vs DDPG on the avoidance task"),
     "onpolicy": ("col_core.bench.onpolicy", "DAPG, PPO, TRPO, GAIL and GCL tables"),
     "pendulum": ("col_core.bench.pendulum", "DDPG with the seed's settings on Pendulum-v1 and its three variants"),
-    "morphing": ("col_core.bench.morphing", "the learned wing model's one-step and 200-step errors on the SMA plant"),
+    "morphing": ("col_core.bench.morphing", "the learned wing model's errors and DDPG on it, evaluated on the SMA plant"),
     "tracking": ("col_core.bench.tracking", "PPO+GAE with 20/60/100-episode batches on the strap-down camera tracking task"),
     "serve": ("app.bench_serve", "the web app's latency, jitter, real-time factor and memory"),
     "label": ("app.bench_label", "many remote labelers at once while the trainer flies (auth on)"),
