@@ -29,6 +29,7 @@ import concurrent.futures as cf
 import math
 import multiprocessing
 import re
+import time
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -85,11 +86,22 @@ def ray_init(workers: int, address: str = LOCAL) -> bool:
     ray = require_ray()
     if ray.is_initialized():
         return False
-    if check_ray_address(address) == LOCAL:
-        # "local", not None: None would join a Ray that someone started on this machine
-        ray.init(address="local", num_cpus=workers, include_dashboard=False, configure_logging=False)
-    else:  # a cluster: its CPUs set the parallelism; the nodes run the col installed on them
-        ray.init(address=address, configure_logging=False)
+    local = check_ray_address(address) == LOCAL
+    # A Ray Client address (ray://) starts a server process per client on the head; on a busy
+    # head that start can fail once (ConnectionAbortedError), so it is tried up to 3 times.
+    attempts = 3 if address.startswith("ray://") else 1
+    for attempt in range(1, attempts + 1):
+        try:
+            if local:  # "local", not None: None would join a Ray that someone started on this machine
+                ray.init(address="local", num_cpus=workers, include_dashboard=False, configure_logging=False)
+            else:  # a cluster: its CPUs set the parallelism; the nodes run the col installed on them
+                ray.init(address=address, configure_logging=False)
+            return True
+        except Exception:
+            ray.shutdown()  # a failed init leaves Ray half set up: the next init would fail too
+            if attempt == attempts:
+                raise
+            time.sleep(2.0 * attempt)
     return True
 
 
