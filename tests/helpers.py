@@ -249,3 +249,19 @@ def minari_in_fresh_process(dataset_id: str, tmp_path: Path) -> tuple[dict, dict
                        env=env, cwd=tmp_path, timeout=120)  # fmt: skip
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout.strip().splitlines()[-1]), dict(np.load(out))
+
+
+# ----------------------------------------------------------------------------- flying a sim by hand
+
+def fly_with_pilot(sim, control, steps, takeover=lambda t: True):
+    """Tick the loop by hand with the scripted pilot's sticks as the 'human' input."""
+    pilot = QuadrotorPilot()
+    pilot.reset()
+    for i in range(steps):
+        obs = sim.episode.obs if sim.episode is not None else None
+        axes = pilot.act(obs) if obs is not None else np.zeros(4)
+        control.submit(human_msg(np.clip(axes, -1, 1), takeover(i), seq=i))
+        was = sim.episode
+        sim.tick()
+        if sim.episode is None or sim.episode is not was:
+            pilot.reset()

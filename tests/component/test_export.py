@@ -30,22 +30,13 @@ from col_core.learn.datasets import DatasetMismatch, minari_transitions
 from col_core.learn.demos import with_history
 from col_core.learn.history import History
 from col_core.pilots import QuadrotorPilot
-from tests.helpers import human_msg, minari_in_fresh_process
+from tests.helpers import fly_with_pilot, minari_in_fresh_process
 
 def _fly(store: Store, mode: str, steps: int, takeover) -> int:
     """Tick a real sim loop by hand, the scripted pilot's sticks as the person's input."""
     control = ControlState()
     sim = SimLoop(store, control, SimConfig(mode=mode, gusts=True))
-    pilot = QuadrotorPilot()
-    pilot.reset()
-    for i in range(steps):
-        obs = sim.episode.obs if sim.episode is not None else None
-        axes = pilot.act(obs) if obs is not None else np.zeros(4)
-        control.submit(human_msg(np.clip(axes, -1, 1), takeover(i), seq=i))
-        was = sim.episode
-        sim.tick()
-        if sim.episode is None or sim.episode is not was:
-            pilot.reset()
+    fly_with_pilot(sim, control, steps, takeover)
     sim.stop()
     return sim.run_id
 

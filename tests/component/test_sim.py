@@ -11,8 +11,7 @@ from app.control import ControlState
 from app.sim import EpisodeRef, SimConfig, SimLoop, StoreWriter, mj_state
 from app.store import Store
 from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
-from col_core.pilots import QuadrotorPilot
-from tests.helpers import human_msg
+from tests.helpers import fly_with_pilot, human_msg
 
 
 @pytest.fixture
@@ -26,20 +25,6 @@ def make_sim(store, **cfg):
     control = ControlState()
     sim = SimLoop(store, control, SimConfig(**cfg))
     return sim, control
-
-
-def fly_with_pilot(sim, control, steps, takeover=lambda t: True):
-    """Tick the loop by hand with the scripted pilot's sticks as the 'human' input."""
-    pilot = QuadrotorPilot()
-    pilot.reset()
-    for i in range(steps):
-        obs = sim.episode.obs if sim.episode is not None else None
-        axes = pilot.act(obs) if obs is not None else np.zeros(4)
-        control.submit(human_msg(np.clip(axes, -1, 1), takeover(i), seq=i))
-        was = sim.episode
-        sim.tick()
-        if sim.episode is None or sim.episode is not was:
-            pilot.reset()
 
 
 def test_demonstration_steps_are_human_and_replay_exactly(store):

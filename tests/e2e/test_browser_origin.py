@@ -18,9 +18,6 @@ import pytest
 from app.serverproc import Server, free_port
 from app.store import Store, default_url
 
-CHROMIUM = "/usr/bin/chromium"  # Debian's package, as in tests/test_browser.py
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync"]  # fmt: skip
 
 ATTACK = """<!doctype html><meta charset="utf-8"><title>a page on another port</title>
 <form id="f" method="post" action="http://127.0.0.1:{port}/api/sim/pause" target="sink"></form>
@@ -68,18 +65,6 @@ def wait_js(page, expression: str, timeout: float = 30.0):
                 raise
         time.sleep(0.2)
     raise AssertionError(f"timed out waiting for {expression}")
-
-
-@pytest.fixture
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
-        try:
-            yield b
-        finally:
-            b.close()
 
 
 @pytest.fixture

@@ -7,27 +7,12 @@ counts a client once its page reported its camera over the websocket, and viser 
 
 from __future__ import annotations
 
-import pytest
 
 from app.serverproc import Server
 from app.store import Store, default_url
 from app.tls import self_signed
-from tests.helpers import CHROMIUM, not_blank, wait_for
+from tests.helpers import not_blank, wait_for
 
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-quic",
-        "--no-first-run", "--disable-component-update", "--disable-sync"]  # fmt: skip
-
-
-@pytest.fixture
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
-        try:
-            yield b
-        finally:
-            b.close()
 
 
 def js(page, expression: str, timeout: float, what: str):
