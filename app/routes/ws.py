@@ -50,7 +50,7 @@ async def control_ws(ws: WebSocket):
             flood = _flood_error(guard.hit(received), s.flood.take(flood_key, received))
             if flood is not None:
                 await ws.send_text(json.dumps({"type": "error", "error": flood}))
-                await ws.close(code=1008)
+                await ws.close(code=1008, reason=flood)  # also in the close frame: a client still sending sees it
                 break
             raw = frame.get("text") if frame.get("text") is not None else frame.get("bytes")
             try:

@@ -43,8 +43,10 @@ def flood_one(url: str, out: list, start: threading.Barrier) -> None:
                     errors.append(msg["error"])
         except TimeoutError:
             pass
-        except ConnectionClosed as exc:
+        except ConnectionClosed as exc:  # while still sending, the error reply may go unread: the close frame says it too
             code = exc.rcvd.code if exc.rcvd else None
+            if exc.rcvd and exc.rcvd.reason:
+                errors.append(exc.rcvd.reason)
     out.append((code, errors))
 
 
