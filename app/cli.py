@@ -91,6 +91,8 @@ def _train(args: argparse.Namespace) -> int:
     bar = _Bar(args.env_steps)
     final = run(config, out=out, progress=bar)
     bar.close()
+    if "recipe" in final:
+        print(f"{args.algo} chose {final['recipe']} from the demonstrations' reward (docs/learning.md, 'One default')")
     print(f"final ({train.final_eval_episodes} episodes, history k={final['history']}): return {final['eval_return']:.2f} "
           f"+- {final['eval_se']:.2f}, success {100 * final['eval_success']:.1f}%")
     print(f"run directory: {out}  (metrics.csv, checkpoints/)")

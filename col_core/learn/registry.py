@@ -12,6 +12,7 @@
 | col+qnorm | as col, L_A / mean|Q|    | as col, L_A / mean|Q|    | fixed 25/75   |
 | col+cons  | as col+qnorm, l_A 0.01   | as col+qnorm, l_A 0.01, actor lr 1e-5 | fixed 25/75 |
 | X+qnorm   | the ablation X (col-pt, col+per, col-bc, bc+ddpg) with col+qnorm's remedies  |  |
+| col+auto  | col+cons if D_E's reward is paid only at the episodes' ends, else col+qnorm (``auto_recipe``) | | |
 | rlpd      | none                     | L_Q1 + L_A, 10 LayerNorm critics, target min of 2, 4 updates per step | 50/50 |
 | rlif      | as rlpd, rewards only from the person's take-overs (-1), the person watching | | 50/50 |
 | hg-dagger | L_BC (3x128 ELU)         | L_BC refitted on the person's steps after each supervised episode | none |
@@ -41,6 +42,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from col_core.learn.col import CoL, CoLConfig
 from col_core.learn.ddpg import DDPG, DDPGConfig
 from col_core.learn.losses import LossWeights
@@ -58,6 +61,9 @@ class AlgoSpec:
     supervised: str | None = None
     """A person watches the roll-outs and takes over (``interventions.py``): "hg-dagger" (BC
     refitted on their steps) or "rlif" (RL from the take-overs alone); None: nobody watches."""
+    auto: Callable[[object], str] | None = None
+    """Chooses, from the demonstrations D_E, the registered recipe a run actually trains
+    (``col+auto``: ``auto_recipe``); None: the spec's own config."""
 
 
 ALGORITHMS: dict[str, AlgoSpec] = {
@@ -78,6 +84,35 @@ ALGORITHMS: dict[str, AlgoSpec] = {
     "hg-dagger": AlgoSpec(None, None, True, off_policy=False, supervised="hg-dagger"),
 }
 ALGORITHMS["rlif"] = replace(ALGORITHMS["rlpd"], supervised="rlif")
+
+#: Below this fraction of non-final demonstration steps with a non-zero reward, D_E's task is
+#: "sparse" for ``auto_recipe`` (the quadrotor and sparse Lunar: 0; dense Lunar: ~1).
+SPARSE_DENSITY = 0.01
+
+
+def reward_density(reward: np.ndarray, episode: np.ndarray) -> float:
+    """The fraction of steps, among those that are not their episode's last, whose reward is not
+    0: how much a critic learns from the reward before the episode's end (1.0 if none such)."""
+    reward, episode = np.asarray(reward, np.float64).ravel(), np.asarray(episode).ravel()
+    if reward.shape != episode.shape:
+        raise ValueError(f"reward {reward.shape} and episode {episode.shape} differ in shape")
+    last = np.ones(len(episode), bool)
+    if len(episode):
+        last[:-1] = episode[1:] != episode[:-1]
+    inner = ~last
+    return float(np.mean(reward[inner] != 0.0)) if inner.any() else 1.0
+
+
+def auto_recipe(expert) -> str:
+    """``col+auto``'s rule: ``col+cons`` where D_E's reward is paid only at the episodes' ends
+    (``reward_density`` below ``SPARSE_DENSITY``: the critic sees ~one reward per episode, its
+    action gradient misleads a bold actor and CoL collapsed after pre-training on the quadrotor),
+    ``col+qnorm`` where it is dense (Lunar's shaped reward: the bold actor gains).
+    docs/learning.md, "One default"."""
+    return "col+cons" if reward_density(expert.reward, expert.episode) < SPARSE_DENSITY else "col+qnorm"
+
+
+ALGORITHMS["col+auto"] = replace(ALGORITHMS["col+qnorm"], auto=auto_recipe)
 
 #: col+qnorm's remedies, applied to each of the seed's ablations of CoL.
 REMEDIES = {"q_scale": "mean_abs", "noise": "gaussian"}

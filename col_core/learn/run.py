@@ -130,8 +130,9 @@ def run(config: RunConfig, out: Path | None = None, progress=None) -> dict:
     log = RunLog(out)
     person = None if spec.supervised is None else Supervisor(
         supervisor_person(config.env_id, act_dim, seed=config.train.seed), history)
+    recipe = spec.auto(expert) if spec.auto is not None else config.algo
     if spec.off_policy:
-        algo = spec.cls(obs_dim, act_dim, algo_config(config.algo, **config.algo_overrides), seed=config.train.seed)
+        algo = spec.cls(obs_dim, act_dim, algo_config(recipe, **config.algo_overrides), seed=config.train.seed)
         rlif = spec.supervised == "rlif"
         trainer = OffPolicyTrainer(env, eval_env, algo, config.train,
                                    expert=_rewardless(expert) if rlif else expert,
@@ -154,7 +155,7 @@ def run(config: RunConfig, out: Path | None = None, progress=None) -> dict:
         final = dict(final, demo_samples=len(expert), demo_return=sum(s["return"] for s in summary) / len(summary))
     if out is not None:
         save_checkpoint(out / "checkpoints" / "final.pt", checkpoint(algo, history, env_id=config.env_id))
-    return dict(final, history=history.k)
+    return dict(final, history=history.k, **({"recipe": recipe} if recipe != config.algo else {}))
 
 
 def _rewardless(expert):
