@@ -15,10 +15,11 @@ import numpy as np
 import torch
 
 from col_core.cycle.modality import UPDATE_RULES, Modality, schedule
-from col_core.envs.quadrotor import ACT_DIM, OBS_DIM, QuadrotorLandingEnv
+from col_core.envs.quadrotor import ACT_DIM, CONTROL_HZ, OBS_DIM, QuadrotorLandingEnv
 from col_core.evaluate import evaluate
 from col_core.learn.bc import BC, BCConfig
 from col_core.learn.checkpoint import checkpoint, history_of, learner_of
+from col_core.learn.delay import DEFAULT_DELAY_S, ReactionShift, reaction_steps
 from col_core.learn.demos import Transitions
 from col_core.learn.history import DEFAULT_HISTORY, CurrentObservation, History
 from col_core.pilots import SimulatedHuman, quadrotor_human
@@ -48,6 +49,10 @@ class SessionConfig:
     history: int = DEFAULT_HISTORY
     """Observation history k of the policy (``learn/history.py``; 0: memoryless). The simulated
     person sees the current observation only; D_H holds the features."""
+    delay_compensation: float = DEFAULT_DELAY_S
+    """The person's reaction delay the BC learner undoes, s (``learn/delay.py``): D_H pairs the
+    features of step t with the person's action of step t + d, d = delay x the control rate.
+    0: the seed's pairs (o_t, a_t)."""
     save_dir: str | None = None
     """If set, each episode's model is also written there (``episode_NNN.pt``) plus ``D_H``."""
 
@@ -58,6 +63,7 @@ class SessionConfig:
         if self.update_rule not in UPDATE_RULES:
             raise ValueError(f"unknown update_rule {self.update_rule!r}; choose from {UPDATE_RULES}")
         History(self.history, OBS_DIM, ACT_DIM)  # validates k
+        reaction_steps(self.delay_compensation, CONTROL_HZ)  # validates the delay
 
 
 @dataclass(frozen=True)
@@ -70,7 +76,8 @@ class EpisodeRecord:
     human_steps: int
     """Human-controlled steps in this episode (samples added to D_H)."""
     human_samples: int
-    """Size of D_H after this episode (human samples so far)."""
+    """Human-controlled steps so far in the session (the person's cost; D_H holds as many
+    pairs less the last d steps of each stretch the person flew, ``learn/delay.py``)."""
     takeovers: int
     success: bool
     updates: int
@@ -102,7 +109,10 @@ class SessionResult:
 
     @property
     def human_samples(self) -> int:
-        return len(self.obs)
+        """Human-controlled steps of the session (the person's cost)."""
+        if self.trajectory is not None:
+            return int(self.trajectory.human.sum())
+        return self.records[-1].human_samples if self.records else len(self.obs)
 
     @property
     def final_model(self) -> dict:
@@ -120,9 +130,12 @@ class _Session:
     human: SimulatedHuman
     """Sees the current observation of the features only."""
     bc: BC
+    shift: ReactionShift
+    """Pairs each step's features with the person's answer d steps later (``learn/delay.py``)."""
     obs: list = field(default_factory=list)
     actions: list = field(default_factory=list)
     seen: list = field(default_factory=list)
+    human_steps: int = 0
     trained_on: int = 0
     scaled: bool = False
     updates: int = 0
@@ -163,6 +176,7 @@ def _new_session(config: SessionConfig) -> _Session:
         env=history.wrap(QuadrotorLandingEnv(gusts=config.gusts, n_actions=ACT_DIM)),
         human=CurrentObservation(quadrotor_human(n_actions=ACT_DIM, seed=config.participant), history),
         bc=BC(history.feature_dim, ACT_DIM, config.bc, seed=policy_seed),
+        shift=ReactionShift(reaction_steps(config.delay_compensation, CONTROL_HZ)),
     )
 
 
@@ -192,9 +206,12 @@ def _episode(s: _Session, index: int, modality: Modality) -> EpisodeRecord:
         if not s.scaled:
             s.seen.append(obs)
         action, human = _control(s, modality, obs)
+        pair = s.shift.push(index, obs, action, human)
+        if pair is not None:
+            s.add(*pair)  # the seed stores (o, a_H) when the human acts; here a_H answers o d steps back
         if human:
-            s.add(obs, action)  # the seed stores (o, a_H) only when the human acts
             human_steps += 1
+            s.human_steps += 1
         elif was_human and s.config.update_rule == "segment":
             s.update()  # hand-back: the segment just ended
         was_human = human
@@ -206,8 +223,9 @@ def _episode(s: _Session, index: int, modality: Modality) -> EpisodeRecord:
         steps += 1
         if terminated or truncated:
             break
+    s.shift.end(index)
     s.update()
-    return EpisodeRecord(index, modality, steps, human_steps, len(s.obs), s.human.takeovers,
+    return EpisodeRecord(index, modality, steps, human_steps, s.human_steps, s.human.takeovers,
                          bool(info["success"]), s.updates - updates_before,
                          s.bc.updates - grads_before, s.loss)
 

@@ -52,14 +52,14 @@ def intervention():
 
     cycle_session.quadrotor_human = spied
     try:
-        result = run_session(_session(condition="int"))
+        result = run_session(_session(condition="int", delay_compensation=0.0))
     finally:
         cycle_session.quadrotor_human = real
     return result, taken
 
 
 def test_demonstration_counts_every_step():
-    result = run_session(_session(condition="demo"))
+    result = run_session(_session(condition="demo", delay_compensation=0.0))
     total = sum(r.steps for r in result.records)
     assert all(r.human_steps == r.steps and r.takeovers == 0 for r in result.records)
     assert result.human_samples == total == len(result.actions)
@@ -80,6 +80,24 @@ def test_intervention_counts_only_human_controlled_steps(intervention):
     np.testing.assert_array_equal(result.actions, np.stack([a for _, a in taken]))
 
 
+@pytest.mark.parametrize("condition", ["demo", "int"])
+def test_delay_compensation_pairs_each_step_with_the_persons_answer_d_steps_later(condition):
+    """D_H = the features of step t and the person's action of step t + 3 (0.3 s at 10.5 Hz),
+    within the person's stretches (learn/delay.py); the cost still counts every human step."""
+    from col_core.learn.delay import shifted_pairs
+
+    result = run_session(_session(condition=condition, delay_compensation=0.3))
+    traj = result.trajectory
+    src, dst = shifted_pairs(traj.episode, traj.human, 3)
+    assert len(src) > 0
+    np.testing.assert_array_equal(result.obs, traj.obs[src])
+    np.testing.assert_array_equal(result.actions, traj.action[dst])
+    assert result.human_samples == int(traj.human.sum()) == sum(r.human_steps for r in result.records)
+    assert len(result.actions) < result.human_samples  # the last 3 steps of each stretch wait for an answer
+    with pytest.raises(ValueError):
+        SessionConfig(delay_compensation=-0.1)
+
+
 def test_col_demonstrates_then_intervenes():
     assert cycle.schedule("col", 5) == [Modality.DEMONSTRATION] * 2 + [Modality.INTERVENTION] * 3
     result = run_session(_session(condition="col", episodes=4))
@@ -97,7 +115,7 @@ def test_a_model_is_saved_per_episode(tmp_path):
     torch.testing.assert_close(_weights(loaded), _weights(result.final_model))
     assert history_of(loaded).k == result.config.history
     with np.load(tmp_path / "human_data.npz") as data:
-        assert data["obs"].shape == (result.human_samples, History(result.config.history, 15, 4).feature_dim)
+        assert data["obs"].shape == (len(result.actions), History(result.config.history, 15, 4).feature_dim)
 
 
 def test_policy_changes_after_each_update():
@@ -116,10 +134,10 @@ def test_policy_changes_after_each_update():
 
 def test_session_is_deterministic_for_a_seed(intervention):
     result, _ = intervention
-    again = run_session(_session(condition="int"))
+    again = run_session(_session(condition="int", delay_compensation=0.0))
     assert again.records == result.records
     torch.testing.assert_close(_weights(again.final_model), _weights(result.final_model), rtol=0, atol=0)
-    other = run_session(_session(condition="int", participant=1))
+    other = run_session(_session(condition="int", participant=1, delay_compensation=0.0))
     assert other.records != result.records
 
 
