@@ -85,7 +85,8 @@ def _train(args: argparse.Namespace) -> int:
     train = TrainConfig(env_steps=args.env_steps, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
                         final_eval_episodes=args.final_eval_episodes, seed=args.seed, updates_per_step=utd)
     config = RunConfig(env_id=args.env, algo=args.algo, demos=args.demos, demonstrator=args.demonstrator,
-                       train=train, algo_overrides=overrides, history=args.history, demos_from=args.demos_from)
+                       train=train, algo_overrides=overrides, history=args.history, demos_from=args.demos_from,
+                       delay_compensation=args.delay_compensation)
     name = args.name or f"{args.algo}-{args.env.replace('/', '_')}-s{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
     out = Path(args.out) / name
     bar = _Bar(args.env_steps)
@@ -202,7 +203,9 @@ def _serve(args: argparse.Namespace) -> int:
                         viewer=not args.no_viewer, worker=not args.no_worker,
                         new_run=args.new_run, run_name=args.run_name, gusts=not args.no_gusts,
                         history=args.history, seed=args.seed, mode=args.mode, switching=args.switching, pace=args.pace, auth=auth,
-                        budget=_budget(args.budget), worker_args=tuple(shlex.split(args.worker_args)))
+                        budget=_budget(args.budget), worker_args=tuple(shlex.split(args.worker_args)) + (
+                            () if args.delay_compensation is None
+                            else ("--delay-compensation", repr(float(args.delay_compensation)))))
     from sqlalchemy.engine import make_url
 
     store = make_url(settings.db_url()).render_as_string(hide_password=True)
@@ -307,6 +310,9 @@ def build_parser() -> argparse.ArgumentParser:
     srv.add_argument("--history", type=int, default=DEFAULT_HISTORY, metavar="K",
                      help=f"observation history of a new run's policies: the last K observations and "
                           f"actions besides the current one (default {DEFAULT_HISTORY}; 0: memoryless)")
+    srv.add_argument("--delay-compensation", type=float, default=None, metavar="S",
+                     help="the worker's BC imitates the trainer's action S seconds after each observation "
+                          "(their reaction delay plus the video's; default 0.3; 0: the seed's pairs)")
     srv.add_argument("--seed", type=int, default=0)
     srv.add_argument("--no-worker", action="store_true", help="do not start the training worker")
     srv.add_argument("--no-viewer", action="store_true", help="do not start the 3D view")
@@ -391,6 +397,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--history", type=int, default=None, metavar="K",
                     help=f"observation history: the last K observations and actions besides the current one "
                          f"(default: {DEFAULT_HISTORY} on the quadrotor tasks, 0 elsewhere)")
+    tr.add_argument("--delay-compensation", type=float, default=None, metavar="S",
+                    help="BC from a person's demos imitates their action S seconds after each observation "
+                         "(their reaction delay; default 0.3 for people's data on the quadrotor, 0 otherwise)")
     tr.add_argument("--demos-from", default=None, metavar="minari:ID",
                     help="demonstrations from a Minari dataset (its human steps; its spaces must be the env's) "
                          "instead of --demos episodes of the demonstrator")

@@ -47,6 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--select-tolerance", type=float, default=None,
                    help="a version is kept if its mean episode return is at least the kept one's minus this "
                         "(default 0: at least as good)")
+    p.add_argument("--delay-compensation", type=float, default=None, metavar="S",
+                   help="BC imitates the trainer's action S seconds after each observation (their reaction "
+                        "delay; default 0.3; 0: the seed's pairs)")
     a = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s worker[%(process)d] %(levelname)s %(message)s")
     logging.getLogger("alembic").setLevel(logging.WARNING)
@@ -73,7 +76,8 @@ def main(argv: list[str] | None = None) -> int:
         ac = replace(ac, select_max_episodes=a.select_max_episodes)
     if a.select_z is not None:
         ac = replace(ac, select_z=a.select_z)
-    cfg = WorkerConfig(a.db, a.run_id, a.ckpt_dir, a.poll, a.publish_every, a.seed, a.parent_pid, ac, a.advantage)
+    cfg = WorkerConfig(a.db, a.run_id, a.ckpt_dir, a.poll, a.publish_every, a.seed, a.parent_pid, ac, a.advantage,
+                       **({} if a.delay_compensation is None else {"delay_compensation": a.delay_compensation}))
     LiveTrainer(Store(a.db), cfg, stop).run()
     log.info("stopped")
     return 0

@@ -62,7 +62,7 @@ from app.actor_critic import ActorCriticPhase, ActorCriticSettings
 from app.worker.actor_critic_stage import ActorCriticStage
 from app.worker.checkpoints import LEARNER_FILE, VERSION_FILE, _field, run_history
 from app.worker.status import HEARTBEAT_EVERY, Heartbeat, Task, TaskProgress, WorkerStatus, progress_reporter
-from col_core.envs.quadrotor.landing import ACT_DIM, OBS_DIM  # the store's feed
+from col_core.envs.quadrotor.landing import ACT_DIM, CONTROL_HZ, OBS_DIM  # the store's feed
 from col_core.learn.bc import BC, BCConfig
 from col_core.learn.checkpoint import (
     CheckpointError,
@@ -72,6 +72,7 @@ from col_core.learn.checkpoint import (
     require_history,
     save_checkpoint,
 )
+from col_core.learn.delay import DEFAULT_DELAY_S, ReactionShift, reaction_steps
 from col_core.learn.history import HistoryMismatch
 from col_core.learn.scaling import obs_scales, rescale_inputs
 from col_core.learn.types import Batch
@@ -114,10 +115,14 @@ class WorkerConfig:
     """The evaluation / RL stages' learner (``actor_critic.py``)."""
     advantage: bool = False
     """Train a critic beside BC and publish the human's advantage (advantage switching)."""
+    delay_compensation: float = DEFAULT_DELAY_S
+    """The trainer's reaction delay BC undoes, s (``col_core.learn.delay``): D_H pairs each
+    step's features with the person's action d steps later; 0: the seed's pairs."""
 
     def __post_init__(self) -> None:
         if self.poll <= 0 or self.publish_every <= 0:
             raise ValueError("poll and publish_every must be > 0")
+        reaction_steps(self.delay_compensation, CONTROL_HZ)  # validates it
 
 
 class LiveTrainer(ActorCriticStage):
@@ -137,6 +142,8 @@ class LiveTrainer(ActorCriticStage):
         self.last_id, self.data_time = 0, None  # last step id read from the feed (any controller)
         self.last_human_id = 0  # id of the newest human step in D_H
         self.trained_id = 0  # last human step id that a published version has learned from
+        self.shift = ReactionShift(reaction_steps(config.delay_compensation, CONTROL_HZ))
+        """Pairs each step with the person's answer d steps later, across feed chunks."""
         self._tails: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         """Per episode, its last k raw observations and actions (all of them while fewer than k):
         the past that the features of its next steps need."""
@@ -233,10 +240,14 @@ class LiveTrainer(ActorCriticStage):
         feats = self._features(feed)
         self.last_id = int(feed["id"][-1])
         human = feed["human"]
-        n = int(human.sum())
+        # every step goes through the shift (an agent step can be the past a take-over answers)
+        pairs = [p for eid, f, a, h in zip(feed["episode_id"], feats, feed["action"], human)
+                 if (p := self.shift.push(int(eid), f, a, bool(h))) is not None]
+        n = len(pairs)
         if n == 0:
             return 0
-        obs, act = feats[human], feed["action"][human]
+        obs = np.stack([f for f, _ in pairs]).astype(np.float32)
+        act = np.stack([a for _, a in pairs]).astype(np.float32)
         if self.bc is not None and (obs.shape[1], act.shape[1]) != (self.bc.obs_dim, self.bc.act_dim):
             raise ValueError(f"run {self.cfg.run_id}: samples of sizes {obs.shape[1]}/{act.shape[1]} do not "
                              f"fit the checkpoint's {self.bc.obs_dim}/{self.bc.act_dim}")

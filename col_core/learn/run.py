@@ -24,6 +24,7 @@ from col_core.learn.checkpoint import checkpoint, history_of, learner_of, read_c
 from col_core.learn.demos import collect, with_history
 from col_core.learn.history import DEFAULT_HISTORY, History, HistoryPolicy
 from col_core.learn.interventions import Supervisor, TakeoverRelabel, run_hg_dagger
+from col_core.learn.delay import DEFAULT_DELAY_S, reaction_steps, shifted_pairs
 from col_core.learn.registry import ALGORITHMS, algo_config, demonstrator, supervisor_person
 from col_core.learn.trainer import OffPolicyTrainer, TrainConfig
 
@@ -47,6 +48,11 @@ class RunConfig:
     history: int | None = None
     """Observation history k of the learner (``history.py``); None: the env's default
     (``default_history``: 1 on the quadrotor tasks, whose gusts are hidden state; 0 elsewhere)."""
+    delay_compensation: float | None = None
+    """BC from a person's demonstrations imitates their action this many seconds after each
+    observation (``delay.py``); None: ``DEFAULT_DELAY_S`` for people's data on the quadrotor
+    tasks (the simulated human, a dataset's human steps), 0 for the scripted pilots, who have
+    no delay, and on the other envs (say it there: Lunar's simulated person is 0.1 s)."""
     demos_from: str | None = None
     """Demonstrations from a dataset instead of the demonstrator: ``"minari:<dataset id>"`` (its
     human steps seed R_E and R; its spaces must be the env's). ``demos`` is then ignored."""
@@ -60,6 +66,16 @@ class RunConfig:
             raise ValueError("demos >= 0 and checkpoint_every >= 1 required")
         if self.history is not None:
             History(self.history, 1, 1)  # validates k
+        if self.delay_compensation is not None:
+            reaction_steps(self.delay_compensation, 1.0)  # validates the delay
+
+    @property
+    def delay_s(self) -> float:
+        """The reaction delay BC compensates: the setting, or the demonstrator's default."""
+        if self.delay_compensation is not None:
+            return float(self.delay_compensation)
+        people = self.demonstrator == "human" or self.demos_from is not None
+        return DEFAULT_DELAY_S if people and self.env_id.startswith("col/QuadrotorLanding") else 0.0
 
     @property
     def k(self) -> int:
@@ -124,9 +140,10 @@ def run(config: RunConfig, out: Path | None = None, progress=None) -> dict:
     history, env, eval_env = make_envs(config.env_id, config.k)
     obs_dim, act_dim = history.feature_dim, history.act_dim
     spec = ALGORITHMS[config.algo]
-    expert = None
+    expert = steps = None
     if spec.needs_demos:
-        expert, summary = _demonstrations(config, history, act_dim)
+        steps, summary = _demonstrations(config, history, act_dim)
+        expert = steps.only_human()  # D_H; ``steps`` keeps the agent's steps between for delay.py
     log = RunLog(out)
     person = None if spec.supervised is None else Supervisor(
         supervisor_person(config.env_id, act_dim, seed=config.train.seed), history)
@@ -146,7 +163,9 @@ def run(config: RunConfig, out: Path | None = None, progress=None) -> dict:
     else:
         algo = BC(obs_dim, act_dim, replace(BCConfig.baseline(), **config.algo_overrides), seed=config.train.seed)
         algo.set_obs_scaling(expert.obs.mean(0), expert.obs.std(0))
-        fit = algo.fit(expert.obs, expert.action)
+        d = reaction_steps(config.delay_s, env.metadata.get("render_fps") or 1.0)
+        src, dst = shifted_pairs(steps.episode, steps.human, d)
+        fit = dict(algo.fit(steps.obs[src], steps.action[dst]), delay_steps=d)
         res = evaluate(eval_env, algo, config.train.final_eval_episodes, seed=config.train.eval_seed)
         final = {"phase": "final", "env_steps": 0, "updates": algo.updates, "eval_return": res["mean_return"],
                  "eval_se": res["se_return"], "eval_success": res["success_rate"], **fit}
@@ -164,13 +183,14 @@ def _rewardless(expert):
 
 
 def _demonstrations(config: RunConfig, history: History, act_dim: int):
-    """D_H as history features, and a summary per demonstration episode."""
+    """Every demonstration step as history features (a dataset's agent steps too: they are a
+    human step's past), and a summary per demonstration episode."""
     if config.demos_from is not None:
         from col_core.learn.datasets import minari_transitions
 
         raw = minari_transitions(config.demos_from.removeprefix("minari:"), gym.make(config.env_id))
         # features over whole episodes (an agent step is a human step's past), then D_H = the human steps
-        expert = with_history(raw, history).only_human()
+        expert = with_history(raw, history)
         summary = [{"return": float(raw.reward[raw.episode == e].sum())} for e in np.unique(raw.episode)]
         return expert, summary
     pilot = demonstrator(config.env_id, config.demonstrator, act_dim, seed=config.train.seed)

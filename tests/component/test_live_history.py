@@ -32,6 +32,10 @@ def store(tmp_path):
     s.close()
 
 
+from col_core.envs.quadrotor import CONTROL_HZ  # noqa: E402
+from col_core.learn.delay import reaction_steps, shifted_pairs  # noqa: E402
+
+
 def _trainer(store, run, tmp_path) -> LiveTrainer:
     return LiveTrainer(store, WorkerConfig("unused", run, tmp_path / "ck"))
 
@@ -71,23 +75,29 @@ def test_the_sim_flies_on_the_features_the_worker_rebuilds_from_the_store(store,
 
     episodes = [e for e in store.episodes(run) if e["n_steps"]]
     assert len(episodes) >= 2
-    want_dh, history = [], trainer.history
+    want_dh, want_act, history = [], [], trainer.history
+    d = reaction_steps(trainer.cfg.delay_compensation, CONTROL_HZ)
+    assert d == 3
     for e in episodes:
         steps = store.steps(e["id"])
         feats = episode_data(e, steps, history).obs  # the actor-critic's rebuild
         assert feats.shape == (len(steps), history.feature_dim)
         for s, f in zip(steps, feats):
             np.testing.assert_array_equal(f, seen[(e["index"], s["t"])])
-            if s["controller"] == "human":
-                want_dh.append(f)
+        # D_H pairs step t's features with the person's action d steps later, within a take-over
+        human = np.array([s["controller"] == "human" for s in steps])
+        src, dst = shifted_pairs(np.zeros(len(steps), int), human, d)
+        want_dh += [feats[i] for i in src]
+        want_act += [steps[j]["action"] for j in dst]
         # the proposal stored at each step is the actor's output on those features
         np.testing.assert_allclose(np.stack([s["agent_action"] for s in steps]),
                                    np.stack([sim._actor.act(f) for f in feats]), atol=1e-6)
         # past observations are this episode's: the first step is the fill rule's
         np.testing.assert_array_equal(feats[0], history.episode_features(steps[0]["obs"][None], np.zeros((0, 4)))[0])
-    # D_H, built incrementally from the feed, is the human steps' features in order
-    assert len(want_dh) == sum(e["human_steps"] for e in episodes) > 20
+    # D_H, built incrementally from the feed (chunks cut inside take-overs), is those pairs in order
+    assert 20 < len(want_dh) < sum(e["human_steps"] for e in episodes)
     np.testing.assert_array_equal(trainer.obs, np.stack(want_dh))
+    np.testing.assert_allclose(trainer.act, np.stack(want_act), atol=1e-7)
     # ... and a worker that reads it all at once (a restart) gets the same
     again = _trainer(store, run, tmp_path)
     again.poll_store()
