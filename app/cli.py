@@ -198,6 +198,13 @@ def _serve(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(1)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if args.delay_compensation is not None:
+        from col_core.learn.delay import reaction_steps
+
+        try:
+            reaction_steps(args.delay_compensation, 1.0)
+        except ValueError as e:
+            raise SystemExit(f"--delay-compensation: {e}") from None
     settings = Settings(db=args.db or "", data_dir=Path(args.data_dir), host=args.host,
                         allowed_hosts=tuple(args.allowed_host), viser_port=args.viser_port,
                         viewer=not args.no_viewer, worker=not args.no_worker,
