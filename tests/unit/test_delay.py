@@ -56,3 +56,16 @@ def test_step_by_step_gives_the_whole_episode_pairs(d):
     want = [(feats[s].tobytes(), acts[t].tobytes()) for s, t in zip(src, dst)]
     assert sorted(got) == sorted(want) and len(got) == len(want)
     shift.end(0)
+
+
+def test_col_train_compensates_peoples_demos_on_the_quadrotor_only_by_default():
+    from col_core.learn.run import RunConfig
+
+    quad = "col/QuadrotorLanding-v0"
+    assert RunConfig(env_id=quad, algo="bc", demonstrator="human").delay_s == 0.3
+    assert RunConfig(env_id=quad, algo="bc", demos_from="minari:x/y-v0").delay_s == 0.3
+    assert RunConfig(env_id=quad, algo="bc", demonstrator="clean").delay_s == 0.0  # pilots have no delay
+    assert RunConfig(env_id="LunarLanderContinuous-v3", algo="bc", demonstrator="human").delay_s == 0.0
+    assert RunConfig(env_id=quad, algo="bc", demonstrator="clean", delay_compensation=0.2).delay_s == 0.2
+    with pytest.raises(ValueError):
+        RunConfig(env_id=quad, algo="bc", delay_compensation=-1.0)
