@@ -70,6 +70,26 @@ class Switching(Enum):
     ADVANTAGE = "advantage"
 
 
+class Preference(Enum):
+    """A labeler's answer to "A or B?" between two clips (``/api/preferences``)."""
+
+    A = "a"
+    B = "b"
+    SAME = "same"
+    """Equally good (the Bradley-Terry target 0.5)."""
+    SKIP = "skip"
+    """Cannot tell (stored, never learnt from)."""
+
+
+class RewardSource(Enum):
+    """What the actor-critic's human reward model R_H learns from."""
+
+    GOOD_BAD = "good-bad"
+    """Good / bad labels, demonstrations and overridden proposals (``RewardModel``)."""
+    PREFERENCES = "preferences"
+    """A-or-B answers between clips (the Bradley-Terry ``PreferenceRewardModel``)."""
+
+
 #: Modalities flown by the CoL actor-critic (the cycle's last two stages).
 ACTOR_CRITIC_MODALITIES = (Modality.EVALUATION, Modality.RL)
 
@@ -83,4 +103,5 @@ def vocabularies() -> dict[str, list[str]]:
     """Every vocabulary by name, as the page reads it from ``/api/config``."""
     return {"modes": list(values(Modality)), "controllers": list(values(Controller)), "labels": list(values(Label)),
             "label_sources": list(values(LabelSource)), "outcomes": list(values(Outcome)),
-            "switching": list(values(Switching))}
+            "switching": list(values(Switching)), "preferences": list(values(Preference)),
+            "reward_sources": list(values(RewardSource))}
