@@ -148,6 +148,7 @@ BENCHES = {
     "pilots": ("col_core.bench.pilots", "success rates and returns of the pilots and simulated humans"),
     "learn": ("col_core.bench.learn", "the seed's learning comparisons at a budget that runs here"),
     "cycle": ("col_core.bench.cycle", "the whole cycle (demos, interventions, evaluations, RL) offline"),
+    "preferences": ("col_core.bench.preferences", "R_H from A-or-B preferences vs good/bad labels, per simulated teacher"),
     "selection": ("col_core.bench.selection", "how often version selection keeps the worse version"),
     "cybersteer": ("col_core.bench.cybersteer", "CyberSteer #1 / #2 vs DDPG on the avoidance task"),
     "onpolicy": ("col_core.bench.onpolicy", "DAPG, PPO, TRPO, GAIL and GCL tables"),
