@@ -189,7 +189,8 @@ class ActorCriticPhase(ActorCritic):
         elif resume is not None:
             require_history(resume, history, "the actor-critic checkpoint")
         bc = BCConfig.realtime()
-        super().__init__(history, replace(s.col, hidden=bc.hidden, activation=bc.activation), s.reward, seed=seed)
+        super().__init__(history, replace(s.col, hidden=bc.hidden, activation=bc.activation), s.reward, seed=seed,
+                         reward_source=s.reward_source)
         self.pretrained = False
         self.selection = s.selection()
         if resume is not None:
@@ -203,6 +204,7 @@ class ActorCriticPhase(ActorCritic):
             raise ValueError("the actor-critic phase starts from a BC policy or a checkpoint")
         self.episodes: dict[int, EpisodeData] = {}
         self.label_ids: set[int] = set()
+        self.preference_ids: set[int] = set()
 
     # ---------------------------------------------------------------- data
     def add_episode(self, ep: EpisodeData) -> None:
@@ -235,6 +237,22 @@ class ActorCriticPhase(ActorCritic):
             source = "evaluation" if all(r[3] == "live" for r in rows) else "outcome"
             self.data.add(ep.obs, ep.action, target, weight, source)
         return sum(len(r) for r in by_episode.values())
+
+    def add_preferences(self, rows: list[dict]) -> int:
+        """Stored answers to "A or B?" (``Store.preferences_for_run`` rows) whose two episodes are
+        known into R_H's answered pairs (``preferences``; skips are kept out); returns how many
+        were new. An answer naming an episode not yet added waits for it (call again)."""
+        new = 0
+        for p in rows:
+            if p["id"] in self.preference_ids or p["episode_a"] not in self.episodes or p["episode_b"] not in self.episodes:
+                continue
+            self.preference_ids.add(p["id"])
+            a, b = self.episodes[p["episode_a"]], self.episodes[p["episode_b"]]
+            sa, sb = slice(p["a_start"], p["a_end"] + 1), slice(p["b_start"], p["b_end"] + 1)
+            if len(a.obs[sa]) and len(b.obs[sb]):
+                self.preferences.add(a.obs[sa], a.action[sa], b.obs[sb], b.action[sb], p["answer"])
+            new += 1
+        return new
 
     # ---------------------------------------------------------------- learning
     def pretrain(self, should_stop: Callable[[], bool] = lambda: False, reward_progress: Progress | None = None,
@@ -272,7 +290,7 @@ class ActorCriticPhase(ActorCritic):
         out = {k: float(v) for k, v in self.loss.items() if isinstance(v, (int, float))}
         out.update({"ac_updates": float(self.algo.updates), "expert_samples": float(len(self.expert)),
                     "agent_samples": float(len(self.agent)), "reward_samples": float(len(self.data)),
-                    "labels_learned": float(len(self.label_ids))})
+                    "labels_learned": float(len(self.label_ids)), "preferences_learned": float(len(self.preferences))})
         if "accuracy" in self.reward_fit:
             out["reward_accuracy"] = float(self.reward_fit["accuracy"])
         if self.selection is not None:

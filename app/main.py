@@ -18,7 +18,7 @@ from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
 from app import auth, openapi, security
-from app.routes import labels, pages, runs, sim, view, ws
+from app.routes import labels, pages, preferences, runs, sim, view, ws
 from app.services import ASSETS, ROOT, Services, Settings
 
 __all__ = ["ASSETS", "ROOT", "Services", "Settings", "create_app"]
@@ -43,7 +43,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     if ASSETS.is_dir():
         app.mount("/static", StaticFiles(directory=ASSETS), name="static")
     app.state.auth = auth.Authenticator(settings.auth, lambda token: app.state.col.store.user_for_token(token))
-    for module in (auth, labels, pages, sim, runs, ws, view):
+    for module in (auth, labels, preferences, pages, sim, runs, ws, view):
         app.include_router(module.router)
     openapi.install(app)
     # Outermost last: headers on every reply (refusals too), then Host and Origin, then the body.

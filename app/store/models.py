@@ -198,3 +198,31 @@ class Label(Base):
     window_s: Mapped[float | None]  # credit window of a live label
     created_at: Mapped[float]
     client_id: Mapped[str] = mapped_column(String)
+
+
+class PreferenceLabel(Base):
+    """A labeler's answer to "A or B?" between two clips (an episode and a step range each,
+    inclusive): "a", "b", "same" or "skip" (``vocab.Preference``; migration 0007).
+
+    ``client_id`` is the idempotency key as in ``Label`` (unique per user; a partial unique index
+    for the local trainer, whose ``user_id`` is NULL).
+    """
+
+    __tablename__ = "preferences"
+    __table_args__ = (
+        UniqueConstraint("user_id", "client_id"),
+        Index("uq_preferences_local_client_id", "client_id", unique=True,
+              sqlite_where=column("user_id").is_(None), postgresql_where=column("user_id").is_(None)),
+    )  # fmt: skip
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    episode_a: Mapped[int] = mapped_column(ForeignKey("episodes.id"), index=True)
+    a_start: Mapped[int]
+    a_end: Mapped[int]
+    episode_b: Mapped[int] = mapped_column(ForeignKey("episodes.id"), index=True)
+    b_start: Mapped[int]
+    b_end: Mapped[int]
+    answer: Mapped[str] = mapped_column(String)  # "a" | "b" | "same" | "skip"
+    user_id: Mapped[int | None] = mapped_column(ForeignKey("users.id"))
+    created_at: Mapped[float]
+    client_id: Mapped[str] = mapped_column(String)

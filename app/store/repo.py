@@ -42,6 +42,7 @@ from app.store.codec import (_F32, _F64, ACT_DIM, CONTROLLERS, GUST_DIM, MODES, 
 from app.store.engine import BUSY_TIMEOUT_MS, MIGRATION_LOCK_KEY, _make_engine, alembic_config, default_url
 from app.store.columns import ColumnsMixin
 from app.store.labels import LABEL_SOURCES, LABELS, LIVE_SLACK_STEPS, LabelsMixin, _votes
+from app.store.preferences import PreferencesMixin
 from app.store.training import TrainingMixin
 from app.store.users import ROLES, UsersMixin, hash_token
 from app.store.models import Base, Episode, Run, Step
@@ -77,7 +78,7 @@ def _final_state(obs: np.ndarray | None, state: np.ndarray | None) -> dict[str, 
 
 
 
-class Store(TrainingMixin, UsersMixin, LabelsMixin, ColumnsMixin):
+class Store(TrainingMixin, UsersMixin, LabelsMixin, PreferencesMixin, ColumnsMixin):
     """Runs, episodes, steps, checkpoints and metrics of the trainer.
 
     Args:

@@ -17,6 +17,7 @@ import torch
 
 from app.actor_critic import ActorCriticSettings
 from app.worker.trainer import LiveTrainer, WorkerConfig
+from col_core import vocab
 
 log = logging.getLogger("col.worker")
 
@@ -47,6 +48,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--select-tolerance", type=float, default=None,
                    help="a version is kept if its mean episode return is at least the kept one's minus this "
                         "(default 0: at least as good)")
+    p.add_argument("--reward-source", choices=vocab.values(vocab.RewardSource), default=None,
+                   help="what R_H learns from: good / bad labels (default) or answers to A-or-B (preferences)")
     a = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s worker[%(process)d] %(levelname)s %(message)s")
     logging.getLogger("alembic").setLevel(logging.WARNING)
@@ -73,6 +76,8 @@ def main(argv: list[str] | None = None) -> int:
         ac = replace(ac, select_max_episodes=a.select_max_episodes)
     if a.select_z is not None:
         ac = replace(ac, select_z=a.select_z)
+    if a.reward_source is not None:
+        ac = replace(ac, reward_source=a.reward_source)
     cfg = WorkerConfig(a.db, a.run_id, a.ckpt_dir, a.poll, a.publish_every, a.seed, a.parent_pid, ac, a.advantage)
     LiveTrainer(Store(a.db), cfg, stop).run()
     log.info("stopped")

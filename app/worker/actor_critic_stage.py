@@ -23,6 +23,7 @@ from app.worker.status import Task, WorkerStatus
 from col_core.envs.quadrotor.landing import ACT_DIM
 from col_core.learn.bc import BC, BCConfig
 from col_core.learn.checkpoint import save_checkpoint
+from col_core.vocab import RewardSource
 
 log = logging.getLogger("col.worker")
 
@@ -182,7 +183,10 @@ class ActorCriticStage:
                 self._ended_at[ep.id] = float(e["ended_at"])
                 new.append(ep)
                 self.data_time = max(float(e["ended_at"]), self.data_time or -math.inf)
-        if ph.add_labels(self.store.labels_for_run(self.cfg.run_id)) and ph.pretrained:
+        new_labels = ph.add_labels(self.store.labels_for_run(self.cfg.run_id))
+        if ph.reward_source is RewardSource.PREFERENCES:  # R_H learns from the answers to "A or B?"
+            new_labels = ph.add_preferences(self.store.preferences_for_run(self.cfg.run_id))
+        if new_labels and ph.pretrained:
             ph.fit_reward(ph.settings.refit_steps, progress=self._progress(WorkerStatus.AC_TRAINING, Task.REWARD_MODEL))
         return new
 

@@ -38,6 +38,7 @@ from col_core.learn.checkpoint import checkpoint
 from col_core.learn.col import CoL, CoLConfig
 from col_core.learn.history import History
 from col_core.learn.losses import LossWeights
+from col_core.learn.preferences import PreferenceData, PreferenceRewardConfig, PreferenceRewardModel
 from col_core.learn.reward import (
     RelabelledSampler,
     RewardData,
@@ -49,6 +50,7 @@ from col_core.learn.reward import (
     intervention_reward,
 )
 from col_core.learn.selection import KEPT, SequentialTest
+from col_core.vocab import RewardSource
 
 Progress = Callable[[int, int], None]
 """A long loop's progress callback: ``progress(done, total)`` after each of its ``total`` steps."""
@@ -89,8 +91,14 @@ class ActorCriticConfig:
     """R_I also covers the agent's steps this long before each take-over."""
     intervention_reward_weight: float = 1.0
     """Weight of R_I in the critic's reward (0: R_H only)."""
+    reward_source: str = RewardSource.GOOD_BAD.value
+    """What R_H learns from (``vocab.RewardSource``): "good-bad" (``RewardModel``: good / bad
+    labels, demonstrations, overridden proposals) or "preferences" (``PreferenceRewardModel``:
+    answers to "A or B?", with ``reward``'s network, reward range and fit steps)."""
 
     def __post_init__(self) -> None:
+        if self.reward_source not in {r.value for r in RewardSource}:
+            raise ValueError(f"reward_source must be one of {[r.value for r in RewardSource]}, got {self.reward_source!r}")
         if self.refit_steps < 0 or self.updates_per_step < 0:
             raise ValueError("refit_steps and updates_per_step must be >= 0")
         if self.intervention_window_s < 0:
@@ -111,11 +119,17 @@ def intervention_rewards(proposal, action, human, window_s: float, control_hz: f
 class ActorCritic:
     """CoL with R_H on the cycle's data: ``start_from``, ``add_steps``, ``fit_reward``, ``train``."""
 
-    def __init__(self, history: History, col: CoLConfig, reward: RewardModelConfig, seed: int = 0):
+    def __init__(self, history: History, col: CoLConfig, reward: RewardModelConfig, seed: int = 0,
+                 reward_source: str = RewardSource.GOOD_BAD.value):
         self.history = history
         dim, act_dim = history.feature_dim, history.act_dim
         self.algo = CoL(dim, act_dim, col, seed=seed)
-        self.reward_model = RewardModel(dim, act_dim, reward, seed=seed + 1)
+        self.reward_source = RewardSource(reward_source)
+        if self.reward_source is RewardSource.PREFERENCES:  # R_H from answers to "A or B?"
+            self.reward_model = PreferenceRewardModel(dim, act_dim, PreferenceRewardConfig.like(reward), seed=seed + 1)
+        else:
+            self.reward_model = RewardModel(dim, act_dim, reward, seed=seed + 1)
+        self.preferences = PreferenceData(dim, act_dim)
         self.reward_config = reward
         self.expert = ExpertBuffer(dim, act_dim, seed=seed + 2)
         self.agent = ReplayBuffer(col.buffer_size, dim, act_dim, seed=seed + 3)
@@ -142,6 +156,10 @@ class ActorCritic:
 
     def load_state_dict(self, state: dict) -> None:
         """Resume a checkpoint written by ``state_dict`` (networks, optimisers, R_H)."""
+        kind = state["reward_model"].get("algo", type(self.reward_model).__name__)
+        if kind != type(self.reward_model).__name__:
+            raise ValueError(f"the checkpoint's R_H is a {kind}, this learner's a {type(self.reward_model).__name__} "
+                             f"(reward_source {self.reward_source.value!r})")
         self.algo.load_state_dict(state)
         self.reward_model.load_state_dict(state["reward_model"])
 
@@ -189,8 +207,14 @@ class ActorCritic:
 
     # ---------------------------------------------------------------- learning
     def fit_reward(self, steps: int, progress: Progress | None = None) -> dict[str, float]:
-        """``steps`` updates of R_H on its data so far (nothing without data or steps);
+        """``steps`` updates of R_H on its data so far (nothing without data or steps): the good /
+        bad data, or with ``reward_source`` "preferences" the answered pairs (``preferences``);
         ``progress(done, steps)`` after each."""
+        if self.reward_source is RewardSource.PREFERENCES:
+            if len(self.preferences) and steps:
+                self.reward_fit = self.reward_model.fit(self.preferences, steps=steps, progress=progress)
+                self.reward_fits.append({**self.reward_fit, "updates": self.reward_model.updates})
+            return self.reward_fit
         o, a, y, w, _ = self.data.arrays()
         if len(o) and steps:
             self.reward_fit = self.reward_model.fit(o, a, y, w, steps=steps, progress=progress)

@@ -89,6 +89,8 @@ class FullCycleConfig(ActorCriticConfig):
         if self.eval_episodes < 1:
             raise ValueError("eval_episodes >= 1 required")
         History(self.history, OBS_DIM, ACT_DIM)  # validates k
+        if self.reward_source != "good-bad":  # its simulated evaluator presses good / bad
+            raise ValueError("the offline cycle learns R_H from good / bad labels; preferences: col bench preferences")
 
     def schedule(self) -> list[Modality]:
         return ([Modality.DEMONSTRATION] * self.demo_episodes + [Modality.INTERVENTION] * self.intervention_episodes

@@ -162,7 +162,10 @@ class PreferenceRewardModel(LearnedRewardBase):
 
     @torch.no_grad()
     def reward_tensor(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """R_H on tensors [B, obs_dim], [B, act_dim] -> [B] (no gradient)."""
+        """R_H on tensors [B, obs_dim], [B, act_dim] -> [B] (no gradient); 0 before the first fit
+        (a model that has seen no answer says nothing, rather than its random initial weights)."""
+        if not self.updates:
+            return torch.zeros(obs.shape[0])
         return self._reward(obs, action)
 
     @torch.no_grad()

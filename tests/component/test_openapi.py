@@ -30,7 +30,14 @@ BODIES = {  # a valid body of each route that takes one
     "/api/sim/switching": {"kind": "manual"},
     "/api/sim/label": {"label": "good", "client_id": "probe-1"},
     "/api/episodes/{episode_id}/labels": {"label": "good", "t_start": 0, "t_end": 0, "client_id": "probe-2"},
+    "/api/preferences": {"a": {"episode_id": UNKNOWN, "t_start": 0, "t_end": 0},
+                         "b": {"episode_id": UNKNOWN, "t_start": 1, "t_end": 1}, "answer": "a", "client_id": "probe-3"},
 }
+
+
+def preference_body(a: int, b: int, **extra) -> dict:
+    return {**BODIES["/api/preferences"], "a": {"episode_id": a, "t_start": 0, "t_end": 0},
+            "b": {"episode_id": b, "t_start": 1, "t_end": 1}, **extra}
 
 
 def operations(schema: dict):
@@ -87,6 +94,8 @@ def probes(client: TestClient, tokens: dict, path: str, method: str) -> set[int]
         seen.add(call(client, method, path, fill(path, ident), headers, raw=raw).status_code)
     if path == "/api/sim/label":  # a live label under a replay label's key
         seen.add(call(client, method, path, path, trainer, body={"label": "good", "client_id": TAKEN_KEY}).status_code)
+    if (path, method) == ("/api/preferences", "POST"):  # a clip of the episode being flown
+        seen.add(call(client, method, path, path, trainer, body=preference_body(running, running)).status_code)
     return seen
 
 
@@ -139,10 +148,17 @@ def refusals(client: TestClient, episode_id: int):
         (labels, {**BODIES[labels], "client_id": "x" * 65}),
         (labels, {**BODIES[labels], "t_start": 3, "t_end": 1}),  # the route's own range check
         (labels, {**BODIES[labels], "t_end": 10**6}),
+        ("/api/preferences", preference_body(episode_id, episode_id, answer="maybe")),
+        ("/api/preferences", preference_body(episode_id, episode_id, client_id="no spaces")),
+        ("/api/preferences", {**preference_body(episode_id, episode_id), "b": {"episode_id": episode_id, "t_start": 0,
+                                                                               "t_end": 10**6}}),  # the route's check
+        ("/api/preferences", {**preference_body(episode_id, episode_id), "b": {"episode_id": episode_id, "t_start": 0,
+                                                                               "t_end": 0}}),  # A is B
     ]
     for path, body in bad:
         yield path, "POST", client.post(fill(path, episode_id), json=body)
-    for url in ("/api/runs/1/metrics?after=x", "/api/label/queue?limit=0", f"/api/label/queue?run_id={2**40}"):
+    for url in ("/api/runs/1/metrics?after=x", "/api/label/queue?limit=0", f"/api/label/queue?run_id={2**40}",
+                "/api/preferences/next?run_id=x", "/api/preferences?limit=0", f"/api/preferences?run_id={2**40}"):
         yield url.split("?")[0].replace("/1/", "/{run_id}/"), "GET", client.get(url)
 
 
