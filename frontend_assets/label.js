@@ -8,6 +8,7 @@ import * as THREE from "three";
 import { OrbitControls } from "/static/vendor/three/OrbitControls.js";
 import { whoAmI, showAccount } from "./account.js";
 import { api } from "./http.js";
+import { setPreferencesActive } from "./preferences.js";
 
 const $ = (id) => document.getElementById(id);
 const COLORS = { human: "#2fbf71", agent: "#3d8bfd", good: "#2fbf71", bad: "#e5534b", range: "#d4a72c" };
@@ -551,7 +552,7 @@ function renderFacts(ep) {
 // Wiring.
 
 function onKey(ev) {
-  if (ev.ctrlKey || ev.metaKey || ev.altKey) return;
+  if (ev.ctrlKey || ev.metaKey || ev.altKey || !$("ab-layout").hidden) return;  // the A-or-B panel has its keys
   const tag = ev.target && ev.target.tagName;
   if (tag === "SELECT" || (tag === "INPUT" && ev.target.type !== "range" && ev.target.type !== "checkbox")) return;
   if (tag === "INPUT" && ev.target.type === "checkbox" && ev.code === "Space") return;  // it toggles the box
@@ -577,7 +578,23 @@ async function showUser() {
   showAccount(L.me);
 }
 
+/** The page's two tabs: good / bad labels of episodes, and "A or B?" between two clips. */
+function setTab(ab) {
+  $("tab-label").setAttribute("aria-pressed", String(!ab));
+  $("tab-ab").setAttribute("aria-pressed", String(ab));
+  $("label-layout").hidden = ab;
+  if (ab) stopPlaying();
+  setPreferencesActive(ab);
+  if (!ab) resize();
+  const url = new URL(location.href);
+  if (ab) url.searchParams.set("mode", "ab"); else url.searchParams.delete("mode");
+  history.replaceState(null, "", url);
+}
+
 async function start() {
+  $("tab-label").addEventListener("click", (ev) => { ev.currentTarget.blur(); setTab(false); });
+  $("tab-ab").addEventListener("click", (ev) => { ev.currentTarget.blur(); setTab(true); });
+  if (new URL(location.href).searchParams.get("mode") === "ab") setTab(true);
   initScene();
   setupTimeline();
   $("btn-play").addEventListener("click", (ev) => { ev.currentTarget.blur(); play.on ? stopPlaying() : startPlaying(); });

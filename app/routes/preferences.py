@@ -1,6 +1,7 @@
 """Preference labels over HTTP: "A or B?" between two clips of a run's ended episodes.
 
-- ``GET /api/preferences/next``: the pair to ask this labeler next. Candidates are random clips
+- ``GET /api/preferences/next``: the pair to ask this labeler next, of ``run_id`` (default: the
+  run of the newest ended episode). Candidates are random clips
   (``CLIP_S`` seconds, starts on a half-clip grid so a pair recurs and is offered once per user)
   of the run's newest ended episodes; they are ordered by the reward model's uncertainty
   (``col_core.learn.preferences.uncertainty_scores``: P(A > B) nearest 0.5) when the run's newest
@@ -149,9 +150,8 @@ def next_pair(store: Store, scorer: RewardScorer, run_id: int | None, user_id: i
     """The most uncertain unanswered candidate pair of the run (see the module's docstring)."""
     from col_core.learn.preferences import select_pairs, uncertainty_scores
 
-    if run_id is None:  # the newest run
-        runs = store.list_runs()
-        run_id = runs[-1]["id"] if runs else None
+    if run_id is None:
+        run_id = store.newest_recorded_run()
     empty = {"run_id": run_id, "a": None, "b": None, "uncertainty": None, "scored_by": None, "candidates": 0}
     if run_id is None or store.get_run(run_id) is None:
         return empty

@@ -79,6 +79,13 @@ class PreferencesMixin:
             rows = [_as_dict(p) | {"user": name} for p, name in s.execute(q)]
         return rows[::-1]
 
+    def newest_recorded_run(self) -> int | None:
+        """The run of the newest ended episode with steps (the one "A or B?" asks about by default)."""
+        q = (select(Episode.run_id).where(Episode.ended_at.is_not(None), Episode.n_steps > 0)
+             .order_by(Episode.id.desc()).limit(1))
+        with self._read() as s:
+            return s.scalar(q)
+
     def preferences_for_run(self, run_id: int) -> list[dict[str, Any]]:
         """Every answer of a run (clip A of its episodes), oldest first: the worker's poll."""
         return self.preferences(run_id)
