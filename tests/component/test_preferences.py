@@ -194,3 +194,17 @@ def test_the_actor_critic_learns_r_h_from_stored_answers(env):
 def test_reward_source_is_validated():
     with pytest.raises(ValueError, match="reward_source"):
         ActorCriticSettings(reward_source="vibes")
+
+
+def test_the_preferences_bench_runs_on_a_tiny_budget():
+    from col_core.bench.preferences import METHODS, report, run_seed
+
+    args = {"episodes": 4, "clip_steps": 10, "test_pairs": 30, "fit_steps": 5, "round": 5, "budgets": [5, 10]}
+    runs = run_seed({"seed": 0, "teachers": ["oracle", "mistaken"], "args": args})
+    assert [r["teacher"] for r in runs] == ["oracle", "mistaken"] and runs[0]["scale"] > 0
+    for r in runs:
+        assert set(r["results"]) == set(METHODS)
+        for by_budget in r["results"].values():
+            assert set(by_budget) == {5, 10} and all(0.0 <= v <= 1.0 for acc in by_budget.values() for v in acc)
+    text = report(runs, [5, 10], "col bench preferences --tiny", 1.0)
+    assert "oracle    pref-uncertainty" in text and "mistaken  good-bad" in text
