@@ -7,7 +7,7 @@ import pytest
 
 from app.serverproc import Server
 from app.store import Store
-from tests.helpers import CHROMIUM, CHROMIUM_ARGS, fly_episode, sign_in, wait_for
+from tests.helpers import fly_episode, sign_in, wait_for
 
 
 @pytest.fixture
