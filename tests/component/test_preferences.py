@@ -208,3 +208,27 @@ def test_the_preferences_bench_runs_on_a_tiny_budget():
             assert set(by_budget) == {5, 10} and all(0.0 <= v <= 1.0 for acc in by_budget.values() for v in acc)
     text = report(runs, [5, 10], "col bench preferences --tiny", 1.0)
     assert "oracle    pref-uncertainty" in text and "mistaken  good-bad" in text
+
+
+def test_the_live_worker_learns_r_h_from_the_runs_answers(tmp_path):
+    from app.worker.trainer import LiveTrainer, WorkerConfig
+
+    url = f"sqlite:///{tmp_path / 'col.db'}"
+    store = Store(url)
+    run = store.create_run("t", "col/QuadrotorLanding-v0", {})
+    e0, e1 = (fly_episode(store, run, i, seed=i, max_steps=40) for i in range(2))
+    settings = ActorCriticSettings(reward_source="preferences", select_block=0, refit_steps=20)
+    worker = LiveTrainer(store, WorkerConfig(url, run, tmp_path / "ckpt", actor_critic=settings))
+    h = worker.history
+    ph = worker.phase = ActorCriticPhase(settings, seed=0, history=h,
+                                         bc_actor=BC(h.feature_dim, 4, BCConfig.realtime(), seed=0).actor.state_dict())
+    ph.pretrained = True
+    assert len(worker._ac_poll()) == 2 and len(ph.preferences) == 0 and ph.reward_model.updates == 0
+    store.add_preference(episode_a=e0, a_start=20, a_end=29, episode_b=e1, b_start=0, b_end=9, answer="a",
+                         client_id="w1")
+    store.add_label(e0, None, "good", 0, 5, source="replay", client_id="w2")  # not what this R_H learns from
+    worker._ac_poll()
+    assert len(ph.preferences) == 1 and ph.reward_model.updates == 20  # refitted on the new answer
+    worker._ac_poll()
+    assert ph.reward_model.updates == 20  # nothing new: no refit
+    store.close()
