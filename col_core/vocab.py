@@ -20,6 +20,10 @@ class Modality(Enum):
     """The agent flies alone; a take-over is still possible and recorded as an intervention."""
     EVALUATION = "evaluation"
     RL = "rl"
+    REQUESTED_INTERVENTION = "requested-intervention"
+    """The agent flies and asks the person to take over when it is unsure
+    (``col_core.learn.uncertainty``); the person may still take over unasked. Take-overs are
+    learnt from as in Intervention."""
 
 
 class Controller(Enum):

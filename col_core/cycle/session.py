@@ -21,7 +21,8 @@ from col_core.learn.bc import BC, BCConfig
 from col_core.learn.checkpoint import checkpoint, history_of, learner_of
 from col_core.learn.demos import Transitions
 from col_core.learn.history import DEFAULT_HISTORY, CurrentObservation, History
-from col_core.pilots import SimulatedHuman, quadrotor_human
+from col_core.learn.uncertainty import RequestRule, policy_uncertainty
+from col_core.pilots import HumanConfig, SimulatedHuman, quadrotor_human
 
 #: Evaluation episodes are reset from this seed on, far from every training seed.
 EVAL_SEED = 1_000_000
@@ -50,9 +51,16 @@ class SessionConfig:
     person sees the current observation only; D_H holds the features."""
     save_dir: str | None = None
     """If set, each episode's model is also written there (``episode_NNN.pt``) plus ``D_H``."""
+    request_rate: float = 0.05
+    """Requested interventions: the target share of agent steps on which the agent asks for help
+    (``uncertainty.RequestRule``; its uncertainty is ``policy_uncertainty`` of the BC policy)."""
+    human: HumanConfig | None = None
+    """The simulated person's settings (None: ``HumanConfig()``; ``watches=False``: they take
+    over only when asked)."""
 
     def __post_init__(self) -> None:
         schedule(self.condition, 0)  # validates the condition
+        RequestRule(self.request_rate)  # validates the rate
         if self.episodes < 1:
             raise ValueError("episodes must be >= 1")
         if self.update_rule not in UPDATE_RULES:
@@ -79,6 +87,10 @@ class EpisodeRecord:
     """Gradient steps taken by those calls (each stops at loss < 0.005 or 2000 steps)."""
     loss: float
     """Minibatch loss at the end of the last update (nan if none yet)."""
+    requests: int = 0
+    """Requests for help the agent made in this episode (requested interventions)."""
+    requested_takeovers: int = 0
+    """Take-overs that answered a request (a subset of ``takeovers``)."""
 
 
 @dataclass
@@ -131,6 +143,9 @@ class _Session:
     """(obs, action, reward, next_obs, terminated, truncated, episode, human, agent_action) per step."""
     proposal: np.ndarray | None = None
     """The agent's proposal at the current step (None in demonstrations)."""
+    rule: RequestRule | None = None
+    """When the agent asks for help (requested interventions; one rule for the whole session)."""
+    requests: int = 0
 
     def add(self, obs: np.ndarray, action: np.ndarray) -> None:
         self.obs.append(np.asarray(obs, dtype=np.float32).copy())
@@ -161,8 +176,10 @@ def _new_session(config: SessionConfig) -> _Session:
         config=config,
         history=history,
         env=history.wrap(QuadrotorLandingEnv(gusts=config.gusts, n_actions=ACT_DIM)),
-        human=CurrentObservation(quadrotor_human(n_actions=ACT_DIM, seed=config.participant), history),
+        human=CurrentObservation(quadrotor_human(n_actions=ACT_DIM, seed=config.participant, config=config.human),
+                                 history),
         bc=BC(history.feature_dim, ACT_DIM, config.bc, seed=policy_seed),
+        rule=RequestRule(config.request_rate),
     )
 
 
@@ -173,6 +190,11 @@ def _control(s: _Session, modality: Modality, obs: np.ndarray) -> tuple[np.ndarr
         return s.human.act(obs), True
     if modality is Modality.INTERVENTION:
         s.proposal = s.bc.act(obs)
+        return s.human.supervise(obs, s.proposal)
+    if modality is Modality.REQUESTED_INTERVENTION:
+        s.proposal = s.bc.act(obs)
+        if not s.human.in_control and s.rule.update(policy_uncertainty(s.bc.actor, obs)) and s.human.request():
+            s.requests += 1
         return s.human.supervise(obs, s.proposal)
     raise NotImplementedError(
         f"{modality.name}: learning from evaluation and RL are the later CoL stages (SPEC §1, §4), "
@@ -186,7 +208,7 @@ def _episode(s: _Session, index: int, modality: Modality) -> EpisodeRecord:
     env_seed = s.config.env_seed_offset + index
     s.human.reset(_seed(s.config.participant, env_seed, 1))
     obs, _ = s.env.reset(seed=env_seed)
-    updates_before, grads_before = s.updates, s.bc.updates
+    updates_before, grads_before, requests_before = s.updates, s.bc.updates, s.requests
     steps, human_steps, was_human = 0, 0, False
     while True:
         if not s.scaled:
@@ -209,7 +231,8 @@ def _episode(s: _Session, index: int, modality: Modality) -> EpisodeRecord:
     s.update()
     return EpisodeRecord(index, modality, steps, human_steps, len(s.obs), s.human.takeovers,
                          bool(info["success"]), s.updates - updates_before,
-                         s.bc.updates - grads_before, s.loss)
+                         s.bc.updates - grads_before, s.loss, s.requests - requests_before,
+                         s.human.requested_takeovers)
 
 
 def _save(s: _Session, index: int, models: list[dict]) -> None:

@@ -9,7 +9,10 @@ studies. A person cannot react in 0 ms or fly perfectly, so this wrapper adds to
   ``noise_tau``) plus tremor (white noise), clipped to the stick range;
 - **take-over rule** (intervention sessions): grabs the stick when a ``TakeoverRule`` says the
   agent heads for failure, flies a correction, and hands back only after the rule has said
-  "recovered" for ``handback_hold`` seconds (hysteresis: a person does not flicker the trigger).
+  "recovered" for ``handback_hold`` seconds (hysteresis: a person does not flicker the trigger);
+- **answering requests** (requested-intervention sessions): when the agent asks for help
+  (``request``), the person takes over ``reaction_delay`` later and hands back by the same rule;
+  with ``watches`` off they take over only when asked.
 
 Like the pilots, it is a function of what a person sees (observations, and time counted in
 control steps), so it can fly through the web app's input channel too.
@@ -43,6 +46,9 @@ class HumanConfig:
     """Standard deviation of the white tremor, stick units."""
     handback_hold: float = 1.0
     """How long the situation must look recovered before handing back, s."""
+    watches: bool = True
+    """Whether the person takes over unasked when the take-over rule sees danger (False: only
+    when the agent requests help)."""
 
     def __post_init__(self) -> None:
         if self.control_hz <= 0 or self.noise_tau <= 0:
@@ -97,6 +103,10 @@ class SimulatedHuman:
         self.in_control = False
         self._recovered_for = 0
         self.takeovers = 0
+        self.requested_takeovers = 0
+        """Take-overs that answered a request (a subset of ``takeovers``)."""
+        self._answer_in: int | None = None
+        """Steps until the person answers a pending request (None: no request pending)."""
 
     # ------------------------------------------------------------------ API
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -126,6 +136,15 @@ class SimulatedHuman:
         self._executed(action)
         return action, self.in_control
 
+    def request(self) -> bool:
+        """The agent asks for help: the person takes over ``reaction_delay`` from now (at the
+        ``supervise`` call that many steps later). False (ignored) while in control or while
+        an earlier request is pending."""
+        if self.in_control or self._answer_in is not None:
+            return False
+        self._answer_in = self.config.delay_steps
+        return True
+
     # ------------------------------------------------------------------ internals
     def _perceive(self, obs):
         """Record what is on screen now; return what the person is reacting to."""
@@ -135,9 +154,14 @@ class SimulatedHuman:
 
     def _judge(self, seen_obs, seen_step: int) -> None:
         if not self.in_control:
-            if self.takeover.in_danger(seen_obs, seen_step):
+            answered = self._answer_in is not None and self._answer_in <= 0
+            if self._answer_in is not None:
+                self._answer_in -= 1
+            if answered or (self.config.watches and self.takeover.in_danger(seen_obs, seen_step)):
                 self.in_control = True
                 self.takeovers += 1
+                self.requested_takeovers += int(answered)
+                self._answer_in = None
                 self._recovered_for = 0
             return
         if self.takeover.recovered(seen_obs, seen_step):
