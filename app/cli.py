@@ -148,6 +148,7 @@ BENCHES = {
     "pilots": ("col_core.bench.pilots", "success rates and returns of the pilots and simulated humans"),
     "learn": ("col_core.bench.learn", "the seed's learning comparisons at a budget that runs here"),
     "cycle": ("col_core.bench.cycle", "the whole cycle (demos, interventions, evaluations, RL) offline"),
+    "requests": ("col_core.bench.requests", "the agent asks for help vs the person noticing: AUC, take-over steps, success"),
     "selection": ("col_core.bench.selection", "how often version selection keeps the worse version"),
     "cybersteer": ("col_core.bench.cybersteer", "CyberSteer #1 / #2 vs DDPG on the avoidance task"),
     "onpolicy": ("col_core.bench.onpolicy", "DAPG, PPO, TRPO, GAIL and GCL tables"),
@@ -162,6 +163,17 @@ BENCHES = {
     "export": ("app.export.bench", "export speed (rows/s) of an hour of flying in every format"),
     "attack": ("app.bench_attack", "schemathesis, a websocket fuzzer, large bodies, label storm, flood on a real server"),
 }
+
+
+def _rate(text: str) -> float:
+    """``--request-rate``: a number strictly between 0 and 1."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"must be in (0, 1), got {text}")
+    return value
 
 
 def _budget(values) -> tuple[int, int, int] | None:
@@ -200,6 +212,7 @@ def _serve(args: argparse.Namespace) -> int:
                         viewer=not args.no_viewer, worker=not args.no_worker,
                         new_run=args.new_run, run_name=args.run_name, gusts=not args.no_gusts,
                         history=args.history, seed=args.seed, mode=args.mode, switching=args.switching, pace=args.pace, auth=auth,
+                        request_rate=args.request_rate,
                         budget=_budget(args.budget), worker_args=tuple(shlex.split(args.worker_args)))
     from sqlalchemy.engine import make_url
 
@@ -301,6 +314,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "(advantage: the worker trains a critic beside BC from the start)")
     srv.add_argument("--budget", type=int, nargs=3, metavar=("DEMOS", "INTERVENTIONS", "EVALUATIONS"), default=None,
                      help="episodes per stage for --switching budget (default 4 4 10); RL follows")
+    srv.add_argument("--request-rate", type=_rate, default=0.05, metavar="RATE",
+                     help="requested-intervention mode: target share of agent steps on which the agent asks "
+                          "for help, in (0, 1) (the page changes it live)")
     srv.add_argument("--no-gusts", action="store_true", help="calm air")
     srv.add_argument("--history", type=int, default=DEFAULT_HISTORY, metavar="K",
                      help=f"observation history of a new run's policies: the last K observations and "

@@ -52,6 +52,8 @@ class Settings:
     moves on (None: its defaults)."""
     pace: float = 1.0
     """Wall-clock speed-up of the sim (benchmarks only; 1 = real time)."""
+    request_rate: float = 0.05
+    """Requested interventions: the starting target share of agent steps with a request for help."""
     worker_args: tuple[str, ...] = ()
     """Extra command-line arguments of the training worker (``python -m app.worker --help``)."""
     auth: str = "auto"
@@ -104,7 +106,7 @@ class Services:
         self._beat_read: tuple[float, dict] = (-1e9, _NO_BEAT)
         self.sim = SimLoop(self.store, self.control,
                            SimConfig(gusts=settings.gusts, seed=settings.seed, mode=settings.mode, history=settings.history,
-                                     switching=settings.switching, pace=settings.pace,
+                                     switching=settings.switching, pace=settings.pace, request_rate=settings.request_rate,
                                      switching_params=_switching_params(settings)),
                            viewer=self.viewer, on_new_run=self._on_new_run)
         run_id = None

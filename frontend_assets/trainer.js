@@ -10,7 +10,7 @@ const $ = (id) => document.getElementById(id);
 
 /** For tests: the last state, how many input frames the worker sent, whether its socket is open. */
 const T = (window.colTrainer = { state: null, sent: 0, wsOpen: false, rttMs: null, config: null,
-  me: null, readonly: false, endShown: undefined });
+  me: null, readonly: false, endShown: undefined, helpShown: 0, beeps: 0 });
 
 // ---------------------------------------------------------------------------------------------
 // Input: Gamepad API (standard mapping, Mode 2) or the keyboard.
@@ -301,6 +301,13 @@ function setupControls(config) {
     }
   });
   change(modeSel, "/api/sim/mode", "mode");
+  const rate = $("request-rate");
+  rate.addEventListener("change", () => {
+    rate.blur();
+    const v = Number(rate.value);
+    if (Number.isFinite(v) && v > 0 && v < 1) post("/api/sim/request-rate", { rate: v });
+    else showError("the request rate must be a number between 0 and 1");
+  });
   change(swSel, "/api/sim/switching", "kind");
 }
 
@@ -394,7 +401,43 @@ function renderState(s) {
   drawPad(s.pad);
   renderWorkerProgress(w);
   renderEpisodeEnd(s);
+  renderHelpRequest(s);
   renderInputStatus();
+}
+
+// Requested intervention: the agent asks the person to take over (a prompt over the view and a
+// short beep when a request appears; the server keeps the prompt up for a few seconds).
+let audio = null;
+function beep() {
+  try {
+    audio = audio || new AudioContext();
+    if (audio.state === "suspended") audio.resume();
+    const osc = audio.createOscillator();
+    const gain = audio.createGain();
+    osc.frequency.value = 880;
+    gain.gain.setValueAtTime(0.15, audio.currentTime);
+    gain.gain.exponentialRampToValueAtTime(0.001, audio.currentTime + 0.25);
+    osc.connect(gain).connect(audio.destination);
+    osc.start();
+    osc.stop(audio.currentTime + 0.25);
+    T.beeps += 1;
+  } catch (_) { /* no audio output: the prompt still shows */ }
+}
+
+function renderHelpRequest(s) {
+  const requesting = s.mode === "requested-intervention";
+  $("request-controls").hidden = !requesting;
+  const rate = $("request-rate");
+  if (s.request_rate != null && document.activeElement !== rate) rate.value = String(s.request_rate);
+  const u = s.uncertainty == null ? "–" : s.uncertainty.toPrecision(2);
+  setText("hud-requests", requesting ? `${s.requests ?? 0} this episode · uncertainty ${u}` : "–");
+  const el = $("help-request");
+  const show = requesting && Boolean(s.help_requested) && s.controller !== "human";
+  if (show && el.hidden) {
+    T.helpShown += 1;
+    beep();
+  }
+  el.hidden = !show;
 }
 
 /** The worker's long work (pre-training, fitting the reward model): a bar, done / total, time left. */

@@ -30,6 +30,11 @@ class SwitchingBody(BaseModel):
     kind: Literal[vocab.values(vocab.Switching)]
 
 
+class RequestRateBody(BaseModel):
+    rate: float = Field(gt=0.0, lt=1.0, allow_inf_nan=False)
+    """Target share of agent steps on which the agent asks for help (requested interventions)."""
+
+
 class NewRunBody(BaseModel):
     name: str | None = Field(None, max_length=MAX_RUN_NAME)
 

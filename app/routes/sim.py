@@ -9,7 +9,7 @@ from app.auth import Trainer
 from app.openapi import answers, invalid
 from app.routes.deps import TRAINER, VIEWER, ServicesDep
 from app.routes.view import PATH as VIEW_PATH
-from app.routes.schemas import ConfigPublic, LabelAckPublic, LabelBody, ModeBody, NewRunBody, SwitchingBody
+from app.routes.schemas import ConfigPublic, LabelAckPublic, LabelBody, ModeBody, NewRunBody, RequestRateBody, SwitchingBody
 from app.services import LabelKeyTaken, Services
 from app.sim import MODES
 from col_core import vocab
@@ -80,6 +80,12 @@ def mode(s: ServicesDep, body: ModeBody) -> dict:
 @router.post("/api/sim/switching", summary="Choose the switching function", dependencies=TRAINER)
 def switching(s: ServicesDep, body: SwitchingBody) -> dict:
     return _cmd(s, "switching", body.kind, "kind")
+
+
+@router.post("/api/sim/request-rate", summary="Set how often the agent asks for help (requested interventions)",
+             dependencies=TRAINER)
+def request_rate(s: ServicesDep, body: RequestRateBody) -> dict:
+    return _cmd(s, "request_rate", body.rate, "rate")
 
 
 @router.post("/api/sim/label", summary="A live good / bad judgement of the agent (Evaluation mode)",

@@ -48,7 +48,7 @@ Where things live (every name is also importable from ``app.sim`` itself):
 - ``arbitration.py``: ``arbitrate``, who flies a step and which action is applied (a pure
   function of the modality, the human's input and the agent's proposal), and its ``Decision``;
 - ``commands.py``: the commands other threads queue for the loop (``Pause``, ``Resume``,
-  ``Reset``, ``SetMode``, ``SetSwitching``, ``NewRun``, ``LiveLabel``; ``from_name``), ``MODES``;
+  ``Reset``, ``SetMode``, ``SetSwitching``, ``NewRun``, ``SetRequestRate``, ``LiveLabel``; ``from_name``), ``MODES``;
 - ``recorder.py``: ``EpisodeRecorder`` (the open ``Episode``'s bookkeeping, its step buffer
   and flushes, live labels over ``LIVE_WINDOW_S``) and ``StoreWriter`` (the writer thread);
 - ``timing.py``: ``LoopTimer`` (pacing, jitter, compute, real-time factor);
@@ -67,6 +67,7 @@ from app.sim.commands import (
     Reset,
     Resume,
     SetMode,
+    SetRequestRate,
     SetSwitching,
     from_name,
 )
@@ -80,6 +81,6 @@ __all__ = [
     "ENV_ID", "EXPLORATION_SIGMA", "EXPLORING", "LABELS", "LIVE_WINDOW_S", "MODES",
     "CheckpointWatcher", "Command", "Decision", "Episode", "EpisodeRecorder", "EpisodeRef",
     "LiveAdvantageSwitching", "LiveLabel", "LoopTimer", "NewRun", "Pause", "Reset", "Resume",
-    "SetMode", "SetSwitching", "SimConfig", "SimLoop", "StoreWriter", "arbitrate", "from_name",
+    "SetMode", "SetRequestRate", "SetSwitching", "SimConfig", "SimLoop", "StoreWriter", "arbitrate", "from_name",
     "live_window", "load_for_run", "meta_history", "mj_state", "model_hash", "outcome_of",
 ]

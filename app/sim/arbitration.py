@@ -5,7 +5,7 @@
   samples). A demonstration starts only once the person acts (``acts``: a stick beyond
   ``DEAD_ZONE`` or the trigger); until then the loop does not step it, so an idle page with
   neutral sticks records nothing.
-- Intervention, Autonomous, Evaluation and RL: the agent, unless the human holds the take-over
+- Intervention, Requested intervention, Autonomous, Evaluation and RL: the agent, unless the human holds the take-over
   trigger with fresh input; releasing hands back. Input sampled before the episode began never
   takes it over: a trigger held through a reset or a switch of modality does not carry over
   into the next episode, whose first state the person has not seen yet.

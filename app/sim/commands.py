@@ -53,6 +53,17 @@ class NewRun:
 
 
 @dataclass(frozen=True)
+class SetRequestRate:
+    """The target share of agent steps on which the agent asks for help (requested interventions)."""
+
+    rate: float
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.rate, (int, float)) and 0.0 < float(self.rate) < 1.0):
+            raise ValueError("request rate must be a number in (0, 1)")
+
+
+@dataclass(frozen=True)
 class LiveLabel:
     """A live good / bad press (not ``Label``: that is the vocabulary's enum of its values)."""
 
@@ -61,10 +72,10 @@ class LiveLabel:
     user_id: int | None = None
 
 
-Command = Pause | Resume | Reset | SetMode | SetSwitching | NewRun | LiveLabel
+Command = Pause | Resume | Reset | SetMode | SetSwitching | NewRun | SetRequestRate | LiveLabel
 
 _BY_NAME = {"pause": Pause, "resume": Resume, "reset": Reset, "new_run": NewRun, "mode": SetMode,
-            "switching": SetSwitching, "label": LiveLabel}
+            "switching": SetSwitching, "label": LiveLabel, "request_rate": SetRequestRate}
 
 
 def from_name(name: str, value=None) -> Command:

@@ -27,7 +27,8 @@ from col_core.cycle import EpisodeOutcome, Modality, make_switching
 from col_core.envs.quadrotor.landing import ACT_DIM, CONTROL_HZ, OBS_DIM, QuadrotorLandingEnv
 from col_core.learn.bc import BC, BCConfig
 from col_core.learn.history import DEFAULT_HISTORY, History, HistoryBuffer, HistoryMismatch
-from col_core.vocab import ACTOR_CRITIC_MODALITIES, Label, values
+from col_core.learn.uncertainty import RequestRule, policy_uncertainty
+from col_core.vocab import ACTOR_CRITIC_MODALITIES, Controller, Label, values
 
 log = logging.getLogger("col.sim")
 
@@ -37,6 +38,8 @@ log = logging.getLogger("col.sim")
 EXPLORING = ACTOR_CRITIC_MODALITIES
 EXPLORATION_SIGMA = 0.1
 LABELS = values(Label)
+REQUEST_SHOW_S = 3.0
+"""How long the HUD asks the person to take over after a request (unless they take over sooner)."""
 
 
 @dataclass
@@ -55,6 +58,9 @@ class SimConfig:
     history: int = DEFAULT_HISTORY
     """Observation history k of a run this sim creates (recorded in its config); a run flown
     again keeps its own (``app.worker.run_history``)."""
+    request_rate: float = 0.05
+    """Requested interventions: the target share of agent steps on which the agent asks the
+    person to take over (``uncertainty.RequestRule``; the trainer changes it live)."""
 
 
 def episode_summary(ep: Episode, outcome: str, success: bool | None, distance_m: float) -> dict:
@@ -120,6 +126,14 @@ class SimLoop:
         self._noise_rng = np.random.default_rng(self.config.seed)
         self._next_proposal: tuple[int | None, np.ndarray] | None = None
         self.switch_count = 0
+        self.requests = RequestRule(self.config.request_rate)
+        """When the agent asks for help (requested interventions): its uncertainty's recent
+        values and the trainer's target rate."""
+        self.uncertainty: float | None = None
+        """The agent's uncertainty at the last step it flew in requested-intervention mode."""
+        self._asked_at: int | None = None
+        """The episode step of the standing request (None: none, or the person answered it)."""
+        self.episode_requests = 0
 
     @property
     def episode(self) -> Episode | None:
@@ -230,6 +244,8 @@ class SimLoop:
                 self._set_mode(mode, "manual")
             case commands.SetSwitching(kind):
                 self.switching = self._make_switching(kind)
+            case commands.SetRequestRate(rate):
+                self.requests.rate = rate
             case commands.LiveLabel(label, client_id, user_id):
                 self.recorder.label(label, client_id, user_id, self.config.control_hz)
             case commands.NewRun(name):
@@ -258,6 +274,7 @@ class SimLoop:
         self.recent.clear()
         self.last_episode = None
         self.episode_count = len(self.store.episodes(run_id))
+        self.requests = RequestRule(self.requests.rate)  # a new policy: its own uncertainties
         self.run_history = run_history(self.store.get_run(run_id))
         if self.run_history.k != self.config.history:
             log.warning("run %d flies with its own history k=%d (k=%d applies to new runs)",
@@ -293,6 +310,7 @@ class SimLoop:
                             model_hash=self.model_hash, policy_version=self.policy_version,
                             input_since=self.control.clock())
         self.episode_count += 1
+        self._asked_at, self.episode_requests = None, 0
         self._noise_rng = np.random.default_rng([self.config.seed, index])
         self._announce(obs, new_episode=True)
         if self.viewer is not None:
@@ -413,6 +431,7 @@ class SimLoop:
         if decision.human and sample.seq != self._last_seq:
             self.input_latency.append(self.control.clock() - sample.received)
             self._last_seq = sample.seq
+        requested = self._ask(ep, controller, decision.stalled)
         handover = self.recorder.hand_to(controller, stalled=decision.stalled)
         state = mj_state(self.env)
         obs2, reward, terminated, truncated, info = self.env.step(action)
@@ -421,7 +440,7 @@ class SimLoop:
             t=ep.steps, wall_time=wall, obs=obs, action=action, agent_action=proposal,
             controller=controller, reward=float(reward), terminated=bool(terminated),
             truncated=bool(truncated), handover=handover, mj_state=state,
-            gust=np.asarray(info["gust"], dtype=np.float32), stalled=decision.stalled), obs2)
+            gust=np.asarray(info["gust"], dtype=np.float32), stalled=decision.stalled, requested=requested), obs2)
         self._features.step(action, obs2)  # the executed action, whoever flew it
         if self.viewer is not None:
             try:
@@ -438,6 +457,30 @@ class SimLoop:
             self.recorder.flush_if_due()
             self._announce(obs2)
 
+    def _ask(self, ep: Episode, controller: str, stalled: bool) -> bool:
+        """Requested interventions: whether the agent asks for help at this step (its uncertainty
+        at the state about to be acted on tops the rule's threshold); the person flying answers
+        a standing request."""
+        if self.mode is not Modality.REQUESTED_INTERVENTION:
+            return False
+        if controller == Controller.HUMAN.value:
+            self._asked_at = None
+            return False
+        if stalled:
+            return False
+        self.uncertainty = policy_uncertainty(self._actor, self.features())
+        if not self.requests.update(self.uncertainty):
+            return False
+        self._asked_at = ep.steps
+        self.episode_requests += 1
+        return True
+
+    def help_requested(self) -> bool:
+        """Whether the HUD asks the person to take over now (a request of the last ``REQUEST_SHOW_S``)."""
+        ep = self.episode
+        return (ep is not None and self._asked_at is not None
+                and ep.steps - self._asked_at < REQUEST_SHOW_S * self.config.control_hz)
+
     # ------------------------------------------------------------------ state for the HUD
     def _publish(self, obs, controller, sample, fresh) -> None:
         ep = self.episode
@@ -450,6 +493,7 @@ class SimLoop:
             "input_fresh": bool(fresh),
             "input_source": sample.source if sample is not None else None,
             "takeover": bool(fresh and sample.takeover),
+            "help_requested": self.help_requested(),
         }
         with self._lock:
             self._snapshot = snap
@@ -482,6 +526,11 @@ class SimLoop:
             "input_fresh": snap.get("input_fresh", False),
             "input_source": snap.get("input_source"),
             "takeover": snap.get("takeover", False),
+            # requested interventions: the agent asks the person to take over (the HUD's prompt)
+            "help_requested": snap.get("help_requested", False),
+            "request_rate": self.requests.rate,
+            "uncertainty": self.uncertainty,
+            "requests": self.episode_requests,
             "input_rate_hz": self.control.rate_hz(),
             "pad": snap.get("pad", [-1.0, -1.0, 0.0]),
             "position": snap.get("position", [0.0, 0.0, 0.0]),

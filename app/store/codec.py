@@ -59,6 +59,8 @@ class StepRecord:
     """float32[3] wind gust, or None."""
     stalled: bool = False
     """The agent flew it only because the person's held input went stale (a page stall)."""
+    requested: bool = False
+    """The agent asked the person to take over at this step (requested interventions)."""
 
 
 # ----------------------------------------------------------------------------- serialisation
@@ -110,7 +112,7 @@ def _encode_steps(steps: Sequence[StepRecord]) -> list[dict[str, Any]]:
         rows.append({
             "t": t, "wall_time": wall, "controller": r.controller, "reward": reward,
             "terminated": bool(r.terminated), "truncated": bool(r.truncated), "handover": bool(r.handover),
-            "stalled": bool(r.stalled), "obs": obs[-1].tobytes(), "action": act[-1].tobytes(),
+            "stalled": bool(r.stalled), "requested": bool(r.requested), "obs": obs[-1].tobytes(), "action": act[-1].tobytes(),
             "agent_action": None if a is None else a.tobytes(),
             "mj_state": _vector(r.mj_state, _F64, None, "mj_state", i).tobytes(), "gust": gust,
         })  # fmt: skip

@@ -15,7 +15,7 @@ from app.store.models import Episode, Step
 
 CHUNK = 5000  # rows fetched at a time
 _COLS = (Step.episode_id, Step.t, Step.wall_time, Step.controller, Step.reward, Step.terminated, Step.truncated,
-         Step.handover, Step.stalled, Step.obs, Step.action, Step.agent_action, Step.mj_state, Step.gust)
+         Step.handover, Step.stalled, Step.requested, Step.obs, Step.action, Step.agent_action, Step.mj_state, Step.gust)
 
 
 class ColumnsMixin:
@@ -23,8 +23,8 @@ class ColumnsMixin:
 
     def episode_columns(self, run_id: int, episode_ids: Iterable[int] | None = None) -> Iterator[tuple[int, dict]]:
         """``(episode_id, columns)`` of a run's episodes in step order: ``t`` int64[N],
-        ``wall_time`` float64, ``human``, ``terminated``, ``truncated``, ``handover``, ``stalled``
-        bool, ``reward`` float64, ``obs`` float32[N, 15], ``action`` and ``agent_action``
+        ``wall_time`` float64, ``human``, ``terminated``, ``truncated``, ``handover``, ``stalled``,
+        ``requested`` bool, ``reward`` float64, ``obs`` float32[N, 15], ``action`` and ``agent_action``
         float32[N, 4] (NaN where none was recorded), ``mj_state`` float64[N, S], ``gust``
         float32[N, 3] (NaN where none). Only ``episode_ids`` when given; episodes without steps
         are not listed."""
@@ -72,7 +72,7 @@ def _blobs(values: list[bytes | None], dtype: np.dtype, width: int) -> np.ndarra
 
 def _columns(cols: list[tuple]) -> dict[str, np.ndarray]:
     """One episode's columns (tuples in ``_COLS`` order) as arrays."""
-    (_, t, wall, who, reward, term, trunc, hand, stall, obs, act, agent, state, gust) = cols
+    (_, t, wall, who, reward, term, trunc, hand, stall, req, obs, act, agent, state, gust) = cols
     widths = {len(s) for s in state}
     if len(widths) != 1:
         raise ValueError("an episode's MuJoCo states differ in length")
@@ -81,6 +81,7 @@ def _columns(cols: list[tuple]) -> dict[str, np.ndarray]:
         "human": np.asarray([c == "human" for c in who], bool), "reward": np.asarray(reward, np.float64),
         "terminated": np.asarray(term, bool), "truncated": np.asarray(trunc, bool),
         "handover": np.asarray(hand, bool), "stalled": np.asarray(stall, bool),
+        "requested": np.asarray(req, bool),
         "obs": _blobs(list(obs), _F32, OBS_DIM), "action": _blobs(list(act), _F32, ACT_DIM),
         "agent_action": _blobs(list(agent), _F32, ACT_DIM),
         "mj_state": _blobs(list(state), _F64, widths.pop() // 8), "gust": _blobs(list(gust), _F32, GUST_DIM),

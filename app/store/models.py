@@ -96,6 +96,8 @@ class Step(Base):
     stalled: Mapped[bool] = mapped_column(default=False, server_default=sa_false())
     """The agent flew this step only because the person's held input went stale (dead-man: a page
     stall, a dropped connection); not a hand-back by the person."""
+    requested: Mapped[bool] = mapped_column(default=False, server_default=sa_false())
+    """The agent asked the person to take over at this step (requested interventions)."""
     mj_state: Mapped[bytes]  # float64[any]
     gust: Mapped[bytes | None]  # float32[3]
 

@@ -51,6 +51,7 @@ TABLES = {
     Modality.AUTONOMOUS: SUPERVISED,
     Modality.EVALUATION: SUPERVISED,
     Modality.RL: SUPERVISED,
+    Modality.REQUESTED_INTERVENTION: SUPERVISED,  # a request asks; only the trigger takes over
 }
 
 

@@ -1,0 +1,222 @@
+"""``col bench requests``: the agent asks for help vs the person noticing (gusty quadrotor).
+
+Per simulated participant (one seed each), the same budget of episodes, a BC ensemble from
+random weights (``BCConfig.realtime`` with ``--ensemble`` members and at most ``--max-updates``
+minibatches per update, the per-episode update rule, so it runs on two cores):
+
+1. **How well uncertainty predicts take-overs (AUC).** The policy after the ``--demos``
+   demonstrations flies ``--auc-episodes`` intervention episodes, frozen, the person watching;
+   at every agent-flown step each estimator of ``col_core.learn.uncertainty`` is recorded
+   (``ensemble``: the members' disagreement; ``critic``: the spread of a critic ensemble fitted
+   to the demonstrations by fitted Q evaluation of this policy; ``sensitivity``), labelled by
+   whether the person takes over within ``--horizon`` steps; AUC per estimator.
+2. **Requests vs person-gated interventions.** ``--demos`` demonstrations then
+   ``--interventions`` episodes in one of three conditions: ``person`` (Intervention: the
+   person takes over when they see danger), ``requests`` (Requested intervention: the agent
+   also asks at ``--rate`` of its steps, the person still takes over unasked) and
+   ``requests-only`` (the person takes over only when asked). Reported: the person's take-over
+   steps over the intervention episodes, take-overs, requests, and the final policy's success
+   on ``--eval`` gusty episodes (the same for every condition).
+
+Every figure is mean ± s.e. over participants.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+import numpy as np
+import torch
+
+from col_core.cycle.session import EVAL_SEED, SessionConfig, evaluate_model, load_policy, run_session
+from col_core.envs.quadrotor import ACT_DIM, QuadrotorLandingEnv
+from col_core.learn.bc import BCConfig
+from col_core.learn.checkpoint import history_of
+from col_core.learn.history import CurrentObservation
+from col_core.learn.networks import CriticEnsemble
+from col_core.learn.uncertainty import (
+    ESTIMATORS,
+    action_disagreement,
+    critic_disagreement,
+    rank_auc,
+    sensitivity,
+    takeover_ahead,
+)
+from col_core.pilots import HumanConfig, quadrotor_human
+from col_core.vocab import Modality
+
+CONDITIONS = ("person", "requests", "requests-only")
+AUC_SEED = 500_000
+"""The frozen policy's AUC episodes are reset from this seed on (apart from training and evaluation)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Budget:
+    demos: int = 2
+    interventions: int = 4
+    eval_episodes: int = 20
+    auc_episodes: int = 4
+    horizon: int = 10
+    rate: float = 0.05
+    ensemble: int = 3
+    max_updates: int = 300
+    critic_updates: int = 300
+
+
+def _session_config(b: Budget, participant: int, condition: str) -> SessionConfig:
+    bc = dataclasses.replace(BCConfig.realtime(), ensemble=b.ensemble, max_updates=b.max_updates)
+    human = HumanConfig(watches=condition != "requests-only")
+    return SessionConfig(episodes=b.demos + b.interventions, participant=participant, bc=bc,
+                         update_rule="episode", request_rate=b.rate, human=human)
+
+
+def _modalities(b: Budget, condition: str) -> list[Modality]:
+    later = Modality.INTERVENTION if condition == "person" else Modality.REQUESTED_INTERVENTION
+    return [Modality.DEMONSTRATION] * b.demos + [later] * b.interventions
+
+
+def fit_critic(trajectory, actor, members: int = 5, updates: int = 300, gamma: float = 0.99,
+               seed: int = 0) -> CriticEnsemble:
+    """A critic ensemble of ``actor`` fitted to ``trajectory``'s transitions by fitted Q
+    evaluation (TD targets ``r + gamma (1 - done) Q'(s', pi(s'))``, Polyak targets); each member
+    its own initialisation and minibatches."""
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    o, a, r, o2, d = (torch.as_tensor(np.asarray(x, np.float32)) for x in
+                      (trajectory.obs, trajectory.action, trajectory.reward, trajectory.next_obs, trajectory.done))
+    critic = CriticEnsemble(o.shape[1], a.shape[1], hidden=(64, 64), n=members)
+    std = o.std(0)
+    critic.set_obs_scaling(o.mean(0), std)
+    target = CriticEnsemble(o.shape[1], a.shape[1], hidden=(64, 64), n=members)
+    target.load_state_dict(critic.state_dict())
+    opt = torch.optim.Adam(critic.parameters(), lr=1e-3)
+    with torch.no_grad():
+        a2 = actor(o2)
+    for _ in range(updates):
+        idx = torch.as_tensor(rng.integers(0, len(o), size=(members, min(128, len(o)))))
+        with torch.no_grad():
+            y = r[idx] + gamma * (1 - d[idx]) * torch.stack(
+                [m(o2[i], a2[i]) for m, i in zip(target.members, idx)])
+        q = torch.stack([m(o[i], a[i]) for m, i in zip(critic.members, idx)])
+        loss = ((q - y) ** 2).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        with torch.no_grad():
+            for p, tp in zip(critic.parameters(), target.parameters()):
+                tp.mul_(0.95).add_(0.05 * p)
+    return critic
+
+
+def auc_run(b: Budget, participant: int, session) -> dict:
+    """AUC of each estimator for one participant's policy after the demonstrations."""
+    state = session.models[b.demos - 1]
+    history = history_of(state)
+    bc = load_policy(state)
+    demo = session.trajectory
+    keep = demo.episode < b.demos
+    demo_t = dataclasses.replace(demo, **{f.name: getattr(demo, f.name)[keep] for f in dataclasses.fields(demo)
+                                          if isinstance(getattr(demo, f.name), np.ndarray)})
+    critic = fit_critic(demo_t, bc.actor, updates=b.critic_updates, seed=participant)
+    env = history.wrap(QuadrotorLandingEnv(gusts=True, n_actions=ACT_DIM))
+    human = CurrentObservation(quadrotor_human(n_actions=ACT_DIM, seed=participant), history)
+    scores = {k: [] for k in ESTIMATORS}
+    flags, episodes = [], []
+    for e in range(b.auc_episodes):
+        seed = AUC_SEED + 1000 * participant + e
+        human.reset(seed)
+        obs, _ = env.reset(seed=seed)
+        while True:
+            scores["ensemble"].append(float(action_disagreement(bc.actor, obs)[0]))
+            scores["critic"].append(float(critic_disagreement(critic, bc.actor, obs)[0]))
+            scores["sensitivity"].append(float(sensitivity(bc.actor, obs)[0]))
+            action, in_control = human.supervise(obs, bc.act(obs))
+            flags.append(in_control)
+            episodes.append(e)
+            obs, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                break
+    label, scored = takeover_ahead(flags, episodes, b.horizon)
+    out = {k: rank_auc(np.asarray(v)[scored], label[scored]) for k, v in scores.items()}
+    out["positives"] = int(label[scored].sum())
+    out["scored"] = int(scored.sum())
+    return out
+
+
+def condition_run(b: Budget, participant: int, condition: str):
+    """One participant's session in one condition: (the session, its row of figures)."""
+    s = run_session(_session_config(b, participant, condition), _modalities(b, condition))
+    later = s.records[b.demos:]
+    ev = evaluate_model(s.final_model, episodes=b.eval_episodes, seed=EVAL_SEED, gusts=True)
+    row = {"takeover_steps": sum(r.human_steps for r in later), "takeovers": sum(r.takeovers for r in later),
+           "requests": sum(r.requests for r in later), "answered": sum(r.requested_takeovers for r in later),
+           "agent_steps": sum(r.steps - r.human_steps for r in later),
+           "train_success": float(np.mean([r.success for r in later])), "final_success": ev["success_rate"]}
+    return s, row
+
+
+def run(b: Budget, participants: list[int], conditions=CONDITIONS, log=print) -> dict:
+    aucs, rows = [], {c: [] for c in conditions}
+    for p in participants:
+        for c in conditions:
+            s, row = condition_run(b, p, c)
+            rows[c].append(row)
+            log(f"  participant {p} {c:<13} " + " ".join(f"{k}={v:.3g}" for k, v in row.items()))
+            if c == conditions[0]:
+                aucs.append(auc_run(b, p, s))
+                log(f"  participant {p} AUC " + " ".join(f"{k}={v:.3g}" for k, v in aucs[-1].items()))
+    return {"auc": aucs, "rows": rows}
+
+
+def report(result: dict, b: Budget, command: str) -> str:
+    from col_core.bench.runner import mean_se
+
+    def ms(values, fmt="{:.3f}"):
+        m, se = mean_se(values)
+        return f"{fmt.format(m)} ± {fmt.format(se)}"
+
+    n = len(result["auc"])
+    lines = [f"col bench requests  (command: {command})",
+             f"  {n} participants, gusts; {b.demos} demonstrations + {b.interventions} intervention episodes, "
+             f"BC ensemble of {b.ensemble} (<= {b.max_updates} minibatches per update), request rate {b.rate}, "
+             f"final success on {b.eval_episodes} episodes",
+             f"  AUC of take-over within {b.horizon} steps ({b.auc_episodes} frozen-policy episodes each; "
+             "0.5 = chance):"]
+    for k in ESTIMATORS:
+        vals = [a[k] for a in result["auc"] if np.isfinite(a[k])]
+        lines.append(f"    {k:<12} {ms(vals) if vals else 'n/a'}  ({len(vals)} participants with take-overs)")
+    lines.append("  condition       take-over steps   take-overs     requests       final success")
+    for c, rows in result["rows"].items():
+        lines.append(f"    {c:<13} {ms([r['takeover_steps'] for r in rows], '{:.1f}'):>16} "
+                     f"{ms([r['takeovers'] for r in rows], '{:.1f}'):>13} {ms([r['requests'] for r in rows], '{:.1f}'):>13} "
+                     f"{ms([r['final_success'] for r in rows], '{:.2f}'):>16}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from col_core.bench.runner import command_line
+
+    torch.set_num_threads(1)
+    d = Budget()
+    p = argparse.ArgumentParser(prog="col bench requests", description=__doc__.splitlines()[0])
+    p.add_argument("--participants", type=int, default=3)
+    p.add_argument("--first-participant", type=int, default=0)
+    p.add_argument("--conditions", nargs="+", choices=CONDITIONS, default=list(CONDITIONS))
+    for name in ("demos", "interventions", "eval_episodes", "auc_episodes", "horizon", "ensemble", "max_updates",
+                 "critic_updates"):
+        flag = "--eval" if name == "eval_episodes" else "--" + name.replace("_", "-")
+        p.add_argument(flag, dest=name, type=int, default=getattr(d, name))
+    p.add_argument("--rate", type=float, default=d.rate, help="target request rate in (0, 1)")
+    a = p.parse_args(argv)
+    if a.participants < 1 or min(a.demos, a.interventions, a.eval_episodes, a.auc_episodes, a.horizon,
+                                 a.max_updates, a.critic_updates) < 1 or a.ensemble < 2:
+        p.error("counts must be >= 1 and --ensemble >= 2")
+    if not 0.0 < a.rate < 1.0:
+        p.error("--rate must be in (0, 1)")
+    b = Budget(a.demos, a.interventions, a.eval_episodes, a.auc_episodes, a.horizon, a.rate, a.ensemble,
+               a.max_updates, a.critic_updates)
+    people = list(range(a.first_participant, a.first_participant + a.participants))
+    result = run(b, people, tuple(a.conditions), log=lambda s: print(s, flush=True))
+    print(report(result, b, command_line("requests", argv)))
+    return 0
