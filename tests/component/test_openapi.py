@@ -28,6 +28,7 @@ BODIES = {  # a valid body of each route that takes one
     "/api/sim/new-run": {"name": "probe"},
     "/api/sim/mode": {"mode": "autonomous"},
     "/api/sim/switching": {"kind": "manual"},
+    "/api/sim/request-rate": {"rate": 0.05},
     "/api/sim/label": {"label": "good", "client_id": "probe-1"},
     "/api/episodes/{episode_id}/labels": {"label": "good", "t_start": 0, "t_end": 0, "client_id": "probe-2"},
 }
