@@ -8,7 +8,8 @@ minibatches per update, the per-episode update rule, so it runs on two cores):
    demonstrations flies ``--auc-episodes`` intervention episodes, frozen, the person watching;
    at every agent-flown step each estimator of ``col_core.learn.uncertainty`` is recorded
    (``ensemble``: the members' disagreement; ``critic``: the spread of a critic ensemble fitted
-   to the demonstrations by fitted Q evaluation of this policy; ``sensitivity``), labelled by
+   to the demonstrations by fitted Q evaluation of this policy; ``sensitivity``; ``novelty``:
+   the distance to the nearest demonstrated state), labelled by
    whether the person takes over within ``--horizon`` steps; AUC per estimator.
 2. **Requests vs person-gated interventions.** ``--demos`` demonstrations then
    ``--interventions`` episodes in one of three conditions: ``person`` (Intervention: the
@@ -39,6 +40,7 @@ from col_core.learn.uncertainty import (
     ESTIMATORS,
     action_disagreement,
     critic_disagreement,
+    novelty,
     rank_auc,
     sensitivity,
     takeover_ahead,
@@ -121,6 +123,7 @@ def auc_run(b: Budget, participant: int, session) -> dict:
     critic = fit_critic(demo_t, bc.actor, updates=b.critic_updates, seed=participant)
     env = history.wrap(QuadrotorLandingEnv(gusts=True, n_actions=ACT_DIM))
     human = CurrentObservation(quadrotor_human(n_actions=ACT_DIM, seed=participant), history)
+    scale = bc.actor.members[0].obs_std.numpy()
     scores = {k: [] for k in ESTIMATORS}
     flags, episodes = [], []
     for e in range(b.auc_episodes):
@@ -131,6 +134,7 @@ def auc_run(b: Budget, participant: int, session) -> dict:
             scores["ensemble"].append(float(action_disagreement(bc.actor, obs)[0]))
             scores["critic"].append(float(critic_disagreement(critic, bc.actor, obs)[0]))
             scores["sensitivity"].append(float(sensitivity(bc.actor, obs)[0]))
+            scores["novelty"].append(float(novelty(demo_t.obs[demo_t.human], obs, scale)[0]))
             action, in_control = human.supervise(obs, bc.act(obs))
             flags.append(in_control)
             episodes.append(e)
@@ -156,9 +160,14 @@ def condition_run(b: Budget, participant: int, condition: str):
     return s, row
 
 
-def run(b: Budget, participants: list[int], conditions=CONDITIONS, log=print) -> dict:
+def run(b: Budget, participants: list[int], conditions=CONDITIONS, log=print, auc_only: bool = False) -> dict:
     aucs, rows = [], {c: [] for c in conditions}
     for p in participants:
+        if auc_only:  # the demonstrations alone, then the frozen policy's AUC episodes
+            cfg = dataclasses.replace(_session_config(b, p, "person"), episodes=b.demos)
+            aucs.append(auc_run(b, p, run_session(cfg, [Modality.DEMONSTRATION] * b.demos)))
+            log(f"  participant {p} AUC " + " ".join(f"{k}={v:.3g}" for k, v in aucs[-1].items()))
+            continue
         for c in conditions:
             s, row = condition_run(b, p, c)
             rows[c].append(row)
@@ -177,15 +186,18 @@ def report(result: dict, b: Budget, command: str) -> str:
         return f"{fmt.format(m)} ± {fmt.format(se)}"
 
     n = len(result["auc"])
+    budget = (f"{b.demos} demonstrations" if not any(result["rows"].values())
+              else f"{b.demos} demonstrations + {b.interventions} intervention episodes")
     lines = [f"col bench requests  (command: {command})",
-             f"  {n} participants, gusts; {b.demos} demonstrations + {b.interventions} intervention episodes, "
-             f"BC ensemble of {b.ensemble} (<= {b.max_updates} minibatches per update), request rate {b.rate}, "
+             f"  {n} participants, gusts; {budget}, BC ensemble of {b.ensemble} (<= {b.max_updates} minibatches per update), request rate {b.rate}, "
              f"final success on {b.eval_episodes} episodes",
              f"  AUC of take-over within {b.horizon} steps ({b.auc_episodes} frozen-policy episodes each; "
              "0.5 = chance):"]
     for k in ESTIMATORS:
         vals = [a[k] for a in result["auc"] if np.isfinite(a[k])]
         lines.append(f"    {k:<12} {ms(vals) if vals else 'n/a'}  ({len(vals)} participants with take-overs)")
+    if not any(result["rows"].values()):
+        return "\n".join(lines)
     lines.append("  condition       take-over steps   take-overs     requests       final success")
     for c, rows in result["rows"].items():
         lines.append(f"    {c:<13} {ms([r['takeover_steps'] for r in rows], '{:.1f}'):>16} "
@@ -208,6 +220,7 @@ def main(argv: list[str] | None = None) -> int:
         flag = "--eval" if name == "eval_episodes" else "--" + name.replace("_", "-")
         p.add_argument(flag, dest=name, type=int, default=getattr(d, name))
     p.add_argument("--rate", type=float, default=d.rate, help="target request rate in (0, 1)")
+    p.add_argument("--auc-only", action="store_true", help="only the AUC of the estimators (no conditions)")
     a = p.parse_args(argv)
     if a.participants < 1 or min(a.demos, a.interventions, a.eval_episodes, a.auc_episodes, a.horizon,
                                  a.max_updates, a.critic_updates) < 1 or a.ensemble < 2:
@@ -217,6 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     b = Budget(a.demos, a.interventions, a.eval_episodes, a.auc_episodes, a.horizon, a.rate, a.ensemble,
                a.max_updates, a.critic_updates)
     people = list(range(a.first_participant, a.first_participant + a.participants))
-    result = run(b, people, tuple(a.conditions), log=lambda s: print(s, flush=True))
+    result = run(b, people, () if a.auc_only else tuple(a.conditions), log=lambda s: print(s, flush=True),
+                 auc_only=a.auc_only)
     print(report(result, b, command_line("requests", argv)))
     return 0

@@ -10,7 +10,9 @@ share them:
   members' actions, averaged over action dimensions); ``critic`` the spread of a critic
   ensemble's members at the policy's action (``CriticEnsemble``: the std of ``Q_i(s, pi(s))``);
   ``sensitivity`` how far the action moves when the observation is nudged by a few hundredths of
-  its scale (any network, one member is enough). ``policy_uncertainty`` picks the ensemble's
+  its scale (any network, one member is enough); ``novelty`` the distance from the state to the
+  nearest state the policy learnt from (in the actor's input scale; the policy is not
+  consulted). ``policy_uncertainty`` picks the ensemble's
   disagreement for an ``EnsembleActor`` and the sensitivity for one network.
 - **Scoring** an estimator against the person's take-overs: ``takeover_ahead`` labels each
   agent-flown step by whether the person takes over within the next ``horizon`` steps, and
@@ -31,7 +33,7 @@ import torch
 
 from col_core.learn.networks import CriticEnsemble, EnsembleActor
 
-ESTIMATORS = ("ensemble", "critic", "sensitivity")
+ESTIMATORS = ("ensemble", "critic", "sensitivity", "novelty")
 SENSITIVITY_SCALE = 0.05
 """Std of the observation nudge of ``sensitivity``, in units of the actor's input scale."""
 SENSITIVITY_SAMPLES = 8
@@ -88,6 +90,20 @@ def sensitivity(actor, obs, scale: float = SENSITIVITY_SCALE, samples: int = SEN
     base = actor(o)
     moved = actor((o[None] + noise).reshape(-1, o.shape[-1])).reshape(samples, *base.shape)
     return (moved - base[None]).norm(dim=-1).mean(dim=0)
+
+
+def novelty(reference, obs, scale=None) -> torch.Tensor:
+    """``[B]``: the Euclidean distance from each state to its nearest row of ``reference``
+    (``[N, obs_dim]``: the states the policy learnt from), each dimension divided by ``scale``
+    (e.g. the actor's ``obs_std``; None: unscaled)."""
+    ref = torch.as_tensor(np.asarray(reference, dtype=np.float32))
+    o = _batch(obs)
+    if ref.ndim != 2 or len(ref) == 0 or ref.shape[1] != o.shape[1]:
+        raise ValueError("reference must be a non-empty [N, obs_dim] array of the states' width")
+    if scale is not None:
+        s = torch.as_tensor(np.asarray(scale, dtype=np.float32)).reshape(1, -1)
+        ref, o = ref / s, o / s
+    return torch.cdist(o, ref).min(dim=1).values
 
 
 def policy_uncertainty(actor, features) -> float:

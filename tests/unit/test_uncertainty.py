@@ -12,6 +12,7 @@ from col_core.learn.uncertainty import (
     action_disagreement,
     critic_disagreement,
     member_spread,
+    novelty,
     policy_uncertainty,
     rank_auc,
     request_threshold,
@@ -79,6 +80,9 @@ def test_estimators_have_one_value_per_state():
     assert sensitivity(Actor(5, 2, (8,)), obs[0]).shape == (1,)
     with pytest.raises(TypeError):
         action_disagreement(Actor(5, 2, (8,)), obs)
+    ref = np.array([[0.0, 0.0], [3.0, 4.0]])
+    np.testing.assert_allclose(novelty(ref, [[0.0, 1.0], [3.0, 4.0]]), [1.0, 0.0])
+    np.testing.assert_allclose(novelty(ref, [7.0, 4.0], scale=[1.0, 2.0]), [4.0])  # (7, 2) to (3, 2), scaled
 
 
 def test_the_simulated_person_answers_a_request_after_their_reaction_delay():
