@@ -9,8 +9,10 @@ minibatches per update, the per-episode update rule, so it runs on two cores):
    at every agent-flown step each estimator of ``col_core.learn.uncertainty`` is recorded
    (``ensemble``: the members' disagreement; ``critic``: the spread of a critic ensemble fitted
    to the demonstrations by fitted Q evaluation of this policy; ``sensitivity``; ``novelty``:
-   the distance to the nearest demonstrated state), labelled by
-   whether the person takes over within ``--horizon`` steps; AUC per estimator.
+   the distance to the nearest demonstrated state; ``classifier``: a learned "will need help"
+   probability), labelled by whether the person takes over within ``--horizon`` steps. The
+   classifier is fitted on the first half of the episodes; every estimator's AUC is taken on the
+   second half (held out).
 2. **Requests vs person-gated interventions.** ``--demos`` demonstrations then
    ``--interventions`` episodes in one of three conditions: ``person`` (Intervention: the
    person takes over when they see danger), ``requests`` (Requested intervention: the agent
@@ -39,6 +41,7 @@ from col_core.learn.networks import CriticEnsemble
 from col_core.learn.uncertainty import (
     ESTIMATORS,
     action_disagreement,
+    HelpClassifier,
     critic_disagreement,
     novelty,
     rank_auc,
@@ -125,7 +128,7 @@ def auc_run(b: Budget, participant: int, session) -> dict:
     human = CurrentObservation(quadrotor_human(n_actions=ACT_DIM, seed=participant), history)
     scale = bc.actor.members[0].obs_std.numpy()
     scores = {k: [] for k in ESTIMATORS}
-    flags, episodes = [], []
+    flags, episodes, states = [], [], []
     for e in range(b.auc_episodes):
         seed = AUC_SEED + 1000 * participant + e
         human.reset(seed)
@@ -137,14 +140,20 @@ def auc_run(b: Budget, participant: int, session) -> dict:
             scores["novelty"].append(float(novelty(demo_t.obs[demo_t.human], obs, scale)[0]))
             action, in_control = human.supervise(obs, bc.act(obs))
             flags.append(in_control)
+            states.append(np.asarray(obs, np.float32))
             episodes.append(e)
             obs, _, terminated, truncated, _ = env.step(action)
             if terminated or truncated:
                 break
     label, scored = takeover_ahead(flags, episodes, b.horizon)
-    out = {k: rank_auc(np.asarray(v)[scored], label[scored]) for k, v in scores.items()}
-    out["positives"] = int(label[scored].sum())
-    out["scored"] = int(scored.sum())
+    states, episodes = np.stack(states), np.asarray(episodes)
+    train = scored & (episodes < b.auc_episodes // 2)
+    test = scored & (episodes >= b.auc_episodes // 2)
+    clf = HelpClassifier(states.shape[1], seed=participant).fit(states[train], label[train])
+    scores["classifier"] = clf(states).numpy()
+    out = {k: rank_auc(np.asarray(v)[test], label[test]) for k, v in scores.items()}
+    out["positives"] = int(label[test].sum())
+    out["scored"] = int(test.sum())
     return out
 
 
@@ -191,8 +200,8 @@ def report(result: dict, b: Budget, command: str) -> str:
     lines = [f"col bench requests  (command: {command})",
              f"  {n} participants, gusts; {budget}, BC ensemble of {b.ensemble} (<= {b.max_updates} minibatches per update), request rate {b.rate}, "
              f"final success on {b.eval_episodes} episodes",
-             f"  AUC of take-over within {b.horizon} steps ({b.auc_episodes} frozen-policy episodes each; "
-             "0.5 = chance):"]
+             f"  AUC of take-over within {b.horizon} steps ({b.auc_episodes} frozen-policy episodes each, "
+             f"the last {b.auc_episodes - b.auc_episodes // 2} held out; 0.5 = chance):"]
     for k in ESTIMATORS:
         vals = [a[k] for a in result["auc"] if np.isfinite(a[k])]
         lines.append(f"    {k:<12} {ms(vals) if vals else 'n/a'}  ({len(vals)} participants with take-overs)")
@@ -222,6 +231,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rate", type=float, default=d.rate, help="target request rate in (0, 1)")
     p.add_argument("--auc-only", action="store_true", help="only the AUC of the estimators (no conditions)")
     a = p.parse_args(argv)
+    if a.auc_episodes < 2:
+        p.error("--auc-episodes must be >= 2 (the classifier is fitted on the first half)")
     if a.participants < 1 or min(a.demos, a.interventions, a.eval_episodes, a.auc_episodes, a.horizon,
                                  a.max_updates, a.critic_updates) < 1 or a.ensemble < 2:
         p.error("counts must be >= 1 and --ensemble >= 2")

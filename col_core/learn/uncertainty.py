@@ -12,7 +12,8 @@ share them:
   ``sensitivity`` how far the action moves when the observation is nudged by a few hundredths of
   its scale (any network, one member is enough); ``novelty`` the distance from the state to the
   nearest state the policy learnt from (in the actor's input scale; the policy is not
-  consulted). ``policy_uncertainty`` picks the ensemble's
+  consulted); ``classifier`` a learned "will need help" probability (``HelpClassifier``, fitted on
+  earlier steps labelled by ``takeover_ahead``). ``policy_uncertainty`` picks the ensemble's
   disagreement for an ``EnsembleActor`` and the sensitivity for one network.
 - **Scoring** an estimator against the person's take-overs: ``takeover_ahead`` labels each
   agent-flown step by whether the person takes over within the next ``horizon`` steps, and
@@ -33,7 +34,7 @@ import torch
 
 from col_core.learn.networks import CriticEnsemble, EnsembleActor
 
-ESTIMATORS = ("ensemble", "critic", "sensitivity", "novelty")
+ESTIMATORS = ("ensemble", "critic", "sensitivity", "novelty", "classifier")
 SENSITIVITY_SCALE = 0.05
 """Std of the observation nudge of ``sensitivity``, in units of the actor's input scale."""
 SENSITIVITY_SAMPLES = 8
@@ -104,6 +105,38 @@ def novelty(reference, obs, scale=None) -> torch.Tensor:
         s = torch.as_tensor(np.asarray(scale, dtype=np.float32)).reshape(1, -1)
         ref, o = ref / s, o / s
     return torch.cdist(o, ref).min(dim=1).values
+
+
+class HelpClassifier:
+    """"Will the person take over soon?": a small MLP on the (standardised) state, fitted by
+    class-balanced cross-entropy on agent-flown steps labelled by ``takeover_ahead``;
+    ``__call__`` gives the probability per state."""
+
+    def __init__(self, obs_dim: int, hidden: int = 64, seed: int = 0):
+        torch.manual_seed(seed)
+        self.net = torch.nn.Sequential(torch.nn.Linear(obs_dim, hidden), torch.nn.ReLU(), torch.nn.Linear(hidden, 1))
+        self.mean, self.std = torch.zeros(obs_dim), torch.ones(obs_dim)
+
+    def fit(self, obs, label, updates: int = 300, lr: float = 3e-3) -> HelpClassifier:
+        x = _batch(obs)
+        y = torch.as_tensor(np.asarray(label, dtype=np.float32)).reshape(-1)
+        if len(x) != len(y) or len(y) == 0:
+            raise ValueError("need as many labels as states, at least one")
+        self.mean, self.std = x.mean(0), x.std(0).clamp(min=1e-3)
+        pos = float(y.sum())
+        weight = torch.tensor((len(y) - pos) / pos if pos > 0 else 1.0)
+        opt = torch.optim.Adam(self.net.parameters(), lr=lr, weight_decay=1e-4)
+        for _ in range(updates):
+            loss = torch.nn.functional.binary_cross_entropy_with_logits(
+                self.net((x - self.mean) / self.std).squeeze(-1), y, pos_weight=weight)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+        return self
+
+    @torch.no_grad()
+    def __call__(self, obs) -> torch.Tensor:
+        return torch.sigmoid(self.net((_batch(obs) - self.mean) / self.std).squeeze(-1))
 
 
 def policy_uncertainty(actor, features) -> float:

@@ -11,6 +11,7 @@ from col_core.learn.uncertainty import (
     RequestRule,
     action_disagreement,
     critic_disagreement,
+    HelpClassifier,
     member_spread,
     novelty,
     policy_uncertainty,
@@ -83,6 +84,15 @@ def test_estimators_have_one_value_per_state():
     ref = np.array([[0.0, 0.0], [3.0, 4.0]])
     np.testing.assert_allclose(novelty(ref, [[0.0, 1.0], [3.0, 4.0]]), [1.0, 0.0])
     np.testing.assert_allclose(novelty(ref, [7.0, 4.0], scale=[1.0, 2.0]), [4.0])  # (7, 2) to (3, 2), scaled
+
+
+def test_the_help_classifier_learns_where_take_overs_come():
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal((400, 3)).astype(np.float32)
+    y = x[:, 1] > 1.0  # a rare region of the state space
+    clf = HelpClassifier(3, seed=0).fit(x[:200], y[:200])
+    p = clf(x[200:])
+    assert p.shape == (200,) and rank_auc(p.numpy(), y[200:]) > 0.9
 
 
 def test_the_simulated_person_answers_a_request_after_their_reaction_delay():
