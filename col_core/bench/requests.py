@@ -40,6 +40,7 @@ from col_core.learn.history import CurrentObservation
 from col_core.learn.networks import CriticEnsemble
 from col_core.learn.uncertainty import (
     ESTIMATORS,
+    POLICY_ESTIMATORS,
     action_disagreement,
     HelpClassifier,
     critic_disagreement,
@@ -67,13 +68,16 @@ class Budget:
     ensemble: int = 3
     max_updates: int = 300
     critic_updates: int = 300
+    estimator: str = "auto"
+    """What the request rule reads (``policy_uncertainty``; "auto": the ensemble's disagreement)."""
 
 
 def _session_config(b: Budget, participant: int, condition: str) -> SessionConfig:
     bc = dataclasses.replace(BCConfig.realtime(), ensemble=b.ensemble, max_updates=b.max_updates)
     human = HumanConfig(watches=condition != "requests-only")
     return SessionConfig(episodes=b.demos + b.interventions, participant=participant, bc=bc,
-                         update_rule="episode", request_rate=b.rate, human=human)
+                         update_rule="episode", request_rate=b.rate, human=human,
+                         request_estimator=b.estimator)
 
 
 def _modalities(b: Budget, condition: str) -> list[Modality]:
@@ -198,8 +202,8 @@ def report(result: dict, b: Budget, command: str) -> str:
     budget = (f"{b.demos} demonstrations" if not any(result["rows"].values())
               else f"{b.demos} demonstrations + {b.interventions} intervention episodes")
     lines = [f"col bench requests  (command: {command})",
-             f"  {n} participants, gusts; {budget}, BC ensemble of {b.ensemble} (<= {b.max_updates} minibatches per update), request rate {b.rate}, "
-             f"final success on {b.eval_episodes} episodes",
+             f"  {n} participants, gusts; {budget}, BC ensemble of {b.ensemble} (<= {b.max_updates} minibatches per update), request rate {b.rate} "
+             f"on the {b.estimator} uncertainty, final success on {b.eval_episodes} episodes",
              f"  AUC of take-over within {b.horizon} steps ({b.auc_episodes} frozen-policy episodes each, "
              f"the last {b.auc_episodes - b.auc_episodes // 2} held out; 0.5 = chance):"]
     for k in ESTIMATORS:
@@ -207,11 +211,11 @@ def report(result: dict, b: Budget, command: str) -> str:
         lines.append(f"    {k:<12} {ms(vals) if vals else 'n/a'}  ({len(vals)} participants with take-overs)")
     if not any(result["rows"].values()):
         return "\n".join(lines)
-    lines.append("  condition       take-over steps   take-overs     requests       final success")
+    lines.append("  condition       take-over steps   take-overs     requests   training-episode success  final success")
     for c, rows in result["rows"].items():
         lines.append(f"    {c:<13} {ms([r['takeover_steps'] for r in rows], '{:.1f}'):>16} "
                      f"{ms([r['takeovers'] for r in rows], '{:.1f}'):>13} {ms([r['requests'] for r in rows], '{:.1f}'):>13} "
-                     f"{ms([r['final_success'] for r in rows], '{:.2f}'):>16}")
+                     f"{ms([r['train_success'] for r in rows], '{:.2f}'):>20} {ms([r['final_success'] for r in rows], '{:.2f}'):>18}")
     return "\n".join(lines)
 
 
@@ -229,6 +233,8 @@ def main(argv: list[str] | None = None) -> int:
         flag = "--eval" if name == "eval_episodes" else "--" + name.replace("_", "-")
         p.add_argument(flag, dest=name, type=int, default=getattr(d, name))
     p.add_argument("--rate", type=float, default=d.rate, help="target request rate in (0, 1)")
+    p.add_argument("--estimator", choices=POLICY_ESTIMATORS, default=d.estimator,
+                   help="the uncertainty the request rule reads (auto: the ensemble's disagreement)")
     p.add_argument("--auc-only", action="store_true", help="only the AUC of the estimators (no conditions)")
     a = p.parse_args(argv)
     if a.auc_episodes < 2:
@@ -239,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     if not 0.0 < a.rate < 1.0:
         p.error("--rate must be in (0, 1)")
     b = Budget(a.demos, a.interventions, a.eval_episodes, a.auc_episodes, a.horizon, a.rate, a.ensemble,
-               a.max_updates, a.critic_updates)
+               a.max_updates, a.critic_updates, a.estimator)
     people = list(range(a.first_participant, a.first_participant + a.participants))
     result = run(b, people, () if a.auc_only else tuple(a.conditions), log=lambda s: print(s, flush=True),
                  auc_only=a.auc_only)

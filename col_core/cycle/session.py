@@ -21,7 +21,7 @@ from col_core.learn.bc import BC, BCConfig
 from col_core.learn.checkpoint import checkpoint, history_of, learner_of
 from col_core.learn.demos import Transitions
 from col_core.learn.history import DEFAULT_HISTORY, CurrentObservation, History
-from col_core.learn.uncertainty import RequestRule, policy_uncertainty
+from col_core.learn.uncertainty import POLICY_ESTIMATORS, RequestRule, policy_uncertainty
 from col_core.pilots import HumanConfig, SimulatedHuman, quadrotor_human
 
 #: Evaluation episodes are reset from this seed on, far from every training seed.
@@ -54,6 +54,8 @@ class SessionConfig:
     request_rate: float = 0.05
     """Requested interventions: the target share of agent steps on which the agent asks for help
     (``uncertainty.RequestRule``; its uncertainty is ``policy_uncertainty`` of the BC policy)."""
+    request_estimator: str = "auto"
+    """The uncertainty the request rule reads (``uncertainty.POLICY_ESTIMATORS``)."""
     human: HumanConfig | None = None
     """The simulated person's settings (None: ``HumanConfig()``; ``watches=False``: they take
     over only when asked)."""
@@ -61,6 +63,8 @@ class SessionConfig:
     def __post_init__(self) -> None:
         schedule(self.condition, 0)  # validates the condition
         RequestRule(self.request_rate)  # validates the rate
+        if self.request_estimator not in POLICY_ESTIMATORS:
+            raise ValueError(f"unknown request_estimator {self.request_estimator!r}; choose from {POLICY_ESTIMATORS}")
         if self.episodes < 1:
             raise ValueError("episodes must be >= 1")
         if self.update_rule not in UPDATE_RULES:
@@ -193,7 +197,7 @@ def _control(s: _Session, modality: Modality, obs: np.ndarray) -> tuple[np.ndarr
         return s.human.supervise(obs, s.proposal)
     if modality is Modality.REQUESTED_INTERVENTION:
         s.proposal = s.bc.act(obs)
-        if not s.human.in_control and s.rule.update(policy_uncertainty(s.bc.actor, obs)) and s.human.request():
+        if not s.human.in_control and s.rule.update(policy_uncertainty(s.bc.actor, obs, s.config.request_estimator)) and s.human.request():
             s.requests += 1
         return s.human.supervise(obs, s.proposal)
     raise NotImplementedError(

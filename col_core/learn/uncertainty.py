@@ -139,9 +139,15 @@ class HelpClassifier:
         return torch.sigmoid(self.net((_batch(obs) - self.mean) / self.std).squeeze(-1))
 
 
-def policy_uncertainty(actor, features) -> float:
-    """One state's uncertainty for the live sim: an ensemble's disagreement, else the sensitivity."""
-    if isinstance(actor, EnsembleActor):
+POLICY_ESTIMATORS = ("auto", "ensemble", "sensitivity")
+"""What ``policy_uncertainty`` computes: "auto" an ensemble's disagreement, else the sensitivity."""
+
+
+def policy_uncertainty(actor, features, estimator: str = "auto") -> float:
+    """One state's uncertainty of a policy alone (the live sim, the offline session)."""
+    if estimator not in POLICY_ESTIMATORS:
+        raise ValueError(f"unknown estimator {estimator!r}; choose from {POLICY_ESTIMATORS}")
+    if estimator == "ensemble" or (estimator == "auto" and isinstance(actor, EnsembleActor)):
         return float(action_disagreement(actor, features)[0])
     return float(sensitivity(actor, features)[0])
 
