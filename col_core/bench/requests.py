@@ -40,7 +40,7 @@ from col_core.learn.history import CurrentObservation
 from col_core.learn.networks import CriticEnsemble
 from col_core.learn.uncertainty import (
     ESTIMATORS,
-    POLICY_ESTIMATORS,
+    REQUEST_ESTIMATORS,
     action_disagreement,
     HelpClassifier,
     critic_disagreement,
@@ -233,8 +233,9 @@ def main(argv: list[str] | None = None) -> int:
         flag = "--eval" if name == "eval_episodes" else "--" + name.replace("_", "-")
         p.add_argument(flag, dest=name, type=int, default=getattr(d, name))
     p.add_argument("--rate", type=float, default=d.rate, help="target request rate in (0, 1)")
-    p.add_argument("--estimator", choices=POLICY_ESTIMATORS, default=d.estimator,
-                   help="the uncertainty the request rule reads (auto: the ensemble's disagreement)")
+    p.add_argument("--estimator", choices=REQUEST_ESTIMATORS, default=d.estimator,
+                   help="the uncertainty the request rule reads (auto: the ensemble's disagreement; classifier: "
+                        "'will need help' fitted on the person's unasked take-overs, from the first)")
     p.add_argument("--auc-only", action="store_true", help="only the AUC of the estimators (no conditions)")
     a = p.parse_args(argv)
     if a.auc_episodes < 2:

@@ -21,7 +21,13 @@ from col_core.learn.bc import BC, BCConfig
 from col_core.learn.checkpoint import checkpoint, history_of, learner_of
 from col_core.learn.demos import Transitions
 from col_core.learn.history import DEFAULT_HISTORY, CurrentObservation, History
-from col_core.learn.uncertainty import POLICY_ESTIMATORS, RequestRule, policy_uncertainty
+from col_core.learn.uncertainty import (
+    REQUEST_ESTIMATORS,
+    HelpClassifier,
+    RequestRule,
+    policy_uncertainty,
+    takeover_ahead,
+)
 from col_core.pilots import HumanConfig, SimulatedHuman, quadrotor_human
 
 #: Evaluation episodes are reset from this seed on, far from every training seed.
@@ -55,7 +61,7 @@ class SessionConfig:
     """Requested interventions: the target share of agent steps on which the agent asks for help
     (``uncertainty.RequestRule``; its uncertainty is ``policy_uncertainty`` of the BC policy)."""
     request_estimator: str = "auto"
-    """The uncertainty the request rule reads (``uncertainty.POLICY_ESTIMATORS``)."""
+    """The uncertainty the request rule reads (``uncertainty.REQUEST_ESTIMATORS``)."""
     human: HumanConfig | None = None
     """The simulated person's settings (None: ``HumanConfig()``; ``watches=False``: they take
     over only when asked)."""
@@ -63,8 +69,8 @@ class SessionConfig:
     def __post_init__(self) -> None:
         schedule(self.condition, 0)  # validates the condition
         RequestRule(self.request_rate)  # validates the rate
-        if self.request_estimator not in POLICY_ESTIMATORS:
-            raise ValueError(f"unknown request_estimator {self.request_estimator!r}; choose from {POLICY_ESTIMATORS}")
+        if self.request_estimator not in REQUEST_ESTIMATORS:
+            raise ValueError(f"unknown request_estimator {self.request_estimator!r}; choose from {REQUEST_ESTIMATORS}")
         if self.episodes < 1:
             raise ValueError("episodes must be >= 1")
         if self.update_rule not in UPDATE_RULES:
@@ -150,6 +156,10 @@ class _Session:
     rule: RequestRule | None = None
     """When the agent asks for help (requested interventions; one rule for the whole session)."""
     requests: int = 0
+    classifier: HelpClassifier | None = None
+    """"Will need help" (``request_estimator="classifier"``), refitted after supervised episodes."""
+    asked: list = field(default_factory=list)
+    """Per step of ``trace``: the person's take-over began here in answer to a request."""
 
     def add(self, obs: np.ndarray, action: np.ndarray) -> None:
         self.obs.append(np.asarray(obs, dtype=np.float32).copy())
@@ -197,7 +207,7 @@ def _control(s: _Session, modality: Modality, obs: np.ndarray) -> tuple[np.ndarr
         return s.human.supervise(obs, s.proposal)
     if modality is Modality.REQUESTED_INTERVENTION:
         s.proposal = s.bc.act(obs)
-        if not s.human.in_control and s.rule.update(policy_uncertainty(s.bc.actor, obs, s.config.request_estimator)) and s.human.request():
+        if not s.human.in_control and s.rule.update(_uncertainty(s, obs)) and s.human.request():
             s.requests += 1
         return s.human.supervise(obs, s.proposal)
     raise NotImplementedError(
@@ -207,6 +217,28 @@ def _control(s: _Session, modality: Modality, obs: np.ndarray) -> tuple[np.ndarr
     )
 
 
+def _uncertainty(s: _Session, obs: np.ndarray) -> float:
+    if s.classifier is not None:
+        return float(s.classifier(obs)[0])
+    estimator = "auto" if s.config.request_estimator == "classifier" else s.config.request_estimator
+    return policy_uncertainty(s.bc.actor, obs, estimator)
+
+
+def _refit_classifier(s: _Session, horizon: int = 10) -> None:
+    """Fit "will need help" on every supervised step so far, labelled by the unasked take-overs."""
+    supervised = [i for i, row in enumerate(s.trace) if np.isfinite(row[8]).all()]
+    if not supervised:
+        return
+    obs = np.stack([s.trace[i][0] for i in supervised])
+    human = np.array([s.trace[i][7] for i in supervised])
+    episode = np.array([s.trace[i][6] for i in supervised])
+    label, scored = takeover_ahead(human, episode, horizon, np.array([s.asked[i] for i in supervised]))
+    if label[scored].any():
+        if s.classifier is None:  # the rule's recent values were on the policy's scale
+            s.rule = RequestRule(s.config.request_rate)
+        s.classifier = HelpClassifier(obs.shape[1], seed=s.config.participant).fit(obs[scored], label[scored])
+
+
 def _episode(s: _Session, index: int, modality: Modality) -> EpisodeRecord:
     """One training episode; human-controlled steps go to D_H."""
     env_seed = s.config.env_seed_offset + index
@@ -214,6 +246,7 @@ def _episode(s: _Session, index: int, modality: Modality) -> EpisodeRecord:
     obs, _ = s.env.reset(seed=env_seed)
     updates_before, grads_before, requests_before = s.updates, s.bc.updates, s.requests
     steps, human_steps, was_human = 0, 0, False
+    answered = s.human.requested_takeovers
     while True:
         if not s.scaled:
             s.seen.append(obs)
@@ -225,6 +258,8 @@ def _episode(s: _Session, index: int, modality: Modality) -> EpisodeRecord:
             s.update()  # hand-back: the segment just ended
         was_human = human
         nxt, reward, terminated, truncated, info = s.env.step(action)
+        s.asked.append(s.human.requested_takeovers > answered)
+        answered = s.human.requested_takeovers
         proposal = np.full(ACT_DIM, np.nan, np.float32) if s.proposal is None else s.proposal
         s.trace.append((obs, np.asarray(action, np.float32), reward, nxt, float(terminated), truncated,
                         index, human, np.asarray(proposal, np.float32)))
@@ -233,6 +268,8 @@ def _episode(s: _Session, index: int, modality: Modality) -> EpisodeRecord:
         if terminated or truncated:
             break
     s.update()
+    if s.config.request_estimator == "classifier" and modality is not Modality.DEMONSTRATION:
+        _refit_classifier(s)
     return EpisodeRecord(index, modality, steps, human_steps, len(s.obs), s.human.takeovers,
                          bool(info["success"]), s.updates - updates_before,
                          s.bc.updates - grads_before, s.loss, s.requests - requests_before,

@@ -140,6 +140,10 @@ class HelpClassifier:
 
 
 POLICY_ESTIMATORS = ("auto", "ensemble", "sensitivity")
+REQUEST_ESTIMATORS = (*POLICY_ESTIMATORS, "classifier")
+"""What the offline session's request rule may read: a policy-only estimator, or ``HelpClassifier``
+refitted after each supervised episode on the person's unasked take-overs (the policy's
+estimator until a take-over has been seen)."""
 """What ``policy_uncertainty`` computes: "auto" an ensemble's disagreement, else the sensitivity."""
 
 
@@ -178,10 +182,11 @@ def rank_auc(scores, labels) -> float:
     return float((ranks[y].sum() - pos * (pos + 1) / 2.0) / (pos * neg))
 
 
-def takeover_ahead(human, episode, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+def takeover_ahead(human, episode, horizon: int, asked=None) -> tuple[np.ndarray, np.ndarray]:
     """Labels for scoring an estimator: ``(label, scored)`` per step. A step is ``scored`` when
     the agent flew it; its ``label`` is whether the person takes over (a human step after an
-    agent step of the same episode) within the next ``horizon`` steps of that episode."""
+    agent step of the same episode) within the next ``horizon`` steps of that episode. A
+    take-over whose first step is marked in ``asked`` (it answered a request) labels nothing."""
     h = np.asarray(human, dtype=bool).reshape(-1)
     ep = np.asarray(episode).reshape(-1)
     if len(h) != len(ep):
@@ -191,6 +196,8 @@ def takeover_ahead(human, episode, horizon: int) -> tuple[np.ndarray, np.ndarray
     n = len(h)
     onset = np.zeros(n, dtype=bool)
     onset[1:] = h[1:] & ~h[:-1] & (ep[1:] == ep[:-1])
+    if asked is not None:
+        onset &= ~np.asarray(asked, dtype=bool).reshape(-1)
     label = np.zeros(n, dtype=bool)
     for t in np.flatnonzero(onset):
         lo = t - horizon

@@ -48,6 +48,9 @@ def test_takeover_ahead_labels_agent_steps_before_an_onset_in_the_same_episode()
     label, scored = takeover_ahead(human, episode, horizon=2)
     assert scored.tolist() == [True, True, True, False, False, True, True, True, False]
     assert label.tolist() == [False, True, True, False, False, False, True, True, False]
+    # a take-over that answered a request labels nothing
+    label, _ = takeover_ahead(human, episode, horizon=2, asked=[0, 0, 0, 1, 0, 0, 0, 0, 0])
+    assert label.tolist() == [False] * 6 + [True, True, False]
     # a human first step of an episode is not an onset after an agent step of the episode before
     label, _ = takeover_ahead([0, 1], [0, 1], horizon=3)
     assert not label.any()
