@@ -1,13 +1,19 @@
 """Requested interventions in the live sim: the agent's requests are logged per step and shown on
-the HUD, and the person's take-over is recorded as in the intervention mode (D_H)."""
+the HUD, and the person's take-over is recorded as in the intervention mode (D_H); offline, the
+simulated person answers requests."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import pytest
 
 from app.control import ControlState
 from app.sim import SimConfig, SimLoop
 from app.store import Store
+from col_core.cycle.session import SessionConfig, run_session
+from col_core.learn.bc import BCConfig
+from col_core.pilots import HumanConfig
 from col_core.vocab import Modality
 from tests.helpers import fly_with_pilot
 
@@ -47,3 +53,14 @@ def test_requests_are_logged_shown_and_the_take_over_is_an_intervention(store):
     assert sim.command("request_rate", 0.1)["request_rate"] == 0.1
     with pytest.raises(ValueError):
         sim.command("request_rate", 1.5)
+
+
+def test_offline_session_only_asked_take_overs_when_the_person_waits_to_be_asked():
+    bc = dataclasses.replace(BCConfig.realtime(), ensemble=2, max_updates=5)
+    cfg = SessionConfig(episodes=3, bc=bc, update_rule="episode", request_rate=0.3,
+                        human=HumanConfig(watches=False), request_estimator="classifier")
+    result = run_session(cfg, [Modality.DEMONSTRATION] + [Modality.REQUESTED_INTERVENTION] * 2)
+    asked = result.records[1:]
+    assert sum(r.requests for r in asked) >= 1 and sum(r.human_steps for r in asked) >= 1
+    assert all(r.takeovers == r.requested_takeovers for r in asked)  # nobody took over unasked
+    assert len(result.obs) == result.records[-1].human_samples  # the answered take-overs joined D_H
