@@ -13,6 +13,9 @@ not add to them except where said:
   holds the take-over (a round trip through the server's 10 Hz state);
 - take-over on / off: Space pressed / released to the HUD saying who flies ("YOU HAVE CONTROL" /
   "AGENT FLYING"): the input, the sim's next control step (10.5 Hz) and the next state;
+- key to drone moving in the 3D view: W pressed on a demonstration waiting for the person to the
+  end of the view's first animation frame with the drone's new pose, and that path in stages
+  (``app/bench_motion.py``: server's input, sim step, viser push, pose in the view's page, frame);
 - policy refresh after a demonstration: a demonstration flown down to its end with the keyboard
   (S held), from the page seeing the episode's end to it seeing a newer policy version; and the
   server's own ``policy_latency_s`` (samples committed to the version flying) of that version.
@@ -28,6 +31,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from app.bench_motion import MOTION_HOOK, measure_motion
 from app.serverproc import Server
 from app.sim.timing import quantile
 from col_core.bench.runner import command_line
@@ -150,7 +154,7 @@ def screenshot(browser, url: str, path: Path, settle_s: float = 10.0) -> None:
         page.close()
 
 
-def run(loads: int, takeovers: int, demos: int, shot: Path | None = None) -> dict:
+def run(loads: int, takeovers: int, demos: int, shot: Path | None = None, motions: int = 20) -> dict:
     from playwright.sync_api import sync_playwright
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -163,9 +167,11 @@ def run(loads: int, takeovers: int, demos: int, shot: Path | None = None) -> dic
                         screenshot(browser, server.url, shot)
                     out = measure_loads(browser, server.url, loads)
                     page = browser.new_page(viewport={"width": 1280, "height": 720}, bypass_csp=True)
+                    page.add_init_script(MOTION_HOOK)  # in the page and in the view's frame
                     page.goto(server.url + "/")
                     page.wait_for_function("window.colTrainer && window.colTrainer.wsOpen", timeout=30_000)
                     out |= measure_takeover(page, server, takeovers)
+                    out |= measure_motion(page, server, motions)
                     out |= measure_policy_refresh(page, server, demos)
                 finally:
                     browser.close()
@@ -191,11 +197,13 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="col bench browser", description=__doc__.splitlines()[0])
     p.add_argument("--loads", type=int, default=10, help="fresh page loads")
     p.add_argument("--takeovers", type=int, default=20, help="Space held / released in Intervention mode")
+    p.add_argument("--motions", type=int, default=20,
+                   help="W presses on a waiting demonstration, timed to the drone moving in the 3D view")
     p.add_argument("--demos", type=int, default=5, help="demonstrations flown to the end")
     p.add_argument("--screenshot", type=Path, default=None, metavar="PNG",
                    help="first save the page at 1280x720 there (e.g. docs/trainer-1280x720.png)")
     args = p.parse_args(argv)
-    stats = summary(run(args.loads, args.takeovers, args.demos, args.screenshot))
+    stats = summary(run(args.loads, args.takeovers, args.demos, args.screenshot, args.motions))
     print(report(stats, command_line("browser", argv)), flush=True)
     out = Path("data/bench")
     out.mkdir(parents=True, exist_ok=True)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -89,6 +90,9 @@ class Services:
         self.control = ControlState()
         self.flood = SharedFloodLimit()
         """The websocket's per-user (per-address with sign-in off) message limit, across connections."""
+        self.view_relays: deque[float] = deque(maxlen=1024)
+        """Wall times at which the ``/view/`` proxy passed a frame of viser's to a browser (the
+        newest 1024, some 25 s; ``/api/stats`` reports the first after the viewer's traced pose)."""
         self.viewer = None
         if settings.viewer:
             import mujoco  # noqa: F401  (the viewer builds from the env's model)

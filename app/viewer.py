@@ -180,6 +180,8 @@ class Viewer:
         self._trail = Trail(trail_points)
         self._latest: Pose | None = None  # newest pose due for display
         self._pose_version = 0
+        self._traced_due = False  # a traced pose became due and is not pushed yet
+        self._traced_push_time: float | None = None
         self._frames_in = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -228,11 +230,13 @@ class Viewer:
         self.update_many([(*position, *wxyz)], new_episode=new_episode)
 
     def update_many(self, frames: Iterable[Sequence[float]], new_episode: bool = False,
-                    controller: str | None = None) -> None:
+                    controller: str | None = None, traced: bool = False) -> None:
         """Queue the poses ``(x, y, z, qw, qx, qy, qz)`` of one control step (``env.frames``),
         flown by ``controller`` ("human", "agent"; None: unknown), whose colour the trail takes.
 
-        ``new_episode=True`` clears the trail and shows the first pose at once.
+        ``new_episode=True`` clears the trail and shows the first pose at once. ``traced=True``
+        stamps the wall time at which the first of these poses is sent to the browsers
+        (``stats()["traced_push_time"]``: the sim's first motion, for ``col bench browser``).
         """
         poses = [tuple(float(v) for v in f) for f in frames]
         if any(len(p) != 7 for p in poses):
@@ -240,7 +244,10 @@ class Viewer:
         color = TRAIL_COLORS.get(controller, TRAIL_COLOR)
         with self._lock:
             self._frames_in += len(poses)
-            shown = self._player.push([(p, color) for p in poses], reset=new_episode)
+            if traced:
+                self._traced_push_time = None
+            queued = [(p, color, traced and i == 0) for i, p in enumerate(poses)]
+            shown = self._player.push(queued, reset=new_episode)
             if new_episode:
                 self._trail.clear()
             self._show(shown)
@@ -259,6 +266,8 @@ class Viewer:
                 "frames_in": self._frames_in,
                 "frames_skipped": self._player.skipped,
                 "backlog": len(self._player),
+                "traced_push_time": self._traced_push_time,
+                "drone_node": self.drone_node.name if self.drone_node is not None else None,
             }
         server = self.server
         out["clients"] = len(server.get_clients()) if server is not None else 0
@@ -266,11 +275,12 @@ class Viewer:
         return out
 
     # ---------------------------------------------------------------- push thread
-    def _show(self, poses: list[tuple[Pose, tuple[int, int, int]]]) -> None:
-        """Make the newest of ``poses`` (each with its trail colour) the one to display and add
-        them all to the trail (locked)."""
-        for p, color in poses:
+    def _show(self, poses: list[tuple[Pose, tuple[int, int, int], bool]]) -> None:
+        """Make the newest of ``poses`` (each with its trail colour and whether it is traced) the
+        one to display and add them all to the trail (locked)."""
+        for p, color, traced in poses:
             self._trail.add(p[0], p[1], p[2], color)
+            self._traced_due |= traced
         if poses:
             self._latest = poses[-1][0]
             self._pose_version += 1
@@ -288,6 +298,7 @@ class Viewer:
                 self._show(self._player.advance(min(now - last, 0.25)))
                 pose = self._latest if self._pose_version != pushed_pose else None
                 pushed_pose = self._pose_version
+                traced, self._traced_due = self._traced_due, False
                 trail = None
                 if self._trail.version != pushed_trail and now - last_trail >= 1.0 / self.trail_hz:
                     trail = (self._trail.segments(), self._trail.colors())
@@ -296,6 +307,8 @@ class Viewer:
             if pose is not None or trail is not None:
                 self._push(pose, trail)
                 with self._lock:
+                    if traced:
+                        self._traced_push_time = time.time()
                     self._pushes += 1
                     self._trail_pushes += trail is not None
                     self._push_times.append(now)

@@ -38,7 +38,11 @@ def stats(s: ServicesDep) -> dict:
     out["input_messages"] = s.control.messages
     out["input_refused"] = s.control.refused
     if s.viewer is not None:
-        out["viewer"] = s.viewer.stats()
+        out["viewer"] = viewer = s.viewer.stats()
+        traced = viewer["traced_push_time"]
+        # when the proxy passed on the traced pose: its first frame to a browser after it
+        viewer["traced_relay_time"] = None if traced is None else min(
+            (t for t in list(s.view_relays) if t >= traced), default=None)
     return out
 
 

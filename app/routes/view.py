@@ -19,6 +19,8 @@ import asyncio
 import contextlib
 import logging
 import re
+import time
+from collections import deque
 
 import httpx
 import websockets
@@ -111,7 +113,8 @@ async def view_ws(ws: WebSocket) -> None:
         await ws.close(code=CLOSE_UPSTREAM, reason="the 3D view did not answer")
         return
     await ws.accept(subprotocol=upstream.subprotocol)
-    tasks = [asyncio.create_task(_to_browser(upstream, ws)), asyncio.create_task(_to_viser(ws, upstream))]
+    relays = ws.app.state.col.view_relays
+    tasks = [asyncio.create_task(_to_browser(upstream, ws, relays)), asyncio.create_task(_to_viser(ws, upstream))]
     watcher = asyncio.create_task(auth.close_when_revoked(ws))  # a revoke closes ws: _to_viser ends
     try:
         done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
@@ -128,9 +131,10 @@ async def view_ws(ws: WebSocket) -> None:
             log.warning("the 3D view's relay failed: %r", t.exception())
 
 
-async def _to_browser(upstream: ClientConnection, ws: WebSocket) -> None:
+async def _to_browser(upstream: ClientConnection, ws: WebSocket, relays: deque[float]) -> None:
     with contextlib.suppress(websockets.ConnectionClosed):
         async for frame in upstream:
+            relays.append(time.time())  # taken from viser (the send may wait on a slow browser)
             if isinstance(frame, bytes):
                 await ws.send_bytes(frame)
             else:

@@ -115,6 +115,7 @@ class SimLoop:
         self._actor = self._fresh_actor()
         self._last_seq: int | None = None
         self.input_latency: deque[float] = deque(maxlen=STATS_WINDOW)
+        self.first_motion: dict | None = None
         self._snapshot: dict = {}
         self._listeners: list[Callable[[dict], None]] = []
         self._noise_rng = np.random.default_rng(self.config.seed)
@@ -394,6 +395,7 @@ class SimLoop:
         if self.episode is None:
             self._start_episode()
         ep = self.episode
+        first_motion = ep.waiting
         if ep.waiting:  # a demonstration no one has flown yet: no step until the person acts
             sample, fresh = self.control.current()
             if not (fresh and acts(sample)):
@@ -401,6 +403,11 @@ class SimLoop:
                 self._announce(ep.obs)
                 return
             ep.waiting = False
+            # when the drone first moves, on the wall clock (``col bench browser`` compares it
+            # with the browser's): the input's arrival, this step's start
+            wall = time.time()
+            self.first_motion = {"episode": ep.index, "step": wall,
+                                 "input_received": wall - (self.control.clock() - sample.received)}
         obs = ep.obs
         cached, self._next_proposal = self._next_proposal, None
         if cached is not None and cached[0] == self.policy_version:
@@ -425,7 +432,7 @@ class SimLoop:
         self._features.step(action, obs2)  # the executed action, whoever flew it
         if self.viewer is not None:
             try:
-                self.viewer.update_many(self.env.frames, controller=controller)
+                self.viewer.update_many(self.env.frames, controller=controller, traced=first_motion)
             except Exception:
                 log.exception("viewer update failed")
         self._publish(obs2, controller, sample, decision.fresh)
@@ -506,5 +513,8 @@ class SimLoop:
             "rtf": self.timer.rtf(),
             "store_errors": self.writer.errors,
             "dropped_writes": self.writer.dropped,
+            # the last demonstration's first step, wall times (s): its input arrived, the step
+            # began; the viewer stamps when it sent that step's first pose (``traced_push_time``)
+            "first_motion": self.first_motion,
         }
 
