@@ -89,19 +89,22 @@ ROWS = {  # row name: (from, to)
 }
 
 
-def clock_offset(frame, tries: int = 5) -> tuple[float, float]:
+def clock_offset(frame, tries: int = 40, bound_ms: float = 5.0, budget_s: float = 60.0) -> tuple[float, float]:
     """``time.time()`` minus the frame's ``performance.timeOrigin + performance.now()`` (ms) and
     its error bound: each read lies between two bench clock reads, so the offset lies in each
-    bracket; the midpoint and half-width of their intersection (a read in a busy view can take
-    a second: a few reads, one of them quick, bound it)."""
+    bracket; the midpoint and half-width of their intersection. Reads go on (up to ``tries``, or
+    ``budget_s``) until the bound is ``bound_ms``: a read in a busy view waits for its frame."""
     lo, hi = -float("inf"), float("inf")
-    for _ in range(tries):
+    end = time.monotonic() + budget_s
+    for i in range(tries):
         t0 = 1000.0 * time.time()
         t = frame.evaluate("performance.timeOrigin + performance.now()")
         t1 = 1000.0 * time.time()
         lo, hi = max(lo, t0 - t), min(hi, t1 - t)
-    if lo > hi:
-        raise RuntimeError(f"the browser's clock moved against the bench's during the reads ({lo:.1f} > {hi:.1f} ms)")
+        if lo > hi:
+            raise RuntimeError(f"the browser's clock moved against the bench's during the reads ({lo:.1f} > {hi:.1f} ms)")
+        if (i >= 2 and (hi - lo) / 2 <= bound_ms) or time.monotonic() > end:
+            break
     return (lo + hi) / 2, (hi - lo) / 2
 
 
@@ -183,6 +186,8 @@ def measure_motion(page, server, n: int, seed: int = 1) -> dict[str, list[float]
             out[row].append(t[b] - t[a])
         stalls.append(t["view_stall_ms"])
         fps.append(t["view_fps"])
+    (p2, pe2), (v2, ve2) = clock_offset(page.main_frame), clock_offset(frame)
+    print(f"and after the presses: page {p2:+.1f} ± {pe2:.1f} ms, view {v2:+.1f} ± {ve2:.1f} ms", flush=True)
     print(f"the view's main thread per press: longest stall median {statistics.median(stalls):.0f} ms "
           f"(max {max(stalls):.0f}), {statistics.median(fps):.1f} frames/s", flush=True)
     return out
