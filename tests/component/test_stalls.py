@@ -85,9 +85,12 @@ def test_an_idle_page_records_no_demonstration_until_the_person_moves(store):
     assert st["waiting_for_person"] and st["step"] == 0 and st["controller"] not in ("human", "agent")
     # the state the person watches is announced at every tick (clients acting on it can start)
     assert len(events) >= 30 and all(e["waiting"] and e["t"] == 0 for e in events)
+    assert sim.stats()["first_motion"] is None
     for _ in range(10):
         _tick(sim, clock, control, [0.0, 0.0, 0.0, -0.6])  # the first real move starts the recording
     assert not sim.state()["waiting_for_person"] and sim.state()["controller"] == "human"
+    first = sim.stats()["first_motion"]  # stamped once, at the step the move started (col bench browser)
+    assert first["episode"] == sim.state()["episode"] and first["input_received"] <= first["step"]
     sim.command("reset")
     _tick(sim, clock, control)  # ends the episode; the next one waits again
     sim.stop()

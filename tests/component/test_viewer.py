@@ -112,6 +112,25 @@ def test_new_episode_clears_the_trail(viewer, env):
     assert _wait(lambda: np.allclose(viewer.drone_node.position, env.frames[0][:3]))  # no animated jump
 
 
+def test_a_traced_step_stamps_when_its_first_pose_is_pushed_and_an_untraced_one_does_not(viewer, env):
+    assert viewer.stats()["drone_node"] == viewer.drone_node.name == "/x2"
+    env.reset(seed=0)
+    viewer.update_many(env.frames, new_episode=True)
+    assert _wait(lambda: viewer.stats()["backlog"] == 0)
+    env.step(np.zeros(4, np.float32))
+    viewer.update_many(env.frames)  # not traced: no stamp
+    assert _wait(lambda: viewer.stats()["backlog"] == 0)
+    assert viewer.stats()["traced_push_time"] is None
+    env.step(np.zeros(4, np.float32))
+    before = time.time()
+    viewer.update_many(env.frames, traced=True)
+    assert _wait(lambda: viewer.stats()["traced_push_time"] is not None)
+    stamped = viewer.stats()["traced_push_time"]
+    assert before <= stamped <= time.time()
+    assert _wait(lambda: viewer.stats()["backlog"] == 0)
+    assert viewer.stats()["traced_push_time"] == stamped  # later pushes of the same step do not move it
+
+
 def test_websocket_client_receives_the_drone_pose(viewer, env):
     with connect(f"ws://127.0.0.1:{viewer.port}", subprotocols=[f"viser-v{viser.__version__}"]) as ws:
         # A browser counts as connected once it reports its camera.
