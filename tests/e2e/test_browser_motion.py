@@ -32,7 +32,7 @@ def test_a_key_press_on_a_waiting_demonstration_moves_the_drone_in_the_view_and_
         assert frame.evaluate("window.__colMotion.pose") is None
         frame.evaluate("window.__colMotion.armed = false")
 
-        (page_off, page_err), (view_off, view_err) = clock_offset(page.main_frame, budget_s=10), clock_offset(frame, budget_s=10)
+        (page_off, page_err), (view_off, view_err) = clock_offset(page.main_frame, 3), clock_offset(frame, 3)
         assert abs(page_off) < 1000 and abs(view_off) < 1000  # one machine, one clock
         t = motion_trial(page, frame, srv, (page_off, view_off), settle_s=0.3)
         assert t["rest"] is not None and t["moved"] != t["rest"], "the pose after the press is not a moved one"
