@@ -1,4 +1,4 @@
-"""A run's records in the store: runs, episodes, metrics, switches, policy versions, CSV export."""
+"""A run's records in the store: runs, episodes, metrics, switches, policy versions, human time, CSV export."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from fastapi.responses import StreamingResponse
 
 from app.openapi import answers
 from app.routes.deps import VIEWER, ServicesDep, StoreId, run_or_404
+from app.routes.schemas import HumanTimePublic
 
 router = APIRouter(dependencies=VIEWER)
 NOT_FOUND = answers(404, description_404="no such run")
@@ -40,6 +41,13 @@ def metrics(s: ServicesDep, run_id: StoreId, after: StoreId = 0) -> list[dict]:
 def switches(s: ServicesDep, run_id: StoreId) -> list[dict]:
     run_or_404(s, run_id)
     return s.store.switches(run_id)
+
+
+@router.get("/api/runs/{run_id}/human-time", summary="A run's human time per stage and its success vs human minutes",
+            responses=NOT_FOUND)
+def human_time(s: ServicesDep, run_id: StoreId) -> HumanTimePublic:
+    run_or_404(s, run_id)
+    return HumanTimePublic.of(s.store.human_time(run_id, control_hz=s.sim.config.control_hz))
 
 
 @router.get("/api/runs/{run_id}/checkpoints", summary="A run's policy versions", responses=NOT_FOUND)

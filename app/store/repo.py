@@ -41,6 +41,7 @@ from app.store.codec import (_F32, _F64, ACT_DIM, CONTROLLERS, GUST_DIM, MODES, 
                              _as_dict, _csv_rows, _decode, _decode_many, _encode_steps, _episode_dict, _vector)
 from app.store.engine import BUSY_TIMEOUT_MS, MIGRATION_LOCK_KEY, _make_engine, alembic_config, default_url
 from app.store.columns import ColumnsMixin
+from app.store.human import HumanTimeMixin
 from app.store.labels import LABEL_SOURCES, LABELS, LIVE_SLACK_STEPS, LabelsMixin, _votes
 from app.store.training import TrainingMixin
 from app.store.users import ROLES, UsersMixin, hash_token
@@ -77,7 +78,7 @@ def _final_state(obs: np.ndarray | None, state: np.ndarray | None) -> dict[str, 
 
 
 
-class Store(TrainingMixin, UsersMixin, LabelsMixin, ColumnsMixin):
+class Store(TrainingMixin, UsersMixin, LabelsMixin, ColumnsMixin, HumanTimeMixin):
     """Runs, episodes, steps, checkpoints and metrics of the trainer.
 
     Args:

@@ -100,18 +100,23 @@ def episode_time(mode: Modality | str, n_steps: int, human_steps: int, control_h
     return HumanTime(flying_s=h / hz, watching_s=(n - h) / hz if WATCHED[m] else 0.0)
 
 
-def label_time(source: LabelSource | str, n_steps: int, control_hz: float) -> HumanTime:
-    """What one labeler's labels of one episode of ``n_steps`` cost (``LABELING``)."""
-    hz = _hz(control_hz)
+def charges_clip(source: LabelSource | str) -> bool:
+    """Whether a label of this source costs its labeler the episode's duration (``LABELING``)."""
     try:
         s = source if isinstance(source, LabelSource) else LabelSource(source)
     except ValueError:
         raise ValueError(f"unknown label source {source!r}") from None
     if s not in LABELING:
         raise ValueError(f"label source {s.value!r} has no labeling rule: add it to human_time.LABELING")
+    return LABELING[s] == "clip"
+
+
+def label_time(source: LabelSource | str, n_steps: int, control_hz: float) -> HumanTime:
+    """What one labeler's labels of one episode of ``n_steps`` cost (``LABELING``)."""
+    hz, clip = _hz(control_hz), charges_clip(source)
     if int(n_steps) < 0:
         raise ValueError(f"n_steps must be >= 0, got {n_steps}")
-    return HumanTime(labeling_s=int(n_steps) / hz if LABELING[s] == "clip" else 0.0)
+    return HumanTime(labeling_s=int(n_steps) / hz if clip else 0.0)
 
 
 def step_hz(env) -> float:
