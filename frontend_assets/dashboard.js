@@ -1,6 +1,7 @@
-// The dashboard: a run's training loss, episodes, human samples, interventions and policy
-// versions, refreshed every 2 s (metrics fetched incrementally with ?after=). Plots: uPlot,
-// vendored under vendor/uplot/ (a global `uPlot` from its IIFE build).
+// The dashboard: a run's success vs human minutes (its main plot), training loss, episodes, human
+// samples, interventions and policy versions, refreshed every 2 s (metrics fetched incrementally
+// with ?after=). Plots: uPlot, vendored under vendor/uplot/ (a global `uPlot` from its IIFE build).
+// Human time is the server's (GET /api/runs/{id}/human-time, col_core/learn/human_time.py's rules).
 
 import { showAccount, whoAmI } from "./account.js";
 import { renderProgress } from "./progress.js";
@@ -42,6 +43,7 @@ let round = 0;
 const runHistories = new Map();  // run id -> its observation history k (the run's config; 0 before history)
 const runHistory = (id) => runHistories.get(id);
 const plots = {};           // element id -> uPlot
+const dash = (window.colDashboard = { human: null, plots });  // the latest human-time answer and the plots (tests read them)
 
 function resetRunData() {
   metricsAfter = 0;
@@ -53,6 +55,9 @@ function resetRunData() {
   }
   $("episodes-table").tBodies[0].replaceChildren();
   $("switches-table").tBodies[0].replaceChildren();
+  $("human-table").tBodies[0].replaceChildren();
+  $("human-summary").textContent = "";
+  dash.human = null;
 }
 
 /** The run's stage changes (demonstration -> intervention -> evaluation -> RL), oldest first. */
@@ -107,7 +112,18 @@ function show(id, opts, data) {
 const bars = uPlot.paths && uPlot.paths.bars ? uPlot.paths.bars({ size: [0.6, 40] }) : undefined;
 const stepped = uPlot.paths && uPlot.paths.stepped ? uPlot.paths.stepped({ align: 1 }) : undefined;
 
+/** Minutes from 0 (0..1 with no time spent yet). */
+const MINUTES_X = { time: false, range: (u, min, max) => [0, Math.max(max * 1.05, 1 / 60)] };
+
 const PLOT_OPTS = {
+  "plot-human": () => ({
+    scales: { x: MINUTES_X, y: { range: [0, 1.05] } },
+    axes: [axis({ label: "human minutes", values: tickValues }), axis({ label: "success" })],
+    series: [
+      { label: "human minutes" },
+      { label: "success rate (last 10 agent episodes)", stroke: COLORS.ok, width: 2, points: { show: true, size: 6, fill: COLORS.ok } },
+    ],
+  }),
   "plot-loss": () => ({
     // Wall-clock times read as dates; anything else (seconds into the run) as plain numbers.
     scales: { x: { time: loss.x[0] > 1e8 }, y: { distr: 3 } },
@@ -162,6 +178,28 @@ function renderEpisodes(episodes) {
   show("plot-interventions", PLOT_OPTS["plot-interventions"], [x, eps.map((e) => e.interventions ?? null)]);
   renderTable(eps);
   return { n: eps.length, human: total, successes: success.filter((v) => v === 1).length };
+}
+
+const minutes = (sec) => fmt(sec / 60, 1);
+
+/** The main plot and the human-time table: what the run cost the person, and what it bought. */
+function renderHumanTime(h) {
+  dash.human = h;
+  show("plot-human", PLOT_OPTS["plot-human"], [h.curve.map((p) => p.minutes), h.curve.map((p) => p.success)]);
+  const to = Object.entries(h.thresholds)
+    .map(([k, v]) => `${Math.round(100 * Number(k))} %: ${v == null ? "not reached" : `${fmt(v, 1)} min`}`);
+  const t = h.total;
+  $("human-summary").textContent = `human time ${minutes(t.total_s)} min (flying ${minutes(t.flying_s)}, ` +
+    `watching ${minutes(t.watching_s)}, labeling ${minutes(t.labeling_s)}) · minutes to success ${to.join(", ")}`;
+  const rows = [...h.stages, { mode: "total", episodes: h.stages.reduce((a, s) => a + s.episodes, 0), ...t }]
+    .map((s) => {
+      const tr = document.createElement("tr");
+      tr.append(cell(s.mode, "text"), cell(String(s.episodes)), cell(minutes(s.flying_s)), cell(minutes(s.watching_s)),
+        cell(minutes(s.labeling_s)), cell(minutes(s.total_s)));
+      return tr;
+    });
+  $("human-table").tBodies[0].replaceChildren(...rows);
+  return t.total_s;
 }
 
 function renderCheckpoints(checkpoints) {
@@ -300,20 +338,22 @@ async function refresh() {
   round += 1;
   if (runId === null) return;
   const id = runId;
-  const [metrics, episodes, checkpoints, switches] = await Promise.all([
+  const [metrics, episodes, checkpoints, switches, human] = await Promise.all([
     getJSON(`/api/runs/${id}/metrics?after=${metricsAfter}`),
     getJSON(`/api/runs/${id}/episodes`),
     getJSON(`/api/runs/${id}/checkpoints`),
     getJSON(`/api/runs/${id}/switches`),
+    getJSON(`/api/runs/${id}/human-time`),
   ]);
   if (id !== runId) return;  // the user switched runs meanwhile
   addMetrics(metrics);
   renderSwitches(switches);
   const ep = renderEpisodes(episodes);
   const version = renderCheckpoints(checkpoints);
+  const humanS = renderHumanTime(human);
   const m = latestMetric;
   $("summary").textContent = [
-    `${ep.n} episodes`, `${ep.successes} landed`, `${ep.human} human samples`,
+    `${ep.n} episodes`, `${ep.successes} landed`, `${minutes(humanS)} human min`, `${ep.human} human samples`,
     `policy ${version == null ? "none" : `v${version}`}`,
     `history k=${runHistory(id) ?? "?"}`,
     // version selection (evaluation / RL): the version the run keeps, and its record
@@ -361,7 +401,7 @@ function main() {
   });
   new ResizeObserver(() => {
     for (const [id, p] of Object.entries(plots)) p.setSize({ width: plotWidth($(id)), height: 220 });
-  }).observe(document.querySelector(".plots"));
+  }).observe(document.querySelector(".content"));
   loop();
 }
 
