@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 
+from col_core.bench import human_time
 from col_core.bench.runner import mean_se
 from col_core.cycle import CONDITIONS, ProtocolRow, run_protocol
 
@@ -66,14 +67,33 @@ def _pm(mean: float | None, se: float | None, fmt: str = ".2f") -> str:
 
 
 def _table(rows: list[ProtocolRow]) -> list[str]:
-    head = f"  {'condition':<9} {'N':>3}  {'completion %':>16} {'seed':>16}   {'human samples':>17} {'seed':>17}"
+    head = (f"  {'condition':<9} {'N':>3}  {'completion %':>16} {'seed':>16}   {'human samples':>17} {'seed':>17}"
+            f"  {'human min':>12}")
     lines = [head]
     for r in _by_episodes(rows):
         ref_c, ref_s = SEED_COMPLETION.get((r.condition, r.episodes)), SEED_SAMPLES.get((r.condition, r.episodes))
+        minutes = _pm(*mean_se([s / 60 for s in r.human_s])) if r.human_s else "-"
         lines.append(f"  {LABELS.get(r.condition, r.condition):<9} {r.episodes:>3}  "
                      f"{_pm(r.completion_mean, r.completion_se):>16} {_pm(*(ref_c or (None, None))):>16}   "
-                     f"{_pm(r.samples_mean, r.samples_se, '.1f'):>17} {_pm(*(ref_s or (None, None)), '.1f'):>17}")
+                     f"{_pm(r.samples_mean, r.samples_se, '.1f'):>17} {_pm(*(ref_s or (None, None)), '.1f'):>17}"
+                     f"  {minutes:>12}")
     return lines
+
+
+def human_rows(rows: list[ProtocolRow]) -> list[dict]:
+    """Each condition's curves for ``bench.human_time.table``: per participant, (human minutes,
+    completion) of the final model after each episode count N (a session per N, from scratch)."""
+    out = []
+    for c in dict.fromkeys(r.condition for r in rows):
+        mine = sorted((r for r in rows if r.condition == c and r.human_s), key=lambda r: r.episodes)
+        if not mine:
+            continue
+        n = len(mine[0].human_s)
+        curves = [[(r.human_s[p] / 60, r.completion[p] / 100) for r in mine] for p in range(n)]
+        out.append({"method": f"{LABELS.get(c, c)} (BC, protocol)", "curves": curves,
+                    "spent": [mine[-1].human_s[p] / 60 for p in range(n)],
+                    "final": [mine[-1].completion[p] / 100 for p in range(n)]})
+    return out
 
 
 def _summary(rows: list[ProtocolRow]) -> list[str]:
@@ -103,6 +123,10 @@ def report(rows: list[ProtocolRow], command: str, seconds: float | None = None, 
     if any(r.condition == "demo" and r.episodes == 20 for r in rows):
         lines.append("  (the seed's Demo 20 samples are implied by CoL's \"37.79% fewer\")")
     lines += [""] + _summary(rows)
+    if any(r.human_s for r in rows):
+        counts = "/".join(str(n) for n in sorted({r.episodes for r in rows}))
+        lines += ["", human_time.table(human_rows(rows), f"  human minutes (flown + watched) to task completion, "
+                                                          f"over N = {counts} episodes; spent and final at the largest N")]
     per = [f"  {LABELS.get(r.condition, r.condition):<4} {r.episodes:>3}: completion "
            f"{', '.join(f'{c:.0f}' for c in r.completion)}; samples {', '.join(str(int(x)) for x in r.samples)}"
            for r in _by_episodes(rows)]

@@ -9,9 +9,11 @@ from dataclasses import dataclass, replace
 
 from col_core.bench.runner import mean_se, parallel
 from col_core.cycle.modality import CONDITIONS
-from col_core.cycle.session import SessionConfig, evaluate_model, run_session
+from col_core.cycle.session import SessionConfig, SessionResult, evaluate_model, run_session
+from col_core.envs.quadrotor.landing import CONTROL_HZ
 from col_core.learn.bc import BCConfig
 from col_core.learn.history import DEFAULT_HISTORY
+from col_core.learn.human_time import HumanTime, episode_time
 
 
 @dataclass(frozen=True)
@@ -28,21 +30,29 @@ class ProtocolRow:
     completion_se: float
     samples_mean: float
     samples_se: float
+    human_s: tuple[float, ...] = ()
+    """Human time of each participant's session, s (``learn/human_time.py``: every step of a
+    demonstration or intervention episode is flown or watched)."""
 
 
-def _row(condition: str, episodes: int, completion, samples) -> ProtocolRow:
+def _row(condition: str, episodes: int, completion, samples, human_s=()) -> ProtocolRow:
     return ProtocolRow(condition, episodes, tuple(completion), tuple(samples),
-                       *mean_se(completion), *mean_se(samples))
+                       *mean_se(completion), *mean_se(samples), tuple(human_s))
 
 
-def _protocol_job(config: SessionConfig, eval_episodes: int) -> tuple[float, int]:
-    """One session and the evaluation of its final model: (completion %, human samples)."""
+def session_human_time(result: SessionResult) -> HumanTime:
+    """A session's human time: each episode's steps flown or watched, at the task's ``CONTROL_HZ``."""
+    return sum((episode_time(r.modality, r.steps, r.human_steps, CONTROL_HZ) for r in result.records), HumanTime())
+
+
+def _protocol_job(config: SessionConfig, eval_episodes: int) -> tuple[float, int, float]:
+    """One session and the evaluation of its final model: (completion %, human samples, human s)."""
     result = run_session(config)
     completion = evaluate_model(result.final_model, eval_episodes, gusts=config.gusts)["completion"]
-    return completion, result.human_samples
+    return completion, result.human_samples, session_human_time(result).total_s
 
 
-def _protocol_task(job: tuple[SessionConfig, int]) -> tuple[float, int]:
+def _protocol_task(job: tuple[SessionConfig, int]) -> tuple[float, int, float]:
     """``_protocol_job`` of one ``(config, eval_episodes)`` (what ``parallel`` hands a worker)."""
     return _protocol_job(*job)
 
@@ -92,6 +102,6 @@ def run_protocol(participants: int = 4, episode_counts=(4, 8, 12, 20), condition
     for c in conditions:
         for n in episode_counts:
             runs = [out[(c, n, p)] for p in range(participants)]
-            rows.append(_row(c, n, [r[0] for r in runs], [r[1] for r in runs]))
+            rows.append(_row(c, n, [r[0] for r in runs], [r[1] for r in runs], [r[2] for r in runs]))
     return rows
 

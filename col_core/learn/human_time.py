@@ -119,6 +119,17 @@ def label_time(source: LabelSource | str, n_steps: int, control_hz: float) -> Hu
     return HumanTime(labeling_s=int(n_steps) / hz if clip else 0.0)
 
 
+def offline_time(demo_steps: int, env_steps: int, human_steps: int, supervised: bool,
+                 control_hz: float) -> HumanTime:
+    """An offline training run's human time, by the same rules: its demonstrations flown
+    (``demo_steps``), then its ``env_steps`` of roll-outs, watched when a person supervises them
+    (HG-DAgger, RLIF: an intervention stage; their ``human_steps`` flown) and free otherwise (an RL
+    stage)."""
+    roll_outs = Modality.INTERVENTION if supervised else Modality.RL
+    return (episode_time(Modality.DEMONSTRATION, demo_steps, demo_steps, control_hz)
+            + episode_time(roll_outs, env_steps, human_steps, control_hz))
+
+
 def step_hz(env) -> float:
     """The real-time rate of an env's steps: ``1 / dt`` of its unwrapped env when it has one (our
     quadrotor tasks' ``CONTROL_HZ``, the pendulums), else its ``metadata["render_fps"]`` (Lunar: 50,

@@ -92,3 +92,26 @@ def test_minutes_to_success_thresholds():
             ht.minutes_to(bad, 0.5)
     with pytest.raises(ValueError):
         ht.minutes_to(curve, 0.0)
+
+
+def test_offline_runs_pay_for_supervision_only_when_someone_watches():
+    # 20 s of demonstrations, then 1050 roll-out steps (100 s) of which 105 (10 s) taken over
+    watched = ht.offline_time(210, 1050, 105, supervised=True, control_hz=10.5)
+    assert (watched.flying_s, watched.watching_s) == pytest.approx((30.0, 90.0))
+    alone = ht.offline_time(210, 1050, 0, supervised=False, control_hz=10.5)
+    assert (alone.flying_s, alone.watching_s) == pytest.approx((20.0, 0.0))
+
+
+def test_bench_cells_and_table_of_minutes_to_success():
+    from col_core.bench import human_time as bench
+
+    curves = [[(1.0, 0.4), (2.0, 0.6), (3.0, 0.95)], [(1.0, 0.5), (4.0, 0.7)], [(2.0, 0.1)]]
+    assert bench.reached(curves, 0.5) == [2.0, 1.0]
+    assert bench.cell(curves, 0.5) == "1.5 +- 0.5 (2/3)"
+    assert bench.cell(curves, 0.9) == "3.0 +- 0.0 (1/3)"
+    assert bench.cell(curves[1:], 0.9) == "not reached (0/2)"
+    text = bench.table([{"method": "col", "curves": curves, "spent": [3.0, 4.0, 2.0], "final": [0.95, 0.7, 0.1]}],
+                       "title", "col bench learn human-time")
+    line = next(x for x in text.splitlines() if x.strip().startswith("col "))
+    assert "3.0 +- 0.6" in line and "58.3 +- 25.2" in line and "1.5 +- 0.5 (2/3)" in line
+    assert "command: col bench learn human-time" in text
