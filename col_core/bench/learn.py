@@ -9,6 +9,13 @@ Tables (each printed with the command that produced it, and written as JSON unde
 - ``quadrotor``: CoL from 5 pilot demonstrations against BC and DDPG on the sparse landing task
   (success rate and reward).
 - ``throughput``: CoL updates per second against a bare torch loop (``throughput.py``).
+- ``human-time``: the quadrotor in gusts by human minutes to 50 / 80 / 90 % success: the
+  protocol's Demo-only, Int-only and CoL sessions beside the actor-critic learners that use human
+  data (CoL, HG-DAgger, RLIF, RLPD; ``--methods``) in one table (``human_time.py``).
+
+Every run's human time follows ``col_core.learn.human_time`` (``offline_time``): its
+demonstrations flown, and its roll-outs watched when a person supervises them (HG-DAgger, RLIF);
+each evaluation of a run is a point (human minutes so far, success) of its curve.
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from col_core.bench import human_time
 from col_core.bench.runner import add_ray_argument, check_ray_address, mean_se, parallel, require_ray
 from col_core.learn.run import RunConfig, run
 from col_core.learn.trainer import TrainConfig
@@ -31,6 +39,8 @@ SEED_TABLE = {  # SPEC §4, Lunar dense, mean +- s.e. over training, 3 seeds
     "ddpg": "152.98 +- 69.45", "bc": "-48.83 +- 27.68", "bc+ddpg": "-57.38 +- 50.11",
     "col-bc": "-105.65 +- 196.85",
 }
+#: The methods of the ``human-time`` table: CoL and the intervention baselines.
+HUMAN_TIME_METHODS = ("col", "hg-dagger", "rlif", "rlpd")
 
 
 @dataclass(frozen=True)
@@ -73,13 +83,38 @@ def _job(args) -> dict:
     final = run(rc, progress=lambda row: history.append(row) if "eval_return" in row else None)
     start = next((h for h in history if h["phase"] == "after_pretraining"), final)
     during = [h["eval_return"] for h in history if h["phase"] == "training"]
+    curve = human_curve(env_id, algo, history or [final], final.get("demo_samples", 0))
     return {"env": env_id, "algo": algo, "demonstrator": demonstrator, "seed": seed,
             "start": start["eval_return"], "during": float(np.mean(during)) if during else final["eval_return"],
             "final": final["eval_return"], "final_success": final["eval_success"],
             "curve": [(h["env_steps"], h["eval_return"]) for h in history],
             "demo_return": final.get("demo_return"), "history": final.get("history"),
             "human_samples": final.get("human_samples", 0),
+            "human_curve": curve, "human_min": curve[-1][0] if curve else 0.0,
             "wall_s": round(time.perf_counter() - t0, 1)}
+
+
+def human_curve(env_id: str, algo: str, rows: list[dict], demo_steps: int) -> list[tuple[float, float]]:
+    """(human minutes so far, success) at each evaluation row of a run (``human_time.offline_time``
+    at the env's real-time rate)."""
+    import gymnasium as gym
+
+    from col_core.learn.human_time import offline_time, step_hz
+    from col_core.learn.registry import ALGORITHMS
+
+    hz, supervised = step_hz(gym.make(env_id)), ALGORITHMS[algo].supervised is not None
+    return [(offline_time(demo_steps or 0, int(r.get("env_steps", 0)), int(r.get("human_samples", 0)), supervised,
+                          hz).minutes, float(r["eval_success"])) for r in rows]
+
+
+def human_rows(results: list[dict], label=lambda r: f"{r['algo']} ({r['demonstrator']})") -> list[dict]:
+    """Runs grouped by method for ``bench.human_time.table`` (runs without human data left out)."""
+    groups: dict[str, list[dict]] = {}
+    for r in results:
+        if r.get("human_curve"):
+            groups.setdefault(label(r), []).append(r)
+    return [{"method": name, "curves": [r["human_curve"] for r in rs], "spent": [r["human_min"] for r in rs],
+             "final": [r["final_success"] for r in rs]} for name, rs in groups.items()]
 
 
 def _td3_job(args) -> dict:
@@ -195,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
 
     d = LearnBenchConfig()  # the defaults live in the config
     p = argparse.ArgumentParser(prog="col bench learn", description=__doc__.splitlines()[0])
-    p.add_argument("table", choices=("lunar", "quadrotor", "protocol", "throughput", "all"))
+    p.add_argument("table", choices=("lunar", "quadrotor", "protocol", "throughput", "human-time", "all"))
     p.add_argument("--env-steps", type=int, default=d.env_steps, help="env steps per run after pre-training")
     p.add_argument("--pretrain-steps", type=int, default=d.pretrain_steps)
     p.add_argument("--seeds", type=int, default=d.seeds)
@@ -234,6 +269,8 @@ def main(argv: list[str] | None = None) -> int:
             title = (f"LunarLanderContinuous {reward}, {cfg.demos} demonstrations, {cfg.env_steps} env steps, "
                      f"{cfg.pretrain_steps} pre-training updates, {cfg.seeds} seeds (mean +- s.e. across seeds)")
             print(table(res, cmd, title, cfg.final_eval_episodes), flush=True)
+            print(human_time.table(human_rows(res), "  human minutes to success (demonstrations flown, supervised "
+                                                    "roll-outs watched)"), flush=True)
             print(f"  results: {save(res, f'lunar-{reward}')}", flush=True)
     if a.table in ("quadrotor", "all"):
         chosen = a.methods if a.methods != list(ALGORITHMS) else None  # None: the table's default
@@ -243,6 +280,8 @@ def main(argv: list[str] | None = None) -> int:
                  f"steps, {cfg.pretrain_steps} pre-training updates, {cfg.seeds} seeds")
         # the seed reports no such table for its quadrotor task: no reference column
         print(table(res, cmd, title, cfg.final_eval_episodes, success=True, reference={}), flush=True)
+        print(human_time.table(human_rows(res), "  human minutes to success (demonstrations flown, supervised "
+                                                "roll-outs watched)"), flush=True)
         print(f"  results: {save(res, 'quadrotor')}", flush=True)
     if a.table in ("protocol", "all"):
         t0 = time.perf_counter()
@@ -250,4 +289,27 @@ def main(argv: list[str] | None = None) -> int:
         rows = protocol.run(participants=a.participants, episode_counts=tuple(a.episode_counts), workers=a.workers,
                             eval_episodes=a.final_eval_episodes, gusts=not a.calm, history=k, ray=a.ray)
         print(protocol.report(rows, cmd, time.perf_counter() - t0, history=k), flush=True)
+    if a.table == "human-time":
+        chosen = a.methods if a.methods != list(ALGORITHMS) else list(HUMAN_TIME_METHODS)
+        print(human_time_table(cfg, tuple(chosen), a.participants, tuple(a.episode_counts), cmd), flush=True)
     return 0
+
+
+def human_time_table(cfg: LearnBenchConfig, methods, participants: int, episode_counts, command: str) -> str:
+    """``human-time``: the protocol's conditions and the quadrotor runs of ``methods``, by human minutes."""
+    from col_core.bench import protocol
+    from col_core.learn.history import DEFAULT_HISTORY
+
+    t0 = time.perf_counter()
+    k = DEFAULT_HISTORY if cfg.history is None else cfg.history
+    rows = protocol.run(participants=participants, episode_counts=episode_counts, workers=cfg.workers,
+                        eval_episodes=cfg.final_eval_episodes, gusts=True, history=k, ray=cfg.ray)
+    res = run_quadrotor(cfg, methods)
+    print(f"  results: {save(res, 'human-time')}", flush=True)
+    title = (f"Quadrotor landing in gusts, history k={k}, by human minutes ({time.perf_counter() - t0:.0f} s): "
+             f"protocol {participants} participants x N = {'/'.join(map(str, episode_counts))} episodes, "
+             f"{cfg.final_eval_episodes} evaluation landings; learners from 5 pilot demonstrations, {cfg.env_steps} env "
+             f"steps, evaluated every {cfg.eval_every} over {cfg.eval_episodes}, {cfg.seeds} seeds")
+    learners = human_rows(res, label=lambda r: f"{r['algo']} (actor-critic)" if r["algo"] != "hg-dagger"
+                          else "hg-dagger (BC)")
+    return human_time.table(protocol.human_rows(rows) + learners, title, command)

@@ -38,3 +38,17 @@ def test_lunar_jobs_cover_every_method_seed_and_demonstrator_once():
 def test_bench_config_rejects_empty_budgets():
     with pytest.raises(ValueError):
         learn.LearnBenchConfig(seeds=0)
+
+
+def test_runs_human_curves_count_watching_only_when_supervised():
+    rows = [{"env_steps": 0, "eval_success": 0.0}, {"env_steps": 3000, "human_samples": 600, "eval_success": 0.5}]
+    # Lunar steps at 50 Hz: 1500 demonstration steps = 0.5 min; RLIF's person also watches 3000 steps (1 min)
+    assert learn.human_curve("LunarLanderContinuous-v3", "rlif", rows, 1500) == [(0.5, 0.0), (1.5, 0.5)]
+    assert learn.human_curve("LunarLanderContinuous-v3", "col", rows[:1] + [dict(rows[1], human_samples=0)],
+                             1500) == [(0.5, 0.0), (0.5, 0.5)]
+    runs = [dict(_row("rlif", "clean", s, 0.0, 0.0), human_curve=[(1.0, 0.2), (2.0, 0.6 + 0.1 * s)],
+                 human_min=2.0) for s in range(2)] + [_row("td3 (sb3)", "-", 0, math.nan, 0.0)]
+    got = learn.human_rows(runs)
+    assert [g["method"] for g in got] == ["rlif (clean)"]  # td3 has no human data
+    assert got[0]["curves"] == [[(1.0, 0.2), (2.0, 0.6)], [(1.0, 0.2), (2.0, pytest.approx(0.7))]]
+    assert got[0]["spent"] == [2.0, 2.0] and got[0]["final"] == [0.5, 0.5]
