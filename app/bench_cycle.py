@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from app.worker.status import Heartbeat, WorkerStatus
+from col_core.bench import human_time
 from col_core.bench.runner import mean_se
 from col_core.cycle.modality import FULL_PROGRESSION
 from col_core.envs.quadrotor.landing import CONTROL_HZ
@@ -88,6 +89,8 @@ class StageRecord:
     """Actor-critic stages: the newest version, when the kept one (version selection) is older."""
     latest_version: int | None = None
     latest_rate: float = math.nan
+    human_min: float = math.nan
+    """The run's human minutes at the end of this stage (``GET /api/runs/{id}/human-time``)."""
 
 
 @dataclass
@@ -246,6 +249,7 @@ def _end_stage(server, run_id: int, st: StageRecord, work: Path) -> None:
             raise TimeoutError(f"the {st.stage} stage's episodes never all ended in the store")
         time.sleep(0.1)
     st.human_samples = sum(e["human_steps"] or 0 for e in ended)
+    st.human_min = server.get(f"/api/runs/{run_id}/human-time")["total"]["minutes"]
     beat_dir = Path(server.data_dir) / "checkpoints" / f"run-{run_id}"
 
     def learned():
@@ -320,14 +324,15 @@ def report(results: list[ParticipantResult], cfg: LiveCycleConfig, command: str,
              f"success over {cfg.eval_episodes} seeded landings after each stage; {len(results)} participants; "
              f"{wall_s:.0f} s", ""]
     head = ("| participant | " + " | ".join(STAGES) + " | RL - stop after interventions | human samples | labels "
-            "| jitter p99 ms | overruns |")
-    lines += [head, "|" + "---|" * (len(STAGES) + 6)]
+            "| human min | jitter p99 ms | overruns |")
+    lines += [head, "|" + "---|" * (len(STAGES) + 7)]
     for r in results:
         s = {st.stage: st for st in r.stages}
         gain = s["rl"].success_rate - s["intervention"].success_rate
         lines.append(f"| p{r.participant} | " + " | ".join(f"{s[x].success_rate:.0f}" for x in STAGES)
                      + f" | {gain:+.0f} | {s['intervention'].human_samples} | {s['evaluation'].labels} | "
-                     f"{1000 * (r.stats.get('jitter_p99_s') or math.nan):.1f} | {r.stats.get('overruns')} |")
+                     f"{s['rl'].human_min:.2f} | {1000 * (r.stats.get('jitter_p99_s') or math.nan):.1f} | "
+                     f"{r.stats.get('overruns')} |")
     cols = []
     for x in STAGES:
         m, se = _mean_se([{st.stage: st for st in r.stages}[x].success_rate for r in results])
@@ -335,12 +340,14 @@ def report(results: list[ParticipantResult], cfg: LiveCycleConfig, command: str,
     gains = [{st.stage: st for st in r.stages}["rl"].success_rate - {st.stage: st for st in r.stages}["intervention"].success_rate
              for r in results]
     gm, gse = _mean_se(gains)
-    lines.append("| mean ± s.e. | " + " | ".join(cols) + f" | {gm:+.1f} ± {gse:.1f} | | | | |")
+    lines.append("| mean ± s.e. | " + " | ".join(cols) + f" | {gm:+.1f} ± {gse:.1f} | | | | | |")
     newest = [st.latest_rate if st.latest_checkpoint else st.success_rate
               for r in results for st in r.stages if st.stage == "rl"]
     nm, nse = _mean_se(newest)
     lines.append(f"\nafter RL, the newest version instead of the kept one: {nm:.1f} ± {nse:.1f} "
                  f"(per participant {', '.join(f'{x:.0f}' for x in newest)})")
+    lines += ["", human_time.table([human_row(results)], "human minutes (flown, watched, labeled: the server's "
+                                                         "/api/runs/{id}/human-time) to success after a stage")]
     lines.append("")
     for r in results:
         sw = ", ".join(f"{w['from_mode']}->{w['to_mode']} at episode {w['episode_index']} ({w['reason']})"
@@ -351,6 +358,14 @@ def report(results: list[ParticipantResult], cfg: LiveCycleConfig, command: str,
                          for st in r.stages if st.stage in ("evaluation", "rl"))
         lines.append(f"p{r.participant}: switches {sw}; training episodes landed: {train}; {kept}; {r.wall_s:.0f} s")
     return "\n".join(lines)
+
+
+def human_row(results: list[ParticipantResult]) -> dict:
+    """The cycle for ``bench.human_time.table``: per participant, (human minutes, success) after each stage."""
+    curves = [[(st.human_min, st.success_rate / 100) for st in r.stages
+               if not (math.isnan(st.human_min) or math.isnan(st.success_rate))] for r in results]
+    return {"method": "CoL (live cycle)", "curves": curves, "spent": [c[-1][0] for c in curves if c],
+            "final": [c[-1][1] for c in curves if c]}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -49,5 +49,10 @@ def test_a_live_cycle_with_simulated_people(tmp_path):
     store.close()
     evaluate_stages(res, cfg)
     assert all(0 <= s.success_rate <= 100 for s in res.stages)
+    # human time after each stage (the server's /api/runs/{id}/human-time): flying and watching grow
+    # through the human stages, the evaluation's watching and labels add to it, RL costs nothing
+    mins = [by[s].human_min for s in STAGES]
+    assert 0 < mins[0] < mins[1] < mins[2] and mins[3] == pytest.approx(mins[2]), mins
     text = report([res], cfg, "test", res.wall_s)
     assert "| p0 |" in text and "history k=1" in text.splitlines()[0]
+    assert "human minutes" in text and "CoL (live cycle)" in text
