@@ -29,7 +29,8 @@ def test_dashboard_plots_success_against_human_minutes(server, browser):
         for i, (mode, n, human, outcome) in enumerate(EPISODES):
             ep = store.start_episode(run, i, mode, seed=i, model_hash="test")
             store.end_episode(ep, outcome, outcome == "landed", 0.0, n, human, int(human > 0))
-    page = browser.new_page(viewport={"width": 1280, "height": 900})
+    # bypass_csp: the page forbids eval, which wait_for_function's polling of an expression uses
+    page = browser.new_page(viewport={"width": 1280, "height": 900}, bypass_csp=True)
     page.goto(f"{server.url}/dashboard?run={run}")
     page.locator("#plot-human canvas").first.wait_for(timeout=20_000)
     page.wait_for_function("window.colDashboard.plots['plot-human'].data[0].length === 5", timeout=10_000)
