@@ -24,7 +24,8 @@ _FINISHED = {Outcome.LANDED.value, Outcome.MISSED.value, Outcome.TIMEOUT.value}
 
 @dataclass(frozen=True)
 class StageHumanTime:
-    """One modality's (stage's) ended episodes and the human time they cost."""
+    """One modality's (stage's) ended episodes and the human time they cost (their labels' too:
+    a label counts in the stage of the episode it labels)."""
 
     mode: str
     episodes: int
