@@ -343,17 +343,19 @@ async function refresh() {
     getJSON(`/api/runs/${id}/episodes`),
     getJSON(`/api/runs/${id}/checkpoints`),
     getJSON(`/api/runs/${id}/switches`),
-    getJSON(`/api/runs/${id}/human-time`),
+    // its own failure (say a mode without a human-time rule) leaves the rest of the page working
+    getJSON(`/api/runs/${id}/human-time`).catch(() => null),
   ]);
   if (id !== runId) return;  // the user switched runs meanwhile
   addMetrics(metrics);
   renderSwitches(switches);
   const ep = renderEpisodes(episodes);
   const version = renderCheckpoints(checkpoints);
-  const humanS = renderHumanTime(human);
+  const humanS = human ? renderHumanTime(human) : null;
   const m = latestMetric;
   $("summary").textContent = [
-    `${ep.n} episodes`, `${ep.successes} landed`, `${minutes(humanS)} human min`, `${ep.human} human samples`,
+    `${ep.n} episodes`, `${ep.successes} landed`, humanS == null ? null : `${minutes(humanS)} human min`,
+    `${ep.human} human samples`,
     `policy ${version == null ? "none" : `v${version}`}`,
     `history k=${runHistory(id) ?? "?"}`,
     // version selection (evaluation / RL): the version the run keeps, and its record
