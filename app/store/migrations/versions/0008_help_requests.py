@@ -2,7 +2,7 @@
 ``col_core.learn.uncertainty``).
 
 Revision ID: 0008
-Revises: 0006
+Revises: 0007
 """
 
 from __future__ import annotations
