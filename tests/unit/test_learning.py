@@ -58,7 +58,7 @@ def test_ablation_registry_matches_the_seed_method_table():
     assert algo_config("col+qnorm").noise == "gaussian" and cons.noise == "gaussian"
     assert set(ALGORITHMS) == {"col", "col-pt", "col+per", "col-bc", "bc+ddpg", "ddpg", "bc", "col+qnorm",
                                "col+cons", "col-pt+qnorm", "col+per+qnorm", "col-bc+qnorm", "bc+ddpg+qnorm", "rlpd", "rlif",
-                               "hg-dagger"}
+                               "hg-dagger", "col+auto"}
     # each remedied ablation differs from its ablation by col+qnorm's remedies only
     for name in ("col-pt", "col+per", "col-bc", "bc+ddpg"):
         assert algo_config(name + "+qnorm") == replace(algo_config(name), q_scale="mean_abs", noise="gaussian")
