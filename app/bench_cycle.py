@@ -256,7 +256,7 @@ def _end_stage(server, run_id: int, st: StageRecord, work: Path) -> None:
         cks = server.get(f"/api/runs/{run_id}/checkpoints")
         if st.stage in ("demonstration", "intervention"):  # BC: a final version over all of D_H
             done = [c for c in cks if c["metrics"].get("final") and "ac_updates" not in c["metrics"]
-                    and c["n_samples"] >= st.human_samples]
+                    and c["metrics"].get("human_steps", c["n_samples"]) >= st.human_samples]
             return done[-1] if done else None
         b = Heartbeat.read(beat_dir)
         if b is not None and b.worker_status is WorkerStatus.AC_IDLE and b.time >= t0 + 1.5 and cks:

@@ -141,6 +141,7 @@ class LiveTrainer(ActorCriticStage):
         self.act = np.zeros((0, ACT_DIM), np.float32)
         self.last_id, self.data_time = 0, None  # last step id read from the feed (any controller)
         self.last_human_id = 0  # id of the newest human step in D_H
+        self.human_seen = 0  # human steps read from the store (D_H: as many pairs less d per stretch)
         self.trained_id = 0  # last human step id that a published version has learned from
         self.shift = ReactionShift(reaction_steps(config.delay_compensation, CONTROL_HZ))
         """Pairs each step with the person's answer d steps later, across feed chunks."""
@@ -240,6 +241,7 @@ class LiveTrainer(ActorCriticStage):
         feats = self._features(feed)
         self.last_id = int(feed["id"][-1])
         human = feed["human"]
+        self.human_seen += int(human.sum())
         # every step goes through the shift (an agent step can be the past a take-over answers)
         pairs = [p for eid, f, a, h in zip(feed["episode_id"], feats, feed["action"], human)
                  if (p := self.shift.push(int(eid), f, a, bool(h))) is not None]
@@ -354,7 +356,8 @@ class LiveTrainer(ActorCriticStage):
     # ---------------------------------------------------------------- publishing
     def _publish(self, phase: str) -> None:
         metrics = {"loss_bc": self.loss, "updates": float(self.bc.updates),
-                   "n_samples": float(len(self.obs)), "train_seconds": self.train_seconds}
+                   "n_samples": float(len(self.obs)), "human_steps": float(self.human_seen),
+                   "train_seconds": self.train_seconds}
         v = self._write_version(checkpoint(self.bc, self.history, loss_bc=self.loss, scaled_on=self.scaled_on),
                                 phase, len(self.obs), self.data_time, metrics, final=phase == "final")
         self.trained_id, self._since_publish = self.last_human_id, 0

@@ -22,6 +22,7 @@ from app.auth import FailureLimiter
 from app.cli import main
 from app.main import Settings, create_app
 from app.routes import labels as label_routes
+from app.routes import preferences as preference_routes
 from app.store import Store, default_url
 
 # Routes that answer without a sign-in: the API's own description, sign-in itself, the browser code.
@@ -30,7 +31,8 @@ PUBLIC_API = {"/api/auth/login", "/api/auth/logout"}
 PUBLIC_MOUNTS = {"/static"}
 PAGES = {"/", "/dashboard", "/label"}
 # The remote labeling routes need the labeler role; the replay of episode 1, still being flown here, is a 409.
-LABELER_ONLY = {re.sub(r"\{[^}]+\}", "1", r.path) for r in label_routes.router.routes}
+LABELER_ONLY = {re.sub(r"\{[^}]+\}", "1", r.path)
+                for r in (*label_routes.router.routes, *preference_routes.router.routes)}
 RUNNING = {"/api/episodes/1/replay"}
 # The 3D view's proxy (routes/view.py): past the sign-in, a server without its viewer (as here)
 # answers 404 (GET /view redirects to /view/ first). Its own tests: tests/component/test_view_proxy.py.
@@ -147,7 +149,7 @@ def test_every_route_refuses_a_revoked_or_unknown_token(client, tokens):
 def test_a_labeler_reads_but_never_commands_the_sim_nor_flies(client, tokens):
     routes = http_routes(client.app)
     sim = [(m, p) for m, p in routes if p.startswith("/api/sim/")]
-    assert len(sim) == 7 and all(m == "POST" for m, _ in sim)
+    assert len(sim) == 8 and all(m == "POST" for m, _ in sim)
     for method, path in sim:
         r = call(client, method, path, bearer(tokens["labeler"]))
         assert r.status_code == 403 and "trainer" in r.json()["detail"], (method, path)

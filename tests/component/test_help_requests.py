@@ -57,7 +57,7 @@ def test_requests_are_logged_shown_and_the_take_over_is_an_intervention(store):
 
 def test_offline_session_only_asked_take_overs_when_the_person_waits_to_be_asked():
     bc = dataclasses.replace(BCConfig.realtime(), ensemble=2, max_updates=5)
-    cfg = SessionConfig(episodes=3, bc=bc, update_rule="episode", request_rate=0.3,
+    cfg = SessionConfig(episodes=3, bc=bc, update_rule="episode", request_rate=0.3, delay_compensation=0.0,
                         human=HumanConfig(watches=False), request_estimator="classifier")
     result = run_session(cfg, [Modality.DEMONSTRATION] + [Modality.REQUESTED_INTERVENTION] * 2)
     asked = result.records[1:]

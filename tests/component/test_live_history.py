@@ -36,8 +36,8 @@ from col_core.envs.quadrotor import CONTROL_HZ  # noqa: E402
 from col_core.learn.delay import reaction_steps, shifted_pairs  # noqa: E402
 
 
-def _trainer(store, run, tmp_path) -> LiveTrainer:
-    return LiveTrainer(store, WorkerConfig("unused", run, tmp_path / "ck"))
+def _trainer(store, run, tmp_path, **kw) -> LiveTrainer:
+    return LiveTrainer(store, WorkerConfig("unused", run, tmp_path / "ck", **kw))
 
 
 # ---------------------------------------------------------------------------- (a) sim == worker
@@ -190,7 +190,7 @@ def test_the_workers_demonstrations_after_a_takeover_carry_the_agent_steps_befor
     ep = store.start_episode(run, 0, "intervention", 0, "hash", None)
     agent_a = [np.full(4, -0.1 * (t + 1), np.float32) for t in range(5)]
     human_a = [np.full(4, 0.5, np.float32)] * 3
-    trainer = _trainer(store, run, tmp_path)
+    trainer = _trainer(store, run, tmp_path, delay_compensation=0.0)  # the seed's pairs: the features' test
     store.add_steps(ep, _records(range(5), "agent", agent_a))  # the agent flies t = 0..4
     assert trainer.poll_store() == 0 and len(trainer.obs) == 0  # no D_H yet, but the past is kept
     store.add_steps(ep, _records(range(5, 8), "human", human_a))  # the take-over at t = 5

@@ -58,6 +58,9 @@ def ray_head():
     cmd = [str(Path(sys.executable).with_name("ray")), "start", "--head", "--block", "--num-cpus=2",
            "--include-dashboard=false", "--node-ip-address=127.0.0.1", "--disable-usage-stats",
            f"--temp-dir={tmp}", *(f"--{k}={base + v}" for k, v in PORTS.items())]
+    # Ray >= 2.61 turns token authentication on by default: a head (unlike a bare ``ray.init()``)
+    # needs the token to exist first; this process and the benches then read the same one
+    subprocess.run([cmd[0], "get-auth-token", "--generate"], env=env, check=True, capture_output=True)
     log = open(Path(tmp) / "head.log", "w")
     proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
 

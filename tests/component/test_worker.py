@@ -119,13 +119,14 @@ def test_round_trip_learns_the_pilot_and_publishes_new_versions(store, tmp_path,
         latency = first["created_at"] - t_data  # printed; `col bench serve` reports the latency, not asserted
         print(f"\nsamples committed -> first checkpoint announced: {latency * 1000:.0f} ms")
         assert first["created_at"] >= t_data  # announced after the samples it learnt from
-        assert first["version"] == 1 and first["n_samples"] == 200
+        # D_H pairs each step with the person's action 0.3 s (3 steps) later: 200 human steps, 197 pairs
+        assert first["version"] == 1 and first["n_samples"] == 197
 
         # a version with a few hundred updates (the whole rule, 2000, is checked in-process below)
         trained = wait_for(lambda: latest(st, run, lambda ck: ck["metrics"]["updates"] >= 200), 60)
         actor, meta = load_checkpoint(trained["path"])
         assert meta["version"] == trained["version"] and meta["run_id"] == run
-        assert meta["n_samples"] == 200 and meta["data_time"] == pytest.approx(t_data)
+        assert meta["n_samples"] == 197 and meta["data_time"] == pytest.approx(t_data)
         obs = np.stack([r[0] for r in flight[:200]])
         act = np.stack([r[1] for r in flight[:200]])
         fresh = BC(15, 4, BCConfig.realtime(), seed=0).actor  # the worker's initial actor
@@ -139,7 +140,7 @@ def test_round_trip_learns_the_pilot_and_publishes_new_versions(store, tmp_path,
 
         # (b) more samples later -> a higher version that has learned from them
         t_more = add_steps(st, ep, flight[200:300])
-        newer = wait_for(lambda: latest(st, run, lambda ck: ck["n_samples"] == 300), 60)
+        newer = wait_for(lambda: latest(st, run, lambda ck: ck["n_samples"] == 297), 60)  # 300 human steps, 297 pairs
         print(f"more samples -> new version announced: {(newer['created_at'] - t_more) * 1000:.0f} ms")
         assert newer["version"] > trained["version"]
         pid = sup.pid
@@ -157,7 +158,7 @@ def test_killed_worker_is_restarted_and_resumes_without_losing_data(store, tmp_p
     st, url = store
     run, ep = new_run(st)
     ckpt_dir = tmp_path / "ck"
-    sup = WorkerSupervisor(url, run, ckpt_dir)
+    sup = WorkerSupervisor(url, run, ckpt_dir, extra_args=("--delay-compensation", "0"))
     sup.start()
     try:
         add_steps(st, ep, flight[:150])
@@ -222,7 +223,7 @@ def test_trainer_in_process_resumes_versions_after_the_files(store, tmp_path, fl
     add_steps(st, ep, flight[:64])
     save_checkpoint(tmp_path / "ck" / "v7.pt", worker_checkpoint(run_id=run, version=7))
     (tmp_path / "ck" / "v8.pt.tmp").write_bytes(b"half")
-    trainer = LiveTrainer(st, WorkerConfig("unused", run, tmp_path / "ck"))
+    trainer = LiveTrainer(st, WorkerConfig("unused", run, tmp_path / "ck", delay_compensation=0.0))
     trainer.resume()
     assert trainer.version == 7 and trainer.pending() and len(trainer.obs) == 64
     assert not (tmp_path / "ck" / "v8.pt.tmp").exists()
@@ -244,7 +245,7 @@ def test_trainer_in_process_resumes_versions_after_the_files(store, tmp_path, fl
 def _trainer(st, tmp_path, flight, actions):
     run, ep = new_run(st)
     add_steps(st, ep, flight[:64], actions=actions)
-    trainer = LiveTrainer(st, WorkerConfig("unused", run, tmp_path / "ck", publish_every=60.0))
+    trainer = LiveTrainer(st, WorkerConfig("unused", run, tmp_path / "ck", publish_every=60.0, delay_compensation=0.0))
     trainer.resume()
     return trainer, run
 
@@ -280,7 +281,7 @@ def test_intermediate_files_of_earlier_workers_count_against_the_cap(store, tmp_
 
     store, _ = store
     run = store.create_run("t", "col/QuadrotorLanding-v0", {})
-    cfg = WorkerConfig("unused", run, tmp_path / "ck")
+    cfg = WorkerConfig("unused", run, tmp_path / "ck", delay_compensation=0.0)
     state = {"algo": "BC"}
 
     def publish(trainer, n, final=False):
