@@ -190,7 +190,7 @@ class ActorCriticPhase(ActorCritic):
             require_history(resume, history, "the actor-critic checkpoint")
         bc = BCConfig.realtime()
         super().__init__(history, replace(s.col, hidden=bc.hidden, activation=bc.activation), s.reward, seed=seed,
-                         reward_source=s.reward_source)
+                         reward_source=s.reward_source, delay_steps=s.delay_steps)
         self.pretrained = False
         self.selection = s.selection()
         if resume is not None:

@@ -45,7 +45,7 @@ def human_msg(axes, takeover=False, seq=0):
 TINY_ACTOR_CRITIC = ActorCriticSettings(refit_steps=20, updates_per_step=0.2,
                                         reward=replace(ActorCriticSettings().reward, fit_steps=30))
 TINY_ACTOR_CRITIC = replace(TINY_ACTOR_CRITIC, col=replace(TINY_ACTOR_CRITIC.col, pretrain_steps=30, batch_size=32),
-                            select_block=0)
+                            select_block=0, delay_compensation=0.0)  # the seed's pairs: tests count buffer rows
 
 
 def scored_episode(mode="rl", version=1, ret=0.8, human=False, outcome="landed", n=3) -> EpisodeData:

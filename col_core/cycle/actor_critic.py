@@ -33,9 +33,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from col_core.envs.quadrotor import CONTROL_HZ
 from col_core.learn.buffers import ExpertBuffer, MixedSampler, ReplayBuffer
 from col_core.learn.checkpoint import checkpoint
 from col_core.learn.col import CoL, CoLConfig
+from col_core.learn.delay import DEFAULT_DELAY_S, reaction_steps, shifted_pairs
 from col_core.learn.history import History
 from col_core.learn.losses import LossWeights
 from col_core.learn.preferences import PreferenceData, PreferenceRewardConfig, PreferenceRewardModel
@@ -91,6 +93,10 @@ class ActorCriticConfig:
     """R_I also covers the agent's steps this long before each take-over."""
     intervention_reward_weight: float = 1.0
     """Weight of R_I in the critic's reward (0: R_H only)."""
+    delay_compensation: float = DEFAULT_DELAY_S
+    """The person's reaction delay the actor's L_BC undoes, s (``learn/delay.py``): R_E holds each
+    step's features with the person's action d steps later (the critic's other buffer keeps the
+    executed transitions); 0: the seed's pairs."""
     reward_source: str = RewardSource.GOOD_BAD.value
     """What R_H learns from (``vocab.RewardSource``): "good-bad" (``RewardModel``: good / bad
     labels, demonstrations, overridden proposals) or "preferences" (``PreferenceRewardModel``:
@@ -103,6 +109,11 @@ class ActorCriticConfig:
             raise ValueError("refit_steps and updates_per_step must be >= 0")
         if self.intervention_window_s < 0:
             raise ValueError("intervention_window_s must be >= 0")
+        reaction_steps(self.delay_compensation, CONTROL_HZ)  # validates it
+
+    @property
+    def delay_steps(self) -> int:
+        return reaction_steps(self.delay_compensation, CONTROL_HZ)
 
 
 def intervention_rewards(proposal, action, human, window_s: float, control_hz: float,
@@ -120,8 +131,10 @@ class ActorCritic:
     """CoL with R_H on the cycle's data: ``start_from``, ``add_steps``, ``fit_reward``, ``train``."""
 
     def __init__(self, history: History, col: CoLConfig, reward: RewardModelConfig, seed: int = 0,
-                 reward_source: str = RewardSource.GOOD_BAD.value):
+                 reward_source: str = RewardSource.GOOD_BAD.value, delay_steps: int = 0):
         self.history = history
+        self.delay_steps = int(delay_steps)
+        """R_E pairs a step with the person's action this many steps later (``learn/delay.py``)."""
         dim, act_dim = history.feature_dim, history.act_dim
         self.algo = CoL(dim, act_dim, col, seed=seed)
         self.reward_source = RewardSource(reward_source)
@@ -178,7 +191,7 @@ class ActorCritic:
 
     # ---------------------------------------------------------------- data
     def add_steps(self, obs, action, reward, next_obs, done, human, proposal=None, proposal_reward=None,
-                  valid=None) -> None:
+                  valid=None, episode=None) -> None:
         """A chunk of executed steps (features, actions, stored rewards, next features, done,
         who flew) into R_E, R and R_H's data.
 
@@ -190,7 +203,13 @@ class ActorCritic:
         human = np.asarray(human, dtype=bool)
         valid = np.ones(len(human), dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
         m = human & valid
-        if m.any():
+        if self.delay_steps and m.any():  # R_E: (features_t, the person's a_{t+d}), t's transition
+            src, dst = shifted_pairs(np.zeros(len(human), int) if episode is None else episode, human, self.delay_steps)
+            keep = valid[src]
+            src, dst = src[keep], dst[keep]
+            if len(src):
+                self.expert.add_batch(obs[src], action[dst], reward[src], next_obs[src], done[src])
+        elif m.any():
             self.expert.add_batch(obs[m], action[m], reward[m], next_obs[m], done[m])
         if valid.any():
             self.agent.add_batch(obs[valid], action[valid], reward[valid], next_obs[valid], done[valid])

@@ -174,7 +174,7 @@ def _actor_critic(config: FullCycleConfig, session: SessionResult) -> _ActorCrit
     if c.expert_fraction_override is not None:
         col = replace(col, expert_fraction=c.expert_fraction_override)
     h = History(c.history, OBS_DIM, ACT_DIM)
-    learner = ActorCritic(h, col, c.reward, seed=seed)
+    learner = ActorCritic(h, col, c.reward, seed=seed, delay_steps=c.delay_steps)
     learner.start_from(session.final_model["actor"])
     noise_cls = {"ou": OUNoise, "gaussian": GaussianNoise, "none": ZeroNoise}[col.noise]
     return _ActorCritic(c, h, h.wrap(QuadrotorLandingEnv(gusts=c.gusts, n_actions=ACT_DIM)), learner,
@@ -195,7 +195,7 @@ def _load_session(ac: _ActorCritic, session: SessionResult) -> None:
                                                 c.credit.control_hz, c.intervention_reward_weight)
         r_exec[idx] += on_exec
         r_prop[idx] += on_prop
-    ac.learner.add_steps(t.obs, t.action, r_exec, t.next_obs, t.done, t.human, proposals, r_prop)
+    ac.learner.add_steps(t.obs, t.action, r_exec, t.next_obs, t.done, t.human, proposals, r_prop, episode=t.episode)
 
 
 def _fly(ac: _ActorCritic, modality: Modality, env_seed: int) -> tuple[dict, bool]:
@@ -316,7 +316,8 @@ def _human_stages(c: FullCycleConfig, t0: float, log) -> tuple[SessionResult, li
     """Stages 1-2 (``run_session``) and the success of the policy after each."""
     n_human = c.demo_episodes + c.intervention_episodes
     session_cfg = SessionConfig(condition="col", episodes=n_human, participant=c.participant,
-                                env_seed_offset=c.env_seed_offset, gusts=c.gusts, bc=c.bc, history=c.history)
+                                env_seed_offset=c.env_seed_offset, gusts=c.gusts, bc=c.bc, history=c.history,
+                                delay_compensation=c.delay_compensation)
     session = run_session(session_cfg, c.schedule()[:n_human])
     stages = []
     spans = ((Modality.DEMONSTRATION, session.records[:c.demo_episodes], session.models[c.demo_episodes - 1]),

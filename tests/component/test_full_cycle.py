@@ -66,6 +66,8 @@ def test_tiny_full_cycle_is_deterministic(tiny):
 
 
 def test_session_data_feeds_the_buffers_with_the_intervention_reward():
+    from col_core.learn.delay import shifted_pairs
+
     config = tiny_config()
     session = cycle.run_session(cycle.SessionConfig(condition="col", episodes=2, gusts=False, bc=config.bc),
                                 config.schedule()[:2])
@@ -77,7 +79,9 @@ def test_session_data_feeds_the_buffers_with_the_intervention_reward():
     # the actor starts as the session's policy
     np.testing.assert_array_equal(ac.learner.algo.act(t.obs[0]), cycle.load_policy(session.final_model).act(t.obs[0]))
     cycle._load_session(ac, session)
-    assert len(ac.learner.expert) == session.human_samples
+    # R_E: each step with the person's action d = 3 steps later (delay compensation, 0.3 s)
+    src, _ = shifted_pairs(t.episode, t.human, config.delay_steps)
+    assert config.delay_steps == 3 and len(ac.learner.expert) == len(src) < session.human_samples
     assert len(ac.learner.agent) == len(t) + int(overridden.sum())
     stored = ac.learner.agent.sample_indices(np.arange(len(ac.learner.agent))).reward.numpy()
     assert (stored <= 0).all() and (stored[len(t):] < 0).any()  # R_I on the overridden proposals

@@ -44,6 +44,27 @@ def test_episode_data_links_steps_and_drops_a_cut_last_step():
     assert not stored_rewards(episode_data({"id": 3, "mode": "demonstration"}, _steps(["human"] * 3)))[1].any()
 
 
+def test_delay_compensation_puts_the_persons_later_action_in_r_e_and_the_executed_steps_in_r():
+    from dataclasses import replace
+
+    from col_core.learn.bc import BC, BCConfig
+
+    bc = BC(15, 4, BCConfig.realtime(), seed=0)
+    ph = ActorCriticPhase(replace(TINY, delay_compensation=0.2), seed=0, bc_actor=bc.actor.state_dict())
+    assert ph.delay_steps == 2  # 0.2 s at 10.5 Hz
+    who = ["agent", "agent", "human", "human", "human", "agent", "human"]
+    ep = episode_data({"id": 1, "mode": "intervention"}, _steps(who))
+    ph.add_episode(ep)
+    # (0 -> 2) is not a pair (step 1 was the agent's); (1 -> 3) and (2 -> 4) are: steps 2..4 the person's,
+    # and step 6 answers step 4 only across the agent's step 5 (not a pair)
+    assert len(ph.expert) == 2
+    got = ph.expert.sample_indices([0, 1])
+    np.testing.assert_array_equal(got.obs.numpy(), ep.obs[[1, 2]])
+    np.testing.assert_array_equal(got.action.numpy(), ep.action[[3, 4]])
+    np.testing.assert_array_equal(got.next_obs.numpy(), ep.next_obs[[1, 2]])  # t's own transition
+    assert len(ph.agent) == len(who) + int(np.isfinite(ep.proposal).all(axis=1)[ep.human].sum())
+
+
 def test_phase_buffers_and_labels():
     from col_core.learn.bc import BC, BCConfig
 
