@@ -52,6 +52,9 @@ def shifted_pairs(episode: np.ndarray, human: np.ndarray, d: int) -> tuple[np.nd
     if int(d) != d or d < 0:
         raise ValueError(f"d must be a whole number of steps >= 0, not {d}")
     d, n = int(d), len(episode)
+    if n == 0:
+        empty = np.zeros(0, np.int64)
+        return empty, empty
     if d == 0:
         rows = np.flatnonzero(human)
         return rows, rows

@@ -4,8 +4,11 @@ the worker's policy after each stage is kept. No claim of improvement at these s
 
 from __future__ import annotations
 
+import numpy as np
+
 import pytest
 
+from col_core.learn.delay import shifted_pairs
 from app.bench_cycle import STAGES, LiveCycleConfig, evaluate_stages, report, run_participant
 from app.store import Store
 from app.worker import LEARNER_FILE, read_checkpoint
@@ -41,8 +44,14 @@ def test_a_live_cycle_with_simulated_people(tmp_path):
     # the learner snapshot) has learnt every label
     learner = read_checkpoint(tmp_path / "p0" / "checkpoints" / f"run-{run_id}" / LEARNER_FILE)
     assert learner["metrics"]["labels_learned"] == len(labels)
-    # nobody flew in the evaluation and RL stages: D_H did not grow
-    assert learner["metrics"]["expert_samples"] == by["intervention"].human_samples
+    # nobody flew in the evaluation and RL stages: R_E did not grow past the pairs of the first two
+    # stages' human steps (each with the person's action 0.3 s = 3 steps later, learn/delay.py)
+    pairs = {}
+    for e in store.episodes(run_id):
+        human = np.array([s["controller"] == "human" for s in store.steps(e["id"])], bool)
+        pairs[e["mode"]] = pairs.get(e["mode"], 0) + len(shifted_pairs(np.zeros(len(human), int), human, 3)[0])
+    assert pairs.get("evaluation", 0) == pairs.get("rl", 0) == 0
+    assert learner["metrics"]["expert_samples"] == pairs["demonstration"] + pairs["intervention"] > 0
     # the kept versions are the versions the selection kept
     for s in ("evaluation", "rl"):
         assert read_checkpoint(by[s].checkpoint)["version"] == by[s].version

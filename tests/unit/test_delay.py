@@ -36,6 +36,7 @@ def test_pairs_stay_in_the_episode_and_end_at_hand_backs():
     with pytest.raises(ValueError):
         shifted_pairs(episode, human[:-1], 1)
     assert shifted_pairs(np.array([0]), np.array([True]), 3)[0].size == 0
+    assert shifted_pairs(np.zeros(0, int), np.zeros(0, bool), 3)[0].size == 0  # an episode with no steps
 
 
 @pytest.mark.parametrize("d", [0, 1, 3])
