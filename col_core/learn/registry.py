@@ -12,7 +12,7 @@
 | col+qnorm | as col, L_A / mean|Q|    | as col, L_A / mean|Q|    | fixed 25/75   |
 | col+cons  | as col+qnorm, l_A 0.01   | as col+qnorm, l_A 0.01, actor lr 1e-5 | fixed 25/75 |
 | X+qnorm   | the ablation X (col-pt, col+per, col-bc, bc+ddpg) with col+qnorm's remedies  |  |
-| col+auto  | col+cons if D_E's reward is paid only at the episodes' ends, else col+qnorm (``auto_recipe``) | | |
+| col+auto  | col+cons if D_E is small and its reward is paid only at the episodes' ends, else col+qnorm (``auto_recipe``) | | |
 | rlpd      | none                     | L_Q1 + L_A, 10 LayerNorm critics, target min of 2, 4 updates per step | 50/50 |
 | rlif      | as rlpd, rewards only from the person's take-overs (-1), the person watching | | 50/50 |
 | hg-dagger | L_BC (3x128 ELU)         | L_BC refitted on the person's steps after each supervised episode | none |
@@ -88,6 +88,9 @@ ALGORITHMS["rlif"] = replace(ALGORITHMS["rlpd"], supervised="rlif")
 #: Below this fraction of non-final demonstration steps with a non-zero reward, D_E's task is
 #: "sparse" for ``auto_recipe`` (the quadrotor and sparse Lunar: 0; dense Lunar: ~1).
 SPARSE_DENSITY = 0.01
+#: Below this many demonstration transitions, D_E is "small" for ``auto_recipe`` (5 pilot
+#: landings: ~600; 20 Lunar demonstrations: 4,100-5,300).
+SMALL_DEMOS = 2000
 
 
 def reward_density(reward: np.ndarray, episode: np.ndarray) -> float:
@@ -104,12 +107,14 @@ def reward_density(reward: np.ndarray, episode: np.ndarray) -> float:
 
 
 def auto_recipe(expert) -> str:
-    """``col+auto``'s rule: ``col+cons`` where D_E's reward is paid only at the episodes' ends
-    (``reward_density`` below ``SPARSE_DENSITY``: the critic sees ~one reward per episode, its
-    action gradient misleads a bold actor and CoL collapsed after pre-training on the quadrotor),
-    ``col+qnorm`` where it is dense (Lunar's shaped reward: the bold actor gains).
-    docs/learning.md, "One default"."""
-    return "col+cons" if reward_density(expert.reward, expert.episode) < SPARSE_DENSITY else "col+qnorm"
+    """``col+auto``'s rule: ``col+cons`` where the critic will have seen little, i.e. D_E's reward
+    is paid only at the episodes' ends (``reward_density`` below ``SPARSE_DENSITY``) *and* D_E is
+    small (fewer than ``SMALL_DEMOS`` transitions): there CoL's bold actor collapsed after
+    pre-training (the quadrotor from 5 landings). ``col+qnorm`` otherwise (dense Lunar, and sparse
+    Lunar's 20 demonstrations, where the conservative actor ends lower). docs/learning.md,
+    "One default"."""
+    sparse = reward_density(expert.reward, expert.episode) < SPARSE_DENSITY
+    return "col+cons" if sparse and len(expert.reward) < SMALL_DEMOS else "col+qnorm"
 
 
 ALGORITHMS["col+auto"] = replace(ALGORITHMS["col+qnorm"], auto=auto_recipe)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from col_core.learn.demos import Transitions
-from col_core.learn.registry import ALGORITHMS, SPARSE_DENSITY, algo_config, auto_recipe, reward_density
+from col_core.learn.registry import ALGORITHMS, SMALL_DEMOS, SPARSE_DENSITY, algo_config, auto_recipe, reward_density
 
 
 def _demos(reward, episode):
@@ -38,6 +38,12 @@ def test_sparse_demos_get_the_conservative_recipe_and_dense_ones_qnorm():
     r = np.zeros(n)
     r[: int(SPARSE_DENSITY * n) - 2] = 1.0
     assert auto_recipe(_demos(r, np.zeros(n, int))) == "col+cons"
+    # a large D_E with a sparse reward: the critic has seen enough, the bold recipe
+    n = SMALL_DEMOS
+    r = np.zeros(n)
+    r[99::100] = 1.0  # 20 episodes of 100 steps, paid at their ends
+    assert auto_recipe(_demos(r, np.repeat(np.arange(20), 100))) == "col+qnorm"
+    assert auto_recipe(_demos(r[:-100], np.repeat(np.arange(19), 100))) == "col+cons"
 
 
 def test_col_auto_is_registered_and_its_config_without_data_is_qnorms():
