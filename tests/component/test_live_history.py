@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from app.actor_critic import ActorCriticPhase, episode_data
+from app.actor_critic import ActorCriticPhase, ActorCriticSettings, episode_data
 from app.control import ControlState
 from app.sim import SimConfig, SimLoop
 from app.store import StepRecord, Store
@@ -226,7 +226,8 @@ def test_the_workers_demonstrations_after_a_takeover_carry_the_agent_steps_befor
     trainer._publish("final")
     state = read_checkpoint(store.latest_checkpoint(run)["path"])
     assert state["history"] == h.to_dict() and state["obs_dim"] == h.feature_dim
-    phase = ActorCriticPhase(seed=0, bc_actor=trainer.bc.actor.state_dict(), history=h)
+    phase = ActorCriticPhase(ActorCriticSettings(delay_compensation=0.0), seed=0,  # the seed's pairs, as above
+                             bc_actor=trainer.bc.actor.state_dict(), history=h)
     phase.add_episode(ep_data)
     assert phase.expert.obs_dim == phase.agent.obs_dim == phase.data.obs_dim == h.feature_dim
     # (the last step of the open episode has no next state): 2 human transitions, 7 executed + the
