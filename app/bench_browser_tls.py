@@ -29,6 +29,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from app.bench_motion import MOTION_HOOK, measure_motion
 from app.serverproc import Server
 
 CHROMIUM = "/usr/bin/chromium"
@@ -136,7 +137,7 @@ def _takeovers(page, srv: Server, tries: int) -> dict[str, list[float]]:
 VARIANTS = {"https": (True, "on"), "http": (False, "on"), "http-open": (False, "off")}
 
 
-def run_variant(name: str, loads: int, tries: int, out_dir: Path) -> dict[str, list[float]]:
+def run_variant(name: str, loads: int, tries: int, out_dir: Path, motions: int = 0) -> dict[str, list[float]]:
     from playwright.sync_api import sync_playwright
 
     from app.store import Store, default_url
@@ -157,6 +158,8 @@ def run_variant(name: str, loads: int, tries: int, out_dir: Path) -> dict[str, l
             ctx = browser.new_context(viewport={"width": 1100, "height": 700}, ignore_https_errors=True)
             ctx.add_cookies([{"name": "col_token", "value": token, "url": srv.url}])
             ctx.add_init_script(PROBE)
+            if motions:
+                ctx.add_init_script(MOTION_HOOK)  # in the page and in the view's frame (bench_motion.py)
             page = None
             for _ in range(loads):
                 if page is not None:
@@ -165,6 +168,8 @@ def run_variant(name: str, loads: int, tries: int, out_dir: Path) -> dict[str, l
                 for k, v in timings.items():
                     results.setdefault(k, []).append(v)
             results.update(_takeovers(page, srv, tries))
+            if motions:
+                results.update(measure_motion(page, srv, motions))
             browser.close()
     finally:
         srv.stop()
@@ -193,6 +198,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="col bench browser-tls", description=__doc__.split("\n\n")[0])
     ap.add_argument("--loads", type=int, default=5, help="fresh page loads per scheme")
     ap.add_argument("--tries", type=int, default=20, help="take-overs (Space held, released) per scheme")
+    ap.add_argument("--motions", type=int, default=10,
+                    help="key presses timed to the drone moving in the 3D view per scheme (0: none)")
     ap.add_argument("--variants", nargs="+", choices=tuple(VARIANTS), default=list(VARIANTS),
                     help="https and http: sign-in on; http-open: sign-in off (the view under the twin name)")
     args = ap.parse_args(argv)
@@ -201,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="col-bench-browser-") as tmp:
         by_scheme = {}
         for v in args.variants:
-            by_scheme[v] = run_variant(v, args.loads, args.tries, Path(tmp))
+            by_scheme[v] = run_variant(v, args.loads, args.tries, Path(tmp), args.motions)
             print(f"{v}: done", file=sys.stderr, flush=True)
-    print(report(by_scheme, command_line("browser", argv)))
+    print(report(by_scheme, command_line("browser-tls", argv)))
     return 0
