@@ -34,12 +34,12 @@ def test_requests_are_logged_shown_and_the_take_over_is_an_intervention(store):
 
     def takeover(i):  # the person answers the first prompt 5 steps after it appears, for 20 steps
         shown.append(sim.state()["help_requested"])
-        first = shown.index(True) if True in shown else None
+        first = shown.index(True) if any(shown) else None
         return first is not None and first + 5 <= i < first + 25
 
     fly_with_pilot(sim, control, 150, takeover=takeover)
     sim.stop()
-    assert True in shown, "a request should have been shown within 150 steps at a 0.3 target rate"
+    assert any(shown), "a request should have been shown within 150 steps at a 0.3 target rate"
     eps = store.episodes(sim.run_id)
     steps = [s for e in eps for s in store.steps(e["id"])]
     requested = [s for s in steps if s["requested"]]
