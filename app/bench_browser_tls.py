@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 
 from app.bench_motion import MOTION_HOOK, measure_motion
-from app.serverproc import Server
+from app.serverproc import Server, poll_until
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-quic",
@@ -76,25 +76,16 @@ def _view_clients(srv: Server) -> int:
     return srv.get("/api/stats").get("viewer", {}).get("clients", 0)
 
 
-def _wait(pred, timeout: float, what: str, every: float = 0.02):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        if v := pred():
-            return v
-        time.sleep(every)
-    raise RuntimeError(f"timed out waiting for {what}")
-
-
 def _load(ctx, srv: Server) -> tuple[object, dict[str, float]]:
     """One fresh page load: its timings in ms from just before the navigation."""
-    _wait(lambda: _view_clients(srv) == 0, 20, "the previous view to disconnect")
+    poll_until(lambda: _view_clients(srv) == 0, 20, "the previous view to disconnect")
     page = ctx.new_page()
     t0 = time.time() * 1000
     page.goto(srv.url + "/", wait_until="load")
     loaded = page.evaluate("performance.timeOrigin + performance.getEntriesByType('navigation')[0].loadEventEnd")
-    _wait(lambda: _view_clients(srv) >= 1, 60, "the 3D view to connect")
+    poll_until(lambda: _view_clients(srv) >= 1, 60, "the 3D view to connect")
     view = time.time() * 1000
-    probe = _wait(lambda: page.evaluate("window.__bench.ws && window.__bench.state && window.__bench"),
+    probe = poll_until(lambda: page.evaluate("window.__bench.ws && window.__bench.state && window.__bench"),
                   30, "the page's websocket and first state")  # fmt: skip
     return page, {"page load": loaded - t0, "websocket open": probe["ws"] - t0,
                   "first state": probe["state"] - t0, "3D view connected": view - t0}
@@ -104,7 +95,7 @@ def _takeovers(page, srv: Server, tries: int) -> dict[str, list[float]]:
     """``tries`` Space holds; per try the latencies (ms) read back from the page's probe. A hold or
     release the server did not see within ``MISS_S`` counts as missed (reported, not timed)."""
     srv.post("/api/sim/resume")
-    _wait(lambda: srv.get("/api/state")["controller"] == "agent", 30, "the agent to fly")
+    poll_until(lambda: srv.get("/api/state")["controller"] == "agent", 30, "the agent to fly")
     page.bring_to_front()  # the page, not the view, has the keyboard
     page.evaluate("document.activeElement && document.activeElement.blur()")
     missed = 0
@@ -112,8 +103,8 @@ def _takeovers(page, srv: Server, tries: int) -> dict[str, list[float]]:
         for key, who in ((page.keyboard.down, "human"), (page.keyboard.up, "agent")):
             key("Space")
             try:
-                _wait(lambda w=who: srv.get("/api/state")["controller"] == w, MISS_S, "the hand-over", every=0.05)
-            except RuntimeError:
+                poll_until(lambda w=who: srv.get("/api/state")["controller"] == w, MISS_S, "the hand-over", every=0.05)
+            except TimeoutError:
                 missed += 1
             time.sleep(1.0)
     time.sleep(0.3)

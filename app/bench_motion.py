@@ -34,6 +34,11 @@ import random
 import statistics
 import time
 
+from app.serverproc import poll_until
+
+POLL_S = 0.01
+"""Seconds between the bench's polls of the server and the view."""
+
 # Runs in every frame before its own scripts; active in the 3D view (``/view/``) only. viser's
 # client owns its websocket in a dedicated worker that decodes each message batch (zstd, msgpack)
 # and posts it to the main thread, so the hook wraps ``Worker`` to see those posts first, and
@@ -119,23 +124,13 @@ def view_frame(page, node: str):
     raise RuntimeError("the 3D view's frame has no motion hook (add MOTION_HOOK as an init script)")
 
 
-def _until(fn, timeout_s: float, what: str):
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        v = fn()
-        if v:
-            return v
-        time.sleep(0.01)
-    raise TimeoutError(f"timed out waiting for {what}")
-
-
 def _idle_demo(server) -> int:
     """Reset into a fresh waiting demonstration whose reset pose the view has shown; its index."""
     before = server.get("/api/state")["episode"]
     server.post("/api/sim/reset")
-    state = _until(lambda: (s := server.get("/api/state"))["episode"] != before and s["waiting_for_person"] and s,
-                   10, "a new demonstration waiting for the person")
-    _until(lambda: server.get("/api/stats")["viewer"]["backlog"] == 0, 5, "the view's reset pose")
+    state = poll_until(lambda: (s := server.get("/api/state"))["episode"] != before and s["waiting_for_person"] and s,
+                       10, "a new demonstration waiting for the person", every=POLL_S)
+    poll_until(lambda: server.get("/api/stats")["viewer"]["backlog"] == 0, 5, "the view's reset pose", every=POLL_S)
     return state["episode"]
 
 
@@ -150,14 +145,14 @@ def motion_trial(page, frame, server, offsets: tuple[float, float], settle_s: fl
     page.evaluate("window.__colKey.t = null")
     page.keyboard.down("KeyW")
     try:
-        seen = _until(lambda: frame.evaluate("(M => M.frame && M)(window.__colMotion)"), 30,
-                      "the drone to move in the view")  # a starved view draws a frame every few s
+        seen = poll_until(lambda: frame.evaluate("(M => M.frame && M)(window.__colMotion)"), 30,
+                          "the drone to move in the view", every=POLL_S)  # a starved view draws a frame every few s
     finally:
         page.keyboard.up("KeyW")
         frame.evaluate("window.__colMotion.armed = false")
-    stats = _until(lambda: (s := server.get("/api/stats"))["first_motion"] and s["first_motion"]["episode"] == episode
-                   and (s["viewer"]["traced_push_time"] or 0) >= s["first_motion"]["step"]
-                   and s["viewer"]["traced_relay_time"] and s, 5, "the server's stamps")
+    stats = poll_until(lambda: (s := server.get("/api/stats"))["first_motion"] and s["first_motion"]["episode"] == episode
+                       and (s["viewer"]["traced_push_time"] or 0) >= s["first_motion"]["step"]
+                       and s["viewer"]["traced_relay_time"] and s, 5, "the server's stamps", every=POLL_S)
     page_off, view_off = offsets
     fm, viewer = stats["first_motion"], stats["viewer"]
     return {"key": page.evaluate("window.__colKey.t") + page_off,

@@ -13,6 +13,17 @@ import urllib.request
 from pathlib import Path
 
 
+def poll_until(pred, timeout: float, what: str, every: float = 0.02):
+    """``pred()``'s first true value, polled every ``every`` s; ``TimeoutError`` naming ``what``
+    after ``timeout`` s (the benches' waits on a server or a page)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if v := pred():
+            return v
+        time.sleep(every)
+    raise TimeoutError(f"timed out waiting for {what}")
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
