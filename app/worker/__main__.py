@@ -83,8 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         ac = replace(ac, reward_source=a.reward_source)
     if a.delay_compensation is not None:  # one setting: the BC stage's D_H and the actor-critic's R_E
         ac = replace(ac, delay_compensation=a.delay_compensation)
-    cfg = WorkerConfig(a.db, a.run_id, a.ckpt_dir, a.poll, a.publish_every, a.seed, a.parent_pid, ac, a.advantage,
-                       **({} if a.delay_compensation is None else {"delay_compensation": a.delay_compensation}))
+    cfg = WorkerConfig(a.db, a.run_id, a.ckpt_dir, a.poll, a.publish_every, a.seed, a.parent_pid, ac, a.advantage)
     LiveTrainer(Store(a.db), cfg, stop).run()
     log.info("stopped")
     return 0

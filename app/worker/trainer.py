@@ -62,7 +62,7 @@ from app.actor_critic import ActorCriticPhase, ActorCriticSettings
 from app.worker.actor_critic_stage import ActorCriticStage
 from app.worker.checkpoints import LEARNER_FILE, VERSION_FILE, _field, run_history
 from app.worker.status import HEARTBEAT_EVERY, Heartbeat, Task, TaskProgress, WorkerStatus, progress_reporter
-from col_core.envs.quadrotor.landing import ACT_DIM, CONTROL_HZ, OBS_DIM  # the store's feed
+from col_core.envs.quadrotor.landing import ACT_DIM, OBS_DIM  # the store's feed
 from col_core.learn.bc import BC, BCConfig
 from col_core.learn.checkpoint import (
     CheckpointError,
@@ -72,7 +72,7 @@ from col_core.learn.checkpoint import (
     require_history,
     save_checkpoint,
 )
-from col_core.learn.delay import DEFAULT_DELAY_S, ReactionShift, reaction_steps
+from col_core.learn.delay import ReactionShift
 from col_core.learn.history import HistoryMismatch
 from col_core.learn.scaling import obs_scales, rescale_inputs
 from col_core.learn.types import Batch
@@ -115,14 +115,10 @@ class WorkerConfig:
     """The evaluation / RL stages' learner (``actor_critic.py``)."""
     advantage: bool = False
     """Train a critic beside BC and publish the human's advantage (advantage switching)."""
-    delay_compensation: float = DEFAULT_DELAY_S
-    """The trainer's reaction delay BC undoes, s (``col_core.learn.delay``): D_H pairs each
-    step's features with the person's action d steps later; 0: the seed's pairs."""
 
     def __post_init__(self) -> None:
         if self.poll <= 0 or self.publish_every <= 0:
             raise ValueError("poll and publish_every must be > 0")
-        reaction_steps(self.delay_compensation, CONTROL_HZ)  # validates it
 
 
 class LiveTrainer(ActorCriticStage):
@@ -143,8 +139,10 @@ class LiveTrainer(ActorCriticStage):
         self.last_human_id = 0  # id of the newest human step in D_H
         self.human_seen = 0  # human steps read from the store (D_H: as many pairs less d per stretch)
         self.trained_id = 0  # last human step id that a published version has learned from
-        self.shift = ReactionShift(reaction_steps(config.delay_compensation, CONTROL_HZ))
-        """Pairs each step with the person's answer d steps later, across feed chunks."""
+        self.shift = ReactionShift(config.actor_critic.delay_steps)
+        """Pairs each step with the person's answer d steps later, across feed chunks (the run's
+        one delay setting, ``ActorCriticConfig.delay_compensation``: BC's D_H and the
+        actor-critic's R_E pair alike)."""
         self._tails: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         """Per episode, its last k raw observations and actions (all of them while fewer than k):
         the past that the features of its next steps need."""

@@ -76,7 +76,7 @@ def test_the_sim_flies_on_the_features_the_worker_rebuilds_from_the_store(store,
     episodes = [e for e in store.episodes(run) if e["n_steps"]]
     assert len(episodes) >= 2
     want_dh, want_act, history = [], [], trainer.history
-    d = reaction_steps(trainer.cfg.delay_compensation, CONTROL_HZ)
+    d = reaction_steps(trainer.cfg.actor_critic.delay_compensation, CONTROL_HZ)
     assert d == 3
     for e in episodes:
         steps = store.steps(e["id"])
@@ -190,7 +190,7 @@ def test_the_workers_demonstrations_after_a_takeover_carry_the_agent_steps_befor
     ep = store.start_episode(run, 0, "intervention", 0, "hash", None)
     agent_a = [np.full(4, -0.1 * (t + 1), np.float32) for t in range(5)]
     human_a = [np.full(4, 0.5, np.float32)] * 3
-    trainer = _trainer(store, run, tmp_path, delay_compensation=0.0)  # the seed's pairs: the features' test
+    trainer = _trainer(store, run, tmp_path, actor_critic=ActorCriticSettings(delay_compensation=0.0))  # the seed's pairs: the features' test
     store.add_steps(ep, _records(range(5), "agent", agent_a))  # the agent flies t = 0..4
     assert trainer.poll_store() == 0 and len(trainer.obs) == 0  # no D_H yet, but the past is kept
     store.add_steps(ep, _records(range(5, 8), "human", human_a))  # the take-over at t = 5

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import torch
 
+from app.actor_critic import ActorCriticSettings
 from app.store import StepRecord, Store
 from app.worker import FIRST_PUBLISH_AFTER, LiveTrainer, WorkerConfig, WorkerSupervisor, load_checkpoint
 from col_core.envs.quadrotor.landing import QuadrotorLandingEnv
@@ -223,7 +224,7 @@ def test_trainer_in_process_resumes_versions_after_the_files(store, tmp_path, fl
     add_steps(st, ep, flight[:64])
     save_checkpoint(tmp_path / "ck" / "v7.pt", worker_checkpoint(run_id=run, version=7))
     (tmp_path / "ck" / "v8.pt.tmp").write_bytes(b"half")
-    trainer = LiveTrainer(st, WorkerConfig("unused", run, tmp_path / "ck", delay_compensation=0.0))
+    trainer = LiveTrainer(st, WorkerConfig("unused", run, tmp_path / "ck", actor_critic=ActorCriticSettings(delay_compensation=0.0)))
     trainer.resume()
     assert trainer.version == 7 and trainer.pending() and len(trainer.obs) == 64
     assert not (tmp_path / "ck" / "v8.pt.tmp").exists()
@@ -245,7 +246,8 @@ def test_trainer_in_process_resumes_versions_after_the_files(store, tmp_path, fl
 def _trainer(st, tmp_path, flight, actions):
     run, ep = new_run(st)
     add_steps(st, ep, flight[:64], actions=actions)
-    trainer = LiveTrainer(st, WorkerConfig("unused", run, tmp_path / "ck", publish_every=60.0, delay_compensation=0.0))
+    trainer = LiveTrainer(st, WorkerConfig("unused", run, tmp_path / "ck", publish_every=60.0,
+                                        actor_critic=ActorCriticSettings(delay_compensation=0.0)))
     trainer.resume()
     return trainer, run
 
@@ -281,7 +283,7 @@ def test_intermediate_files_of_earlier_workers_count_against_the_cap(store, tmp_
 
     store, _ = store
     run = store.create_run("t", "col/QuadrotorLanding-v0", {})
-    cfg = WorkerConfig("unused", run, tmp_path / "ck", delay_compensation=0.0)
+    cfg = WorkerConfig("unused", run, tmp_path / "ck", actor_critic=ActorCriticSettings(delay_compensation=0.0))
     state = {"algo": "BC"}
 
     def publish(trainer, n, final=False):
