@@ -19,6 +19,8 @@ happened. Scripted pilots have no delay (``d = 0``: the pairs are the steps them
 
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 
 #: The delay a person's data is compensated for unless told, s: the simulated person's
@@ -79,8 +81,8 @@ class ReactionShift:
         if int(d) != d or d < 0:
             raise ValueError(f"d must be a whole number of steps >= 0, not {d}")
         self.d = int(d)
-        self._past: dict[int, list[tuple[np.ndarray, bool]]] = {}
-        self._run: dict[int, int] = {}
+        self._past: dict[int, deque] = {}  # per episode, the features of its last d steps
+        self._run: dict[int, int] = {}  # per episode, how many steps the person has flown in a row
 
     def push(self, episode_id: int, features: np.ndarray, action: np.ndarray, human: bool):
         """The pair completed by this step, as ``(features, action)``, or None."""
@@ -89,11 +91,9 @@ class ReactionShift:
         self._run[eid] = run
         if d == 0:
             return (features, action) if human else None
-        past = self._past.setdefault(eid, [])
-        out = past[-d][0] if len(past) >= d and run >= d else None
-        past.append((features, bool(human)))
-        if len(past) > d:
-            del past[0]
+        past = self._past.setdefault(eid, deque(maxlen=d))
+        out = past[0] if len(past) == d and run >= d else None
+        past.append(features)
         return None if out is None else (out, action)
 
     def end(self, episode_id: int) -> None:
