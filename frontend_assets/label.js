@@ -9,6 +9,7 @@ import { OrbitControls } from "/static/vendor/three/OrbitControls.js";
 import { whoAmI, showAccount } from "./account.js";
 import { api } from "./http.js";
 import { setPreferencesActive } from "./preferences.js";
+import { addVanAndPad, replayScene } from "./replay_scene.js";
 
 const $ = (id) => document.getElementById(id);
 const COLORS = { human: "#2fbf71", agent: "#3d8bfd", good: "#2fbf71", bad: "#e5534b", range: "#d4a72c" };
@@ -64,12 +65,7 @@ function initScene() {
   const r = view.renderer;
   r.setPixelRatio(Math.min(1, window.devicePixelRatio || 1));  // software GL: never more pixels than CSS px
   host.prepend(r.domElement);
-  const scene = (view.scene = new THREE.Scene());
-  scene.background = new THREE.Color("#121a21");
-  scene.add(new THREE.HemisphereLight(0xdde6ef, 0x3a4a33, 1.6));
-  const sun = new THREE.DirectionalLight(0xffffff, 1.6);
-  sun.position.set(-4, -6, 10);
-  scene.add(sun);
+  const scene = (view.scene = replayScene());  // sky, lights, ground
 
   const cam = (view.camera = new THREE.PerspectiveCamera(50, 1, 0.1, 300));
   cam.up.set(0, 0, 1);  // MuJoCo's world: z up
@@ -80,8 +76,6 @@ function initScene() {
   view.controls.addEventListener("change", requestRender);
   view.controls.addEventListener("start", () => { view.userMoved = true; });
 
-  const ground = new THREE.Mesh(new THREE.PlaneGeometry(60, 60), new THREE.MeshLambertMaterial({ color: 0x5c7352 }));
-  scene.add(ground);
   const grid = new THREE.GridHelper(60, 30, 0x8aa080, 0x6f8566);
   grid.rotation.x = Math.PI / 2;  // GridHelper lies in x-z; the ground is x-y
   grid.position.z = 0.005;
@@ -120,20 +114,7 @@ function makeDrone() {
 
 function buildStatic(rep) {
   if (!view.scene || view.staticBuilt) return;
-  const vanMat = new THREE.MeshLambertMaterial({ color: 0xbfc0c7 });
-  for (const box of rep.van) {
-    const m = new THREE.Mesh(new THREE.BoxGeometry(...box.size), vanMat);
-    m.position.set(...box.pos);
-    const [w, x, y, z] = box.quat;
-    m.quaternion.set(x, y, z, w);
-    view.scene.add(m);
-  }
-  const { centre, radius } = rep.pad;
-  const pad = new THREE.Mesh(new THREE.CylinderGeometry(radius, radius, 0.02, 40),
-                             new THREE.MeshLambertMaterial({ color: 0xf28c1a }));
-  pad.rotation.x = Math.PI / 2;
-  pad.position.set(centre[0], centre[1], centre[2] - 0.01 + 0.002);
-  view.scene.add(pad);
+  addVanAndPad(view.scene, rep);
   view.staticBuilt = true;
 }
 

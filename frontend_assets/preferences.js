@@ -7,6 +7,7 @@
 
 import * as THREE from "three";
 import { api } from "./http.js";
+import { addVanAndPad, replayScene } from "./replay_scene.js";
 
 const $ = (id) => document.getElementById(id);
 const KEYS = { KeyA: "a", KeyB: "b", KeyS: "same", KeyX: "skip" };
@@ -54,13 +55,7 @@ class ClipView {
     P.webgl = true;
     this.renderer.setPixelRatio(Math.min(1, window.devicePixelRatio || 1));
     host.prepend(this.renderer.domElement);
-    const scene = (this.scene = new THREE.Scene());
-    scene.background = new THREE.Color("#121a21");
-    scene.add(new THREE.HemisphereLight(0xdde6ef, 0x3a4a33, 1.6));
-    const sun = new THREE.DirectionalLight(0xffffff, 1.6);
-    sun.position.set(-4, -6, 10);
-    scene.add(sun);
-    scene.add(new THREE.Mesh(new THREE.PlaneGeometry(60, 60), new THREE.MeshLambertMaterial({ color: 0x5c7352 })));
+    const scene = (this.scene = replayScene());
     this.camera = new THREE.PerspectiveCamera(50, 1, 0.1, 300);
     this.camera.up.set(0, 0, 1);
     this.drone = new THREE.Mesh(new THREE.BoxGeometry(0.46, 0.46, 0.08), new THREE.MeshLambertMaterial({ color: 0x30343c }));
@@ -72,20 +67,7 @@ class ClipView {
 
   buildStatic(rep) {
     if (!this.scene || this.built) return;
-    const vanMat = new THREE.MeshLambertMaterial({ color: 0xbfc0c7 });
-    for (const box of rep.van) {
-      const m = new THREE.Mesh(new THREE.BoxGeometry(...box.size), vanMat);
-      m.position.set(...box.pos);
-      const [w, x, y, z] = box.quat;
-      m.quaternion.set(x, y, z, w);
-      this.scene.add(m);
-    }
-    const { centre, radius } = rep.pad;
-    const pad = new THREE.Mesh(new THREE.CylinderGeometry(radius, radius, 0.02, 40),
-                               new THREE.MeshLambertMaterial({ color: 0xf28c1a }));
-    pad.rotation.x = Math.PI / 2;
-    pad.position.set(centre[0], centre[1], centre[2] - 0.008);
-    this.scene.add(pad);
+    addVanAndPad(this.scene, rep);
     this.built = true;
   }
 

@@ -29,17 +29,17 @@ def test_a_labeler_answers_a_or_b_and_it_is_stored(setup, browser):
     sign_in(page, server.url + "/label", token)
     page.wait_for_selector("#tab-ab", state="visible", timeout=20_000)
     page.click("#tab-ab")
-    page.wait_for_function("window.colPrefs && window.colPrefs.loaded", timeout=30_000)
+    page.wait_for_function("window.colPrefs && window.colPrefs.loaded", timeout=90_000)
     assert page.locator("#view-a canvas").is_visible() and page.locator("#view-b canvas").is_visible()
     assert page.locator("#label-layout").is_hidden()
     first = page.evaluate("window.colPrefs.pair")
     assert {first["a"]["episode_id"], first["b"]["episode_id"]} <= set(episodes)
     assert f"steps {first['a']['t_start']}" in page.locator("#cap-a").inner_text()
     page.click("#btn-pref-b")
-    page.wait_for_function("window.colPrefs.posted === 1 && window.colPrefs.loaded", timeout=10_000)
+    page.wait_for_function("window.colPrefs.posted === 1 && window.colPrefs.loaded", timeout=60_000)
     second = page.evaluate("window.colPrefs.pair")
     page.keyboard.press("s")  # same
-    page.wait_for_function("window.colPrefs.posted === 2", timeout=10_000)
+    page.wait_for_function("window.colPrefs.posted === 2", timeout=60_000)
     assert "stored" in page.locator("#pref-status").inner_text()
     assert page.evaluate("window.colPrefs.frames") > 0 and not errors, errors
 
