@@ -162,6 +162,7 @@ async function nextPair() {
   if (!pair.a) {
     $("pref-status").textContent = "No pair to compare yet: pairs come from the run's ended episodes.";
     for (const v of Object.values(views)) { v.msg.hidden = false; v.msg.textContent = "–"; }
+    setTimeout(() => { if (mine === token && P.active) nextPair(); }, 3000);  // ask again as episodes end
     return;
   }
   let ra, rb;
