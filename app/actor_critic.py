@@ -40,6 +40,7 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -50,6 +51,9 @@ from col_core.learn.history import History
 from col_core.envs.quadrotor.landing import ACT_DIM, CONTROL_HZ, OBS_DIM
 from col_core.learn.reward import stored_label_credit
 from col_core.vocab import ACTOR_CRITIC_MODALITIES, Label, Modality, Outcome
+
+if TYPE_CHECKING:
+    from app.store.rows import EpisodeRow, LabelRow, PreferenceRow, StepRow
 
 log = logging.getLogger("col.worker")
 
@@ -121,7 +125,7 @@ class EpisodeData:
         return len(self.obs)
 
 
-def episode_data(episode: dict, steps: list[dict], history: History | None = None) -> EpisodeData:
+def episode_data(episode: EpisodeRow, steps: list[StepRow], history: History | None = None) -> EpisodeData:
     """Transitions of a stored episode, as ``history``'s features (None: k = 0, the bare
     observation): the features of every step from the stored observations and executed actions
     of all its steps, human and agent alike (``History.episode_features``: what the sim's buffer
@@ -130,21 +134,21 @@ def episode_data(episode: dict, steps: list[dict], history: History | None = Non
     abort), since the store keeps no state after it."""
     h = history or History(0, OBS_DIM, ACT_DIM)
     n = len(steps)
-    raw = np.stack([s["obs"] for s in steps]).astype(np.float32) if n else np.zeros((0, h.obs_dim), np.float32)
-    act = np.stack([s["action"] for s in steps]).astype(np.float32) if n else np.zeros((0, h.act_dim), np.float32)
+    raw = np.stack([s.obs for s in steps]).astype(np.float32) if n else np.zeros((0, h.obs_dim), np.float32)
+    act = np.stack([s.action for s in steps]).astype(np.float32) if n else np.zeros((0, h.act_dim), np.float32)
     obs = h.episode_features(raw, act) if n else np.zeros((0, h.feature_dim), np.float32)
-    prop = np.stack([s["agent_action"] if s["agent_action"] is not None else np.full(ACT_DIM, np.nan, np.float32)
+    prop = np.stack([s.agent_action if s.agent_action is not None else np.full(ACT_DIM, np.nan, np.float32)
                      for s in steps]).astype(np.float32) if n else np.zeros((0, ACT_DIM), np.float32)
-    human = np.array([s["controller"] == "human" for s in steps], dtype=bool)
-    done = np.array([bool(s["terminated"]) for s in steps], dtype=np.float32)
+    human = np.array([s.controller == "human" for s in steps], dtype=bool)
+    done = np.array([bool(s.terminated) for s in steps], dtype=np.float32)
     next_obs = np.concatenate([obs[1:], obs[-1:]]) if n else obs
     valid = np.ones(n, dtype=bool)
     if n and not done[-1]:
         valid[-1] = False
-    version, ret = episode.get("policy_version"), episode.get("ret")
-    return EpisodeData(int(episode["id"]), str(episode["mode"]), obs, act, prop, human, next_obs, done, valid,
+    version, ret = episode.policy_version, episode.ret
+    return EpisodeData(int(episode.id), str(episode.mode), obs, act, prop, human, next_obs, done, valid,
                        None if version is None else int(version), None if ret is None else float(ret),
-                       episode.get("outcome"))
+                       episode.outcome)
 
 
 def episode_score(ep: EpisodeData) -> float | None:
@@ -221,16 +225,16 @@ class ActorCriticPhase(ActorCritic):
         proposal = None if ep.mode == Modality.DEMONSTRATION.value else ep.proposal
         self.add_steps(ep.obs, ep.action, r_exec, ep.next_obs, ep.done, ep.human, proposal, r_prop, valid=ep.valid)
 
-    def add_labels(self, labels: list[dict]) -> int:
+    def add_labels(self, labels: list[LabelRow]) -> int:
         """Stored labels (``Store.labels_for_run`` rows) of known episodes into R_H's data; returns
         how many were new. A label of an episode not yet added waits for it (call again)."""
         by_episode: dict[int, list] = {}
         for lab in labels:
-            if lab["id"] in self.label_ids or lab["episode_id"] not in self.episodes:
+            if lab.id in self.label_ids or lab.episode_id not in self.episodes:
                 continue
-            self.label_ids.add(lab["id"])
-            by_episode.setdefault(lab["episode_id"], []).append(
-                (lab["t_start"], lab["t_end"], LABEL_VALUE[lab["label"]], lab["source"]))
+            self.label_ids.add(lab.id)
+            by_episode.setdefault(lab.episode_id, []).append(
+                (lab.t_start, lab.t_end, LABEL_VALUE[lab.label], lab.source))
         for episode_id, rows in by_episode.items():
             ep = self.episodes[episode_id]
             target, weight = stored_label_credit(rows, len(ep), self.settings.replay_label_weight)
@@ -238,19 +242,19 @@ class ActorCriticPhase(ActorCritic):
             self.data.add(ep.obs, ep.action, target, weight, source)
         return sum(len(r) for r in by_episode.values())
 
-    def add_preferences(self, rows: list[dict]) -> int:
+    def add_preferences(self, rows: list[PreferenceRow]) -> int:
         """Stored answers to "A or B?" (``Store.preferences_for_run`` rows) whose two episodes are
         known into R_H's answered pairs (``preferences``; skips are kept out); returns how many
         were new. An answer naming an episode not yet added waits for it (call again)."""
         new = 0
         for p in rows:
-            if p["id"] in self.preference_ids or p["episode_a"] not in self.episodes or p["episode_b"] not in self.episodes:
+            if p.id in self.preference_ids or p.episode_a not in self.episodes or p.episode_b not in self.episodes:
                 continue
-            self.preference_ids.add(p["id"])
-            a, b = self.episodes[p["episode_a"]], self.episodes[p["episode_b"]]
-            sa, sb = slice(p["a_start"], p["a_end"] + 1), slice(p["b_start"], p["b_end"] + 1)
+            self.preference_ids.add(p.id)
+            a, b = self.episodes[p.episode_a], self.episodes[p.episode_b]
+            sa, sb = slice(p.a_start, p.a_end + 1), slice(p.b_start, p.b_end + 1)
             if len(a.obs[sa]) and len(b.obs[sb]):
-                self.preferences.add(a.obs[sa], a.action[sa], b.obs[sb], b.action[sb], p["answer"])
+                self.preferences.add(a.obs[sa], a.action[sa], b.obs[sb], b.action[sb], p.answer)
             new += 1
         return new
 
@@ -298,6 +302,6 @@ class ActorCriticPhase(ActorCritic):
         return {k: v for k, v in out.items() if math.isfinite(v)}
 
 
-def wants_actor_critic(episodes: list[dict]) -> bool:
+def wants_actor_critic(episodes: list[EpisodeRow]) -> bool:
     """Whether a run has reached the evaluation or RL stage (its phase then stays actor-critic)."""
-    return any(e["mode"] in AC_MODES for e in episodes)
+    return any(e.mode in AC_MODES for e in episodes)

@@ -32,7 +32,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 from fastapi import APIRouter, Depends, HTTPException, Request, Response, WebSocket
 from fastapi.concurrency import run_in_threadpool
@@ -42,6 +42,9 @@ from pydantic import BaseModel, Field
 
 from app import openapi, security
 from app.security import is_loopback
+
+if TYPE_CHECKING:
+    from app.store.rows import TokenUser
 
 log = logging.getLogger("col.auth")
 
@@ -134,10 +137,10 @@ class Authenticator:
 
     Args:
         mode: "off" (everyone is ``LOCAL_TRAINER``) or "on".
-        lookup: token -> ``Store.user_for_token``'s dict, or None for an unknown or revoked token.
+        lookup: token -> ``Store.user_for_token``'s ``TokenUser``, or None for an unknown or revoked token.
     """
 
-    def __init__(self, mode: str, lookup: Callable[[str], dict[str, Any] | None],
+    def __init__(self, mode: str, lookup: Callable[[str], TokenUser | None],
                  limiter: FailureLimiter | None = None):  # fmt: skip
         if mode not in MODES:
             raise ValueError(f"auth mode must be one of {MODES}, got {mode!r}")
@@ -153,7 +156,7 @@ class Authenticator:
             return None
         user = self.lookup(token)
         if user is not None:
-            return Principal(user["user_id"], user["name"], user["role"], user["token_id"])
+            return Principal(user.user_id, user.name, user.role, user.token_id)
         wait = self.limiter.retry_after(client)
         if wait > 0:  # neither counted nor logged: a flood of bad tokens adds no lines and no memory
             raise HTTPException(429, "too many failed sign-ins from this address; try again later",

@@ -403,7 +403,7 @@ def start_server(cfg: AttackConfig, data: Path) -> tuple[Server, str]:
     from app.store import Store, default_url
 
     with Store(default_url(data)) as store:
-        token = store.create_user("attack-trainer", "trainer")[1]
+        token = store.create_user(name="attack-trainer", role="trainer")[1]
     flags = [*(() if cfg.worker else ("--no-worker",)), *(() if cfg.viewer else ("--no-viewer",))]
     srv = Server(data, "--auth", "on", "--new-run", "--mode", "evaluation", *flags, token=token)
     return srv.start(120), token

@@ -138,7 +138,7 @@ def run_variant(name: str, loads: int, tries: int, out_dir: Path, motions: int =
     data = out_dir / name
     data.mkdir(parents=True)
     with Store(default_url(data)) as store:
-        token = store.create_user("bench", "trainer")[1]
+        token = store.create_user(name="bench", role="trainer")[1]
     pair = self_signed(data / "tls") if tls else None
     srv = Server(data, "--auth", auth, "--no-worker", "--no-gusts", "--new-run", "--mode", "intervention",
                  token=token, tls=pair).start(timeout=180)  # fmt: skip

@@ -76,14 +76,14 @@ def _record(db_url: str, n_episodes: int, n_labelers: int) -> tuple[str, list[st
     from col_core.pilots import QuadrotorPilot
 
     with Store(db_url) as store:
-        trainer = store.create_user("bench-trainer", "trainer")[1]
-        labelers = [store.create_user(f"bench-labeler-{i}", "labeler")[1] for i in range(n_labelers)]
-        run = store.create_run("recorded", "col/QuadrotorLanding-v0", {})
+        trainer = store.create_user(name="bench-trainer", role="trainer")[1]
+        labelers = [store.create_user(name=f"bench-labeler-{i}", role="labeler")[1] for i in range(n_labelers)]
+        run = store.create_run(name="recorded", env_id="col/QuadrotorLanding-v0", config={})
         env, pilot, ids = QuadrotorLandingEnv(), QuadrotorPilot(), []
         for i in range(n_episodes):
             obs, _ = env.reset(seed=i)
             pilot.reset()
-            ep = store.start_episode(run, i, "autonomous", seed=i, model_hash="bench")
+            ep = store.start_episode(run_id=run, index=i, mode="autonomous", seed=i, model_hash="bench")
             steps, info, done = [], {}, False
             while not done:
                 action = pilot.act(obs)
@@ -91,9 +91,9 @@ def _record(db_url: str, n_episodes: int, n_labelers: int) -> tuple[str, list[st
                 steps.append(StepRecord(len(steps), time.time(), obs, action, action, "agent", float(reward), term,
                                         trunc, False, np.zeros(1), None))  # fmt: skip
                 obs, done = nxt, term or trunc
-            store.add_steps(ep, steps)
-            store.end_episode(ep, "landed" if info["success"] else "missed", info["success"],
-                              sum(s.reward for s in steps), len(steps), 0, 0)  # fmt: skip
+            store.add_steps(episode_id=ep, steps=steps)
+            store.end_episode(episode_id=ep, outcome="landed" if info["success"] else "missed", success=info["success"],
+                              ret=sum(s.reward for s in steps), n_steps=len(steps), human_steps=0, interventions=0)
             ids.append(ep)
     return trainer, labelers, ids
 

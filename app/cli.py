@@ -25,6 +25,10 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from app.store.rows import UserRow
 
 
 def _speed(v: float | None) -> str:
@@ -267,36 +271,37 @@ def _users(args: argparse.Namespace) -> int:
 
     with Store(args.db or default_url(args.data_dir)) as store:
         if args.users == "add":
-            _, token = store.create_user(args.name, args.role)
+            _, token = store.create_user(name=args.name, role=args.role)
             print(f"user {args.name} ({args.role}) added; its token, shown this once (keep it secret):",
                   file=sys.stderr)  # fmt: skip
             print(token, flush=True)
         elif args.users == "add-token":
-            found = [u for u in store.users() if u["name"] == args.name]
+            found = [u for u in store.users() if u.name == args.name]
             if not found:
                 raise ValueError(f"no user named {args.name!r}")
-            token = store.add_token(found[0]["id"])
+            token = store.add_token(user_id=found[0].id)
             print(f"new token of {args.name}, shown this once (keep it secret):", file=sys.stderr)
             print(token, flush=True)
         elif args.users == "list":
             print(_users_table(store.users()))
         elif args.users == "revoke":
-            n = store.revoke_user(args.name)
+            n = store.revoke_user(name=args.name)
             print(f"revoked {args.name} and {n} active token(s)")
         else:
-            print(f"revoked token {args.prefix} (id {store.revoke_token(args.prefix)})")
+            print(f"revoked token {args.prefix} (id {store.revoke_token(prefix_or_id=args.prefix)})")
     return 0
 
 
-def _users_table(users: list[dict]) -> str:
+def _users_table(users: list[UserRow]) -> str:
+    """``Store.users()`` as a table for the terminal."""
     import time
 
     when = lambda t: "-" if t is None else time.strftime("%Y-%m-%d %H:%M", time.localtime(t))
     rows = [("name", "role", "created", "status", "tokens (prefix: status, last used)")]
     for u in users:
-        toks = ", ".join(f"{t['prefix']}: {'revoked' if t['revoked_at'] else 'active'}, {when(t['last_used_at'])}"
-                         for t in u["tokens"])  # fmt: skip
-        rows.append((u["name"], u["role"], when(u["created_at"]), "revoked" if u["revoked_at"] else "active",
+        toks = ", ".join(f"{t.prefix}: {'revoked' if t.revoked_at else 'active'}, {when(t.last_used_at)}"
+                         for t in u.tokens)  # fmt: skip
+        rows.append((u.name, u.role, when(u.created_at), "revoked" if u.revoked_at else "active",
                      toks or "-"))  # fmt: skip
     widths = [max(len(r[i]) for r in rows) for i in range(4)]
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(r[:4], widths, strict=True)) + "  " + r[4] for r in rows)

@@ -87,7 +87,7 @@ class Services:
         self.interrupted = self.store.mark_interrupted()
         if self.interrupted:
             log.warning("marked %d episode(s) of an earlier server interrupted", self.interrupted)
-        if settings.auth == "on" and not any(u["revoked_at"] is None for u in self.store.users()):
+        if settings.auth == "on" and not any(u.revoked_at is None for u in self.store.users()):
             log.warning("auth is on and the store has no active user: add one with `col users add NAME --role trainer`")
         self.control = ControlState()
         self.flood = SharedFloodLimit()
@@ -115,8 +115,8 @@ class Services:
                            viewer=self.viewer, on_new_run=self._on_new_run)
         run_id = None
         if not settings.new_run:
-            runs = [r for r in self.store.list_runs() if r["env_id"] == "col/QuadrotorLanding-v0"]
-            run_id = max((r["id"] for r in runs), default=None)
+            runs = [r for r in self.store.list_runs() if r.env_id == "col/QuadrotorLanding-v0"]
+            run_id = max((r.id for r in runs), default=None)
         self.sim.start(run_id=run_id, run_name=settings.run_name)
         if settings.worker:
             from app.worker import WorkerSupervisor
@@ -144,10 +144,10 @@ class Services:
         if client_id is not None:
             stored = self.store.label_by_key(user_id, client_id)
             if stored is not None:
-                if stored["source"] == "live":
+                if stored.source == "live":
                     return
-                raise LabelKeyTaken(f"client_id {client_id!r} already names your {stored['source']} label "
-                                    f"{stored['id']}; send a new client_id")
+                raise LabelKeyTaken(f"client_id {client_id!r} already names your {stored.source} label "
+                                    f"{stored.id}; send a new client_id")
         self.sim.label(label, client_id, user_id)
 
     def state(self) -> dict:

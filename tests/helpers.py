@@ -24,6 +24,7 @@ import zstandard
 from app.actor_critic import ActorCriticSettings, EpisodeData
 from app.control import parse_message
 from app.store import StepRecord, Store
+from app.store.rows import EpisodeRow, LabelRow, MetricRow, StepRow
 from col_core.envs.quadrotor.landing import CONTROL_HZ, QuadrotorLandingEnv
 from col_core.learn.bc import BC, BCConfig
 from col_core.pilots import QuadrotorPilot
@@ -66,12 +67,39 @@ def worker_checkpoint(obs_dim=15, act_dim=4, **meta) -> dict:
 # ----------------------------------------------------------------------------- recorded episodes
 
 
+def episode_row(id: int, mode: str, **fields) -> EpisodeRow:
+    """A store row of an ended episode for pure tests (``fields`` override the defaults)."""
+    return EpisodeRow(**{"id": id, "run_id": 1, "index": 0, "mode": mode, "seed": 0, "model_hash": "test",
+                         "policy_version": None, "started_at": 0.0, "ended_at": 1.0, "outcome": None, "success": None,
+                         "ret": None, "n_steps": 0, "human_steps": 0, "interventions": 0, "stalled_steps": 0,
+                         "label": None} | fields)  # fmt: skip
+
+
+def step_row(t: int, obs, action, agent_action, controller: str, terminated: bool = False, episode_id: int = 1) -> StepRow:
+    """A store row of a recorded step for pure tests."""
+    return StepRow(id=t + 1, episode_id=episode_id, run_id=1, t=t, wall_time=1000.0 + t, obs=obs, action=action,
+                   agent_action=agent_action, controller=controller, reward=0.0, terminated=terminated,
+                   truncated=False, handover=False, stalled=False, requested=False, mj_state=np.zeros(3), gust=None)
+
+
+def label_row(id: int, episode_id: int, label: str, t_start: int, t_end: int, source: str) -> LabelRow:
+    """A store row of a stored label for pure tests."""
+    return LabelRow(id=id, episode_id=episode_id, user_id=None, label=label, t_start=t_start, t_end=t_end,
+                    source=source, window_s=None, created_at=0.0, client_id=f"key-{id}")
+
+
+def metric_row(name: str, value: float, version: int | None = None) -> MetricRow:
+    """A store row of a metric for pure tests."""
+    return MetricRow(id=1, run_id=1, time=0.0, version=version, name=name, value=value)
+
+
+
 def fly_episode(store: Store, run_id: int, index: int, seed: int = 0, max_steps: int = 60,
                 human: range = range(10, 25)) -> int:  # fmt: skip
     """Record one ended episode flown by the scripted pilot (steps in ``human`` marked as the human's)."""
     env, pilot = QuadrotorLandingEnv(gusts=False), QuadrotorPilot()
     obs, _ = env.reset(seed=seed)
-    ep = store.start_episode(run_id, index, "intervention", seed=seed, model_hash="test")
+    ep = store.start_episode(run_id=run_id, index=index, mode="intervention", seed=seed, model_hash="test")
     steps, ret, terminated, info = [], 0.0, False, {}
     for t in range(max_steps):
         action = pilot.act(obs)
@@ -83,10 +111,10 @@ def fly_episode(store: Store, run_id: int, index: int, seed: int = 0, max_steps:
         obs = next_obs
         if terminated or truncated:
             break
-    store.add_steps(ep, steps)
+    store.add_steps(episode_id=ep, steps=steps)
     outcome = ("landed" if info.get("success") else "missed") if terminated else "timeout"
-    store.end_episode(ep, outcome, bool(info.get("success")), ret, len(steps),
-                      sum(s.controller == "human" for s in steps), 1)  # fmt: skip
+    store.end_episode(episode_id=ep, outcome=outcome, success=bool(info.get("success")), ret=ret, n_steps=len(steps),
+                      human_steps=sum(s.controller == "human" for s in steps), interventions=1)  # fmt: skip
     return ep
 
 
@@ -160,7 +188,7 @@ def signed_server(data: Path, names=("tess", "rex"), role: str = "trainer"):
     from app.store import default_url
 
     with Store(default_url(data)) as store:
-        tokens = {name: store.create_user(name, role)[1] for name in names}
+        tokens = {name: store.create_user(name=name, role=role)[1] for name in names}
     srv = Server(data, "--auth", "on", "--no-viewer", "--no-worker", "--no-gusts", token=tokens[names[0]]).start()
     try:
         yield srv, tokens

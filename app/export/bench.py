@@ -29,12 +29,12 @@ from app.store import StepRecord, Store
 
 def fly_hour(store: Store, steps: int, seed: int = 0) -> int:
     """A run of ``steps`` recorded steps (whole episodes; the last one cut at ``steps``); its id."""
-    run = store.create_run("bench-export", ENV_ID, {"gusts": True, "history": 1})
+    run = store.create_run(name="bench-export", env_id=ENV_ID, config={"gusts": True, "history": 1})
     env, pilot, done, index, h = QuadrotorLandingEnv(gusts=True), QuadrotorPilot(), 0, 0, model_hash()
     while done < steps:
         pilot.reset()
         obs, _ = env.reset(seed=seed + index)
-        ep = store.start_episode(run, index, "intervention", seed + index, h)
+        ep = store.start_episode(run_id=run, index=index, mode="intervention", seed=seed + index, model_hash=h)
         records, ret, human = [], 0.0, 0
         while True:
             action = np.clip(np.asarray(pilot.act(obs), np.float32), -1, 1)
@@ -46,10 +46,11 @@ def fly_hour(store: Store, steps: int, seed: int = 0) -> int:
             ret, human, obs = ret + reward, human + (who == "human"), nxt
             if term or trunc or done + len(records) >= steps:
                 break
-        store.add_steps(ep, records)
+        store.add_steps(episode_id=ep, steps=records)
         outcome = ("landed" if info["success"] else "missed") if term else "timeout"
-        store.end_episode(ep, outcome, bool(info["success"]), ret, len(records), human, 0,
-                          final_obs=obs, final_mj_state=mj_state(env))  # fmt: skip
+        store.end_episode(episode_id=ep, outcome=outcome, success=bool(info["success"]), ret=ret,
+                          n_steps=len(records), human_steps=human, interventions=0, final_obs=obs,
+                          final_mj_state=mj_state(env))  # fmt: skip
         done, index = done + len(records), index + 1
     return run
 

@@ -33,7 +33,7 @@ def import_minari(store: Store, dataset_id: str, run_name: str | None = None) ->
     check_spaces(dataset_id, ds.observation_space, ds.action_space, gym.make(spec))
     config = {"history": DEFAULT_HISTORY, "gusts": bool(spec.kwargs.get("gusts", True)),
               "imported_from": f"minari:{dataset_id}"}  # fmt: skip
-    run_id = store.create_run(run_name or f"minari:{dataset_id}", spec.id, config)
+    run_id = store.create_run(name=run_name or f"minari:{dataset_id}", env_id=spec.id, config=config)
     metas = list(ds.storage.get_episode_metadata(ds.episode_indices))
     steps = 0
     for i, (ep, meta) in enumerate(zip(ds.iterate_episodes(), metas, strict=True)):
@@ -60,12 +60,12 @@ def _import_episode(store: Store, run_id: int, index: int, ep, meta: dict) -> in
     if outcome not in COMPLETE:
         outcome = (vocab.Outcome.MISSED if terminated else vocab.Outcome.TIMEOUT).value
     seed = int(meta.get("seed", index))
-    ep_id = store.start_episode(run_id, index, vocab.Modality.DEMONSTRATION.value, seed,
-                                str(meta.get("model_hash", "imported")))
-    store.add_steps(ep_id, records)
-    store.end_episode(ep_id, outcome, bool(meta["success"]) if "success" in meta else None,
-                      float(np.sum(ep.rewards, dtype=np.float64)), n, int(human.sum()), 0,
-                      stalled_steps=sum(r.stalled for r in records), final_obs=obs[-1],
+    ep_id = store.start_episode(run_id=run_id, index=index, mode=vocab.Modality.DEMONSTRATION.value, seed=seed,
+                                model_hash=str(meta.get("model_hash", "imported")))
+    store.add_steps(episode_id=ep_id, steps=records)
+    store.end_episode(episode_id=ep_id, outcome=outcome, success=bool(meta["success"]) if "success" in meta else None,
+                      ret=float(np.sum(ep.rewards, dtype=np.float64)), n_steps=n, human_steps=int(human.sum()),
+                      interventions=0, stalled_steps=sum(r.stalled for r in records), final_obs=obs[-1],
                       final_mj_state=states[-1] if states.shape[1] else None)  # fmt: skip
     return n
 

@@ -80,7 +80,7 @@ def frames(ep: EpisodeExport, episode_index: int, first_index: int) -> pa.Table:
         "complementary_info.human": c["human"], "complementary_info.agent_action": list_column(c["agent_action"]),
         "complementary_info.handover": c["handover"], "complementary_info.stalled": c["stalled"],
         "complementary_info.terminated": c["terminated"], "complementary_info.truncated": c["truncated"],
-        "complementary_info.mode": np.full(n, MODES.index(ep.row["mode"]), np.int64),
+        "complementary_info.mode": np.full(n, MODES.index(ep.row.mode), np.int64),
         "complementary_info.gust": list_column(c["gust"]), "complementary_info.wall_time": c["wall_time"],
         "complementary_info.mj_state": list_column(c["mj_state"]),
     }  # fmt: skip
@@ -129,7 +129,7 @@ def _write(root: Path, episodes: list[EpisodeExport], run: dict) -> None:
         "data_files_size_in_mb": DATA_FILES_SIZE_IN_MB, "video_files_size_in_mb": 200, "fps": CONTROL_HZ,
         "splits": {"train": f"0:{len(episodes)}"}, "data_path": DATA_PATH, "video_path": None,
         "features": features(episodes[0].columns["mj_state"].shape[1]),
-        "col": {"run_id": run["id"], "run_name": run["name"], "env_id": run["env_id"], "mode_codes": list(MODES)},
+        "col": {"run_id": run.id, "run_name": run.name, "env_id": run.env_id, "mode_codes": list(MODES)},
     }  # fmt: skip
     (root / "meta" / "info.json").write_text(json.dumps(info, indent=2))
     (root / "meta" / "stats.json").write_text(json.dumps(stats.result(), indent=2))
@@ -141,10 +141,10 @@ def _episode_row(ep: EpisodeExport, i: int, first: int, chunk: int, file: int) -
         "episode_index": i, "tasks": [TASK], "length": len(ep), "data/chunk_index": chunk, "data/file_index": file,
         "dataset_from_index": first, "dataset_to_index": first + len(ep),
         "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0,
-        "complementary_info.store_episode_id": r["id"], "complementary_info.store_run_id": r["run_id"],
-        "complementary_info.index": r["index"], "complementary_info.mode": r["mode"],
-        "complementary_info.outcome": r["outcome"], "complementary_info.seed": int(r["seed"]),
-        "complementary_info.model_hash": r["model_hash"],
+        "complementary_info.store_episode_id": r.id, "complementary_info.store_run_id": r.run_id,
+        "complementary_info.index": r.index, "complementary_info.mode": r.mode,
+        "complementary_info.outcome": r.outcome, "complementary_info.seed": int(r.seed),
+        "complementary_info.model_hash": r.model_hash,
         "complementary_info.final_observation.state": ep.final_obs.tolist(),
         "complementary_info.final_mj_state": ep.final_mj_state.tolist(),
     }  # fmt: skip

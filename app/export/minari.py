@@ -69,35 +69,35 @@ def episode_buffer(i: int, ep: EpisodeExport):
         "agent_action": _after_reset(c["agent_action"], np.nan),
         "handover": _listed(_after_reset(c["handover"], False)),
         "stalled": _listed(_after_reset(c["stalled"], False)),
-        "mode": [MODES.index(ep.row["mode"])] * (len(ep) + 1),
+        "mode": [MODES.index(ep.row.mode)] * (len(ep) + 1),
         **labels,
         "gust": _after_reset(c["gust"], np.nan),
         "wall_time": _listed(_after_reset(c["wall_time"], np.nan)),
         "mj_state": ep.mj_states,
     }
-    return EpisodeBuffer(id=i, seed=int(ep.row["seed"]), observations=ep.observations, actions=c["action"],
+    return EpisodeBuffer(id=i, seed=int(ep.row.seed), observations=ep.observations, actions=c["action"],
                          rewards=c["reward"], terminations=c["terminated"], truncations=c["truncated"], infos=infos)
 
 
 def episode_metadata(ep: EpisodeExport) -> dict[str, Any]:
     """What an episode's Minari metadata keeps of the store (HDF5 attributes: no None values)."""
     r = ep.row
-    meta = {"store_episode_id": r["id"], "store_run_id": r["run_id"], "index": r["index"], "mode": r["mode"],
-            "outcome": r["outcome"], "return": float(r["ret"]), "model_hash": r["model_hash"],
-            "human_steps": r["human_steps"], "interventions": r["interventions"], "stalled_steps": r["stalled_steps"],
-            "labels": json.dumps([{k: lab[k] for k in ("id", "user_id", "user", "label", "source", "t_start", "t_end",
+    meta = {"store_episode_id": r.id, "store_run_id": r.run_id, "index": r.index, "mode": r.mode,
+            "outcome": r.outcome, "return": float(r.ret), "model_hash": r.model_hash,
+            "human_steps": r.human_steps, "interventions": r.interventions, "stalled_steps": r.stalled_steps,
+            "labels": json.dumps([{k: getattr(lab, k) for k in ("id", "user_id", "user", "label", "source", "t_start", "t_end",
                                                          "window_s", "created_at")} for lab in ep.labels])}  # fmt: skip
-    if r["success"] is not None:
-        meta["success"] = bool(r["success"])
-    if r["policy_version"] is not None:
-        meta["policy_version"] = int(r["policy_version"])
+    if r.success is not None:
+        meta["success"] = bool(r.success)
+    if r.policy_version is not None:
+        meta["policy_version"] = int(r.policy_version)
     return meta
 
 
 def env_spec(data: RunExport) -> gym.envs.registration.EnvSpec:
     """The run's env as a spec with a string entry point and the run's settings, so that
     ``dataset.recover_environment()`` builds it (``col_core`` installed) without registration."""
-    spec = gym.spec(data.run["env_id"])
+    spec = gym.spec(data.run.env_id)
     if not isinstance(spec.entry_point, str):
         raise ValueError(f"{spec.id}'s entry point is not a string: Minari could not recover it")
     return dataclasses.replace(spec, kwargs={**spec.kwargs, **data.env_kwargs})
@@ -137,7 +137,7 @@ def _write(path: Path, dataset_id: str, data: RunExport, data_format: str) -> No
     env = gym.make(spec)
     path.mkdir(parents=True)
     run = data.run
-    description = (f"col run {run['id']} ({run['name']!r}) of {run['env_id']}: {len(data.episodes)} completed episodes "
+    description = (f"col run {run.id} ({run.name!r}) of {run.env_id}: {len(data.episodes)} completed episodes "
                    f"flown by people and the agent (infos: docs/data.md; mode codes {list(MODES)})")  # fmt: skip
     with warnings.catch_warnings():  # Minari warns for every metadata field left out (author, permalink, ...)
         warnings.simplefilter("ignore", UserWarning)

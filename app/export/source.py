@@ -22,6 +22,7 @@ from col_core import vocab
 from col_core.envs.quadrotor.state import replay
 
 from app.store import Store, StoreError
+from app.store.rows import EpisodeWithVotes, LabelWithUser, RunRow
 
 #: The outcomes of an episode that ran to its end (a landing, a miss, the time limit): only these
 #: are exported; "aborted" (reset by hand) and "interrupted" (a crash) ones ended without either.
@@ -41,11 +42,11 @@ class EpisodeExport:
     """One completed episode: the store's row, its step columns (``Store.episode_columns``),
     the observation and state after its last step, and its labels."""
 
-    row: dict[str, Any]
+    row: EpisodeWithVotes
     columns: dict[str, np.ndarray]
     final_obs: np.ndarray
     final_mj_state: np.ndarray
-    labels: list[dict[str, Any]] = field(default_factory=list)
+    labels: list[LabelWithUser] = field(default_factory=list)
 
     def __len__(self) -> int:
         return len(self.columns["t"])
@@ -69,19 +70,19 @@ class EpisodeExport:
         each step (a label covers t_start..t_end inclusive)."""
         out = {k: np.zeros(len(self), np.int32) for k in self.label_keys()}
         for lab in self.labels:
-            out[f"{lab['source']}_{lab['label']}"][lab["t_start"] : lab["t_end"] + 1] += 1
+            out[f"{lab.source}_{lab.label}"][lab.t_start : lab.t_end + 1] += 1
         return out
 
 
 @dataclass
 class RunExport:
-    run: dict[str, Any]
+    run: RunRow
     episodes: list[EpisodeExport]
 
     @property
     def env_kwargs(self) -> dict[str, Any]:
         """The env's settings of the run (the sim records gusts on or off in the run's config)."""
-        return {"gusts": bool(self.run["config"].get("gusts", True))}
+        return {"gusts": bool(self.run.config.get("gusts", True))}
 
     @property
     def steps(self) -> int:
@@ -97,26 +98,26 @@ def read_run(store: Store, run_id: int, modes: Sequence[str] | None = None) -> R
     if bad:
         raise ValueError(f"unknown modes {bad}; choose from {', '.join(MODES)}")
     rows = [e for e in store.episodes(run_id)
-            if e["outcome"] in COMPLETE and e["n_steps"] > 0 and (not modes or e["mode"] in modes)]  # fmt: skip
+            if e.outcome in COMPLETE and e.n_steps > 0 and (not modes or e.mode in modes)]  # fmt: skip
     finals = store.final_states(run_id)
-    labels: dict[int, list[dict]] = {}
+    labels: dict[int, list[LabelWithUser]] = {}
     for lab in store.labels_for_run(run_id):
-        labels.setdefault(lab["episode_id"], []).append(lab)
-    columns = dict(store.episode_columns(run_id, [e["id"] for e in rows]))
+        labels.setdefault(lab.episode_id, []).append(lab)
+    columns = dict(store.episode_columns(run_id, [e.id for e in rows]))
     out = RunExport(run, [])
     env = None
     for e in rows:
-        cols = columns[e["id"]]
-        if len(cols["t"]) != e["n_steps"] or not np.array_equal(cols["t"], np.arange(e["n_steps"])):
-            raise StoreError(f"episode {e['id']} has {len(cols['t'])} stored steps of {e['n_steps']}: not exported")
-        obs, state = finals.get(e["id"], (None, None))
+        cols = columns[e.id]
+        if len(cols["t"]) != e.n_steps or not np.array_equal(cols["t"], np.arange(e.n_steps)):
+            raise StoreError(f"episode {e.id} has {len(cols['t'])} stored steps of {e.n_steps}: not exported")
+        obs, state = finals.get(e.id, (None, None))
         if obs is not None and state is None and cols["mj_state"].shape[1] == 0:
             state = np.empty(0)  # imported from a dataset without MuJoCo states: nothing to replay
         if obs is None or state is None:
-            env = env or gym.make(run["env_id"], **out.env_kwargs)
-            obs_all, states = replay(env, e["seed"], cols["action"], cols["mj_state"])
+            env = env or gym.make(run.env_id, **out.env_kwargs)
+            obs_all, states = replay(env, e.seed, cols["action"], cols["mj_state"])
             obs, state = obs_all[-1], states[-1]
-        out.episodes.append(EpisodeExport(e, cols, obs, state, labels.get(e["id"], [])))
+        out.episodes.append(EpisodeExport(e, cols, obs, state, labels.get(e.id, [])))
     return out
 
 

@@ -10,6 +10,7 @@ state out. Each file is written under a temporary name and renamed into place.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 from typing import Any
@@ -20,7 +21,6 @@ import pyarrow as pa
 from col_core.envs.quadrotor.landing import ACTION_NAMES, OBS_NAMES
 
 from app.store import Store, StoreError
-from app.store.codec import FINAL_STATE
 
 FORMATS = ("csv", "parquet")
 GUST_AXES = ("x", "y", "z")
@@ -28,13 +28,13 @@ GUST_AXES = ("x", "y", "z")
 
 def steps_table(store: Store, run_id: int, *, mj_state: bool = True) -> pa.Table:
     """Every step of a run in episode order: the episode's id, index and mode, then the step."""
-    eps = {e["id"]: e for e in store.episodes(run_id)}
+    eps = {e.id: e for e in store.episodes(run_id)}
     parts = []
     for eid, c in store.episode_columns(run_id):
         n = len(c["t"])
         cols: dict[str, Any] = {
-            "episode_id": np.full(n, eid, np.int64), "episode": np.full(n, eps[eid]["index"], np.int64),
-            "mode": pa.array([eps[eid]["mode"]] * n, pa.string()), "t": c["t"], "wall_time": c["wall_time"],
+            "episode_id": np.full(n, eid, np.int64), "episode": np.full(n, eps[eid].index, np.int64),
+            "mode": pa.array([eps[eid].mode] * n, pa.string()), "t": c["t"], "wall_time": c["wall_time"],
             "controller": pa.array(np.where(c["human"], "human", "agent"), pa.string()), "reward": c["reward"],
             "terminated": c["terminated"], "truncated": c["truncated"], "handover": c["handover"],
             "stalled": c["stalled"],
@@ -55,11 +55,10 @@ def episodes_table(store: Store, run_id: int) -> pa.Table:
     if not rows:
         raise StoreError(f"run {run_id} has no episodes")
     finals = store.final_states(run_id)
-    keys = [k for k in rows[0] if k not in FINAL_STATE]
-    cols: dict[str, Any] = {k: [r[k] for r in rows] for k in keys}
+    cols: dict[str, Any] = {f.name: [getattr(r, f.name) for r in rows] for f in dataclasses.fields(rows[0])}
     final = np.full((len(rows), len(OBS_NAMES)), np.nan, np.float32)
     for i, r in enumerate(rows):
-        obs = finals.get(r["id"], (None, None))[0]
+        obs = finals.get(r.id, (None, None))[0]
         if obs is not None:
             final[i] = obs
     return pa.table(cols | _named("final_obs", OBS_NAMES, final))
@@ -72,7 +71,7 @@ def labels_table(store: Store, run_id: int) -> pa.Table:
             "client_id")  # fmt: skip
     types = {"id": pa.int64(), "episode_id": pa.int64(), "user_id": pa.int64(), "t_start": pa.int64(),
              "t_end": pa.int64(), "window_s": pa.float64(), "created_at": pa.float64()}  # fmt: skip
-    return pa.table({k: pa.array([r[k] for r in rows], types.get(k, pa.string())) for k in keys})
+    return pa.table({k: pa.array([getattr(r, k) for r in rows], types.get(k, pa.string())) for k in keys})
 
 
 def export_tables(store: Store, run_id: int, out_dir: str | Path, fmt: str = "parquet") -> dict[str, Any]:

@@ -9,6 +9,7 @@ from fastapi import Depends, HTTPException, Request
 
 from app.auth import require
 from app.services import Services
+from app.store.rows import RunRow
 
 
 def get_services(request: Request) -> Services:
@@ -24,7 +25,7 @@ VIEWER, TRAINER = [require("viewer")], [require("trainer")]
 """``dependencies=`` of routes that any signed-in user may call / that only a trainer may call."""
 
 
-def run_or_404(s: Services, run_id: int) -> dict:
+def run_or_404(s: Services, run_id: int) -> RunRow:
     run = s.store.get_run(run_id)
     if run is None:
         raise HTTPException(404, f"no run {run_id}")

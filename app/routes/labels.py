@@ -30,7 +30,8 @@ from app.auth import Labeler, Principal, page_user
 from app.openapi import answers, invalid
 from app.routes.deps import StoreId
 from app.routes.schemas import ClientId
-from app.store import Store, StoreError
+from app.store import Store, StoreError, public
+from app.store.rows import EpisodeRow, StepRow
 from col_core import vocab
 
 ASSETS = Path(__file__).resolve().parent.parent.parent / "frontend_assets"
@@ -99,22 +100,22 @@ def _rounded(a) -> list:
     return np.round(np.asarray(a, dtype=np.float64), DECIMALS).tolist()
 
 
-def replay_steps(steps: list[dict[str, Any]]) -> dict[str, list]:
+def replay_steps(steps: list[StepRow]) -> dict[str, list]:
     """The per-step columns of a replay from ``Store.steps`` rows: t, pos, euler, controller, reward."""
     pad = scene()["pad"]["centre"]
-    obs = np.stack([s["obs"] for s in steps]).astype(np.float64) if steps else np.zeros((0, 15))
+    obs = np.stack([s.obs for s in steps]).astype(np.float64) if steps else np.zeros((0, 15))
     return {
-        "t": [int(s["t"]) for s in steps],
+        "t": [int(s.t) for s in steps],
         "pos": _rounded(obs[:, 0:3] + np.array([pad[0], pad[1], 0.0])),  # obs x, y are relative to the pad
         "euler": _rounded(obs[:, 3:6]),
-        "controller": [CONTROLLER_CODES.index(s["controller"]) for s in steps],
-        "reward": [round(float(s["reward"]), 6) for s in steps],
+        "controller": [CONTROLLER_CODES.index(s.controller) for s in steps],
+        "reward": [round(float(s.reward), 6) for s in steps],
     }
 
 
-def replay(episode: dict[str, Any], columns: dict[str, list], control_hz: float) -> dict[str, Any]:
+def replay(episode: EpisodeRow, columns: dict[str, list], control_hz: float) -> dict[str, Any]:
     """The replay JSON of an ended episode (see docs/api.md, "Remote labeling")."""
-    return {"episode": episode, "dt": 1.0 / control_hz, "n_steps": len(columns["t"]), **scene(),
+    return {"episode": public(episode), "dt": 1.0 / control_hz, "n_steps": len(columns["t"]), **scene(),
             "controller_codes": list(CONTROLLER_CODES), "steps": columns}  # fmt: skip
 
 
@@ -153,16 +154,16 @@ def _replays(request: Request) -> ReplayCache:
 # ----------------------------------------------------------------------------- routes
 
 
-def _episode_or_404(store: Store, episode_id: int) -> dict[str, Any]:
+def _episode_or_404(store: Store, episode_id: int) -> EpisodeRow:
     ep = store.get_episode(episode_id)
     if ep is None:
         raise HTTPException(404, f"no episode {episode_id}")
     return ep
 
 
-def _ended_or_409(ep: dict[str, Any]) -> dict[str, Any]:
-    if ep["ended_at"] is None:
-        raise HTTPException(409, f"episode {ep['id']} is still being flown; label it once it has ended")
+def _ended_or_409(ep: EpisodeRow) -> EpisodeRow:
+    if ep.ended_at is None:
+        raise HTTPException(409, f"episode {ep.id} is still being flown; label it once it has ended")
     return ep
 
 
@@ -174,10 +175,10 @@ def label_page(request: Request, user: PageLabeler):
 @router.get("/api/label/queue", summary="Ended episodes this user has not labelled, the most useful first")
 def queue(user: Labeler, store: StoreDep, run_id: StoreId | None = None,
           limit: Annotated[int, Query(ge=1, le=QUEUE_LIMIT_MAX)] = 20) -> list[dict]:  # fmt: skip
-    rows = store.label_queue(run_id, user.user_id, limit)
-    for r in rows:
-        total = r["good"] + r["bad"]
-        r["agreement"] = max(r["good"], r["bad"]) / total if total else None
+    rows = []
+    for r in store.label_queue(run_id, user.user_id, limit):
+        total = r.good + r.bad
+        rows.append(public(r) | {"agreement": max(r.good, r.bad) / total if total else None})
     return rows
 
 
@@ -194,12 +195,13 @@ def episode_replay(episode_id: StoreId, request: Request, user: Labeler, store: 
 def add_label(episode_id: StoreId, body: ReplayLabelCreate, response: Response, user: Labeler,
               store: StoreDep) -> LabelCreated:  # fmt: skip
     ep = _ended_or_409(_episode_or_404(store, episode_id))
-    if body.t_start > body.t_end or body.t_end >= ep["n_steps"]:
-        raise invalid(("body", "t_end"), f"need 0 <= t_start <= t_end < {ep['n_steps']} (the episode's steps), "
+    if body.t_start > body.t_end or body.t_end >= ep.n_steps:
+        raise invalid(("body", "t_end"), f"need 0 <= t_start <= t_end < {ep.n_steps} (the episode's steps), "
                                          f"got {body.t_start}..{body.t_end}", body.t_end)  # fmt: skip
     try:
-        label_id, created = store.add_label(episode_id, user.user_id, body.label, body.t_start, body.t_end,
-                                            source="replay", window_s=None, client_id=body.client_id)  # fmt: skip
+        label_id, created = store.add_label(episode_id=episode_id, user_id=user.user_id, label=body.label,
+                                            t_start=body.t_start, t_end=body.t_end, source="replay", window_s=None,
+                                            client_id=body.client_id)  # fmt: skip
     except StoreError as exc:  # the range was checked above: this client_id names another label
         raise HTTPException(409, str(exc)) from None
     if not created:
@@ -211,4 +213,5 @@ def add_label(episode_id: StoreId, body: ReplayLabelCreate, response: Response, 
             responses=answers(404, description_404="no such episode"))
 def episode_labels(episode_id: StoreId, user: Labeler, store: StoreDep) -> dict:
     _episode_or_404(store, episode_id)
-    return {"episode_id": episode_id, "labels": store.labels(episode_id), "agreement": store.agreement(episode_id)}
+    return {"episode_id": episode_id, "labels": [public(lab) for lab in store.labels(episode_id)],
+            "agreement": public(store.agreement(episode_id))}

@@ -29,8 +29,9 @@ from app.openapi import answers, invalid
 from app.routes.deps import StoreId
 from app.routes.labels import StoreDep
 from app.routes.schemas import ClientId
-from app.store import Store, StoreError
+from app.store import Store, StoreError, public
 from app.store.preferences import answered_clips
+from app.store.rows import EpisodeRow
 from col_core import vocab
 
 router = APIRouter(tags=["preferences"])
@@ -81,14 +82,14 @@ class PairPublic(BaseModel):
 
 
 # ----------------------------------------------------------------------------- the queue
-def candidate_pairs(episodes: list[dict], clip_steps: int, n: int, rng: np.random.Generator) -> list[tuple]:
+def candidate_pairs(episodes: list[EpisodeRow], clip_steps: int, n: int, rng: np.random.Generator) -> list[tuple]:
     """``n`` random pairs of distinct clips ``((episode_id, start, end), (...))`` of these episodes;
     starts lie on a grid of half a clip."""
     clips = []
     for e in episodes:
-        length = min(clip_steps, int(e["n_steps"]))
+        length = min(clip_steps, int(e.n_steps))
         step = max(1, clip_steps // 2)
-        clips += [(int(e["id"]), s, s + length - 1) for s in range(0, int(e["n_steps"]) - length + 1, step)]
+        clips += [(int(e.id), s, s + length - 1) for s in range(0, int(e.n_steps) - length + 1, step)]
     if len(clips) < 2:
         return []
     out = []
@@ -116,24 +117,24 @@ class RewardScorer:
         if ck is None:
             return None, None
         with self._lock:
-            if ck["path"] != self._path:
-                self._path, self._model, self._features = ck["path"], None, {}
+            if ck.path != self._path:
+                self._path, self._model, self._features = ck.path, None, {}
                 try:
-                    state = read_checkpoint(ck["path"])
+                    state = read_checkpoint(ck.path)
                 except CheckpointError:
                     return None, None
                 rm = state.get("reward_model")
                 kinds = {"RewardModel": RewardModel, "PreferenceRewardModel": PreferenceRewardModel}
                 if isinstance(rm, dict) and rm.get("algo") in kinds:
                     self._model, self._history = kinds[rm["algo"]].from_state_dict(rm), history_of(state)
-            return self._model, (ck["version"] if self._model is not None else None)
+            return self._model, (ck.version if self._model is not None else None)
 
     def clip_return(self, store: Store, clip: tuple[int, int, int]) -> float:
         episode_id, lo, hi = clip
         if episode_id not in self._features:
             steps = store.steps(episode_id)
-            obs = np.stack([s["obs"] for s in steps]).astype(np.float32)
-            act = np.stack([s["action"] for s in steps]).astype(np.float32)
+            obs = np.stack([s.obs for s in steps]).astype(np.float32)
+            act = np.stack([s.action for s in steps]).astype(np.float32)
             self._features[episode_id] = (self._history.episode_features(obs, act), act)
         f, a = self._features[episode_id]
         return float(np.sum(self._model(f[lo:hi + 1], a[lo:hi + 1])))
@@ -155,8 +156,8 @@ def next_pair(store: Store, scorer: RewardScorer, run_id: int | None, user_id: i
     empty = {"run_id": run_id, "a": None, "b": None, "uncertainty": None, "scored_by": None, "candidates": 0}
     if run_id is None or store.get_run(run_id) is None:
         return empty
-    episodes = [e for e in store.episodes(run_id) if e["ended_at"] is not None and e["n_steps"] > 0]
-    episodes = sorted(episodes, key=lambda e: e["id"])[-QUEUE_EPISODES:]
+    episodes = [e for e in store.episodes(run_id) if e.ended_at is not None and e.n_steps > 0]
+    episodes = sorted(episodes, key=lambda e: e.id)[-QUEUE_EPISODES:]
     done = answered_clips(store.preferences(run_id, user_id, any_user=False))
     rng = np.random.default_rng([len(done), 0 if user_id is None else user_id])
     pairs = [p for p in candidate_pairs(episodes, max(1, round(CLIP_S * control_hz)), CANDIDATES, rng)
@@ -191,10 +192,10 @@ def _clip_checked(store: Store, clip: ClipBody, field: str) -> None:
     ep = store.get_episode(clip.episode_id)
     if ep is None:
         raise HTTPException(404, f"no episode {clip.episode_id}")
-    if ep["ended_at"] is None:
-        raise HTTPException(409, f"episode {ep['id']} is still being flown; compare it once it has ended")
-    if clip.t_start > clip.t_end or clip.t_end >= ep["n_steps"]:
-        raise invalid(("body", field, "t_end"), f"need 0 <= t_start <= t_end < {ep['n_steps']} (the episode's steps), "
+    if ep.ended_at is None:
+        raise HTTPException(409, f"episode {ep.id} is still being flown; compare it once it has ended")
+    if clip.t_start > clip.t_end or clip.t_end >= ep.n_steps:
+        raise invalid(("body", field, "t_end"), f"need 0 <= t_start <= t_end < {ep.n_steps} (the episode's steps), "
                                                 f"got {clip.t_start}..{clip.t_end}", clip.t_end)  # fmt: skip
 
 
@@ -222,4 +223,4 @@ def add_preference(body: PreferenceCreate, response: Response, user: Labeler, st
 @router.get("/api/preferences", summary="Stored answers to A or B?, oldest first (the newest `limit`)")
 def list_preferences(user: Labeler, store: StoreDep, run_id: StoreId | None = None,
                      limit: Annotated[int, Query(ge=1, le=LIST_LIMIT_MAX)] = 100) -> list[dict[str, Any]]:  # fmt: skip
-    return store.preferences(run_id, limit=limit)
+    return [public(p) for p in store.preferences(run_id, limit=limit)]

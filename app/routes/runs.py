@@ -10,6 +10,7 @@ from fastapi.responses import StreamingResponse
 from app.openapi import answers
 from app.routes.deps import VIEWER, ServicesDep, StoreId, run_or_404
 from app.routes.schemas import HumanTimePublic
+from app.store import public
 
 router = APIRouter(dependencies=VIEWER)
 NOT_FOUND = answers(404, description_404="no such run")
@@ -17,30 +18,30 @@ NOT_FOUND = answers(404, description_404="no such run")
 
 @router.get("/api/runs", summary="All runs, with counts")
 def runs(s: ServicesDep) -> list[dict]:
-    return s.store.list_runs()
+    return [public(r) for r in s.store.list_runs()]
 
 
 @router.get("/api/runs/{run_id}", summary="One run", responses=NOT_FOUND)
 def run(s: ServicesDep, run_id: StoreId) -> dict:
-    return run_or_404(s, run_id)
+    return public(run_or_404(s, run_id))
 
 
 @router.get("/api/runs/{run_id}/episodes", summary="A run's episodes", responses=NOT_FOUND)
 def episodes(s: ServicesDep, run_id: StoreId) -> list[dict]:
     run_or_404(s, run_id)
-    return s.store.episodes(run_id)
+    return [public(e) for e in s.store.episodes(run_id)]
 
 
 @router.get("/api/runs/{run_id}/metrics", summary="A run's training metrics after an id", responses=NOT_FOUND)
 def metrics(s: ServicesDep, run_id: StoreId, after: StoreId = 0) -> list[dict]:
     run_or_404(s, run_id)
-    return s.store.metrics(run_id, after_id=after)
+    return [public(m) for m in s.store.metrics(run_id, after_id=after)]
 
 
 @router.get("/api/runs/{run_id}/switches", summary="A run's modality switches (stages), in order", responses=NOT_FOUND)
 def switches(s: ServicesDep, run_id: StoreId) -> list[dict]:
     run_or_404(s, run_id)
-    return s.store.switches(run_id)
+    return [public(w) for w in s.store.switches(run_id)]
 
 
 @router.get("/api/runs/{run_id}/human-time", summary="A run's human time per stage and its success vs human minutes",
@@ -53,7 +54,7 @@ def human_time(s: ServicesDep, run_id: StoreId) -> HumanTimePublic:
 @router.get("/api/runs/{run_id}/checkpoints", summary="A run's policy versions", responses=NOT_FOUND)
 def checkpoints(s: ServicesDep, run_id: StoreId) -> list[dict]:
     run_or_404(s, run_id)
-    return s.store.checkpoints(run_id)
+    return [public(c) for c in s.store.checkpoints(run_id)]
 
 
 @router.get("/api/runs/{run_id}/export.csv", summary="Every step of a run as CSV", responses=NOT_FOUND, response_class=StreamingResponse)

@@ -9,6 +9,7 @@ import time
 from collections.abc import Callable
 
 from app.store import Store
+from app.store.rows import MetricRow
 from col_core.learn.checkpoint import history_of
 from col_core.learn.history import History, HistoryMismatch
 
@@ -48,7 +49,7 @@ class CheckpointWatcher:
             self.rejected = {"version": int(version), "path": str(path), "error": error}
             self._version = max(self._version, int(version))  # not retried
 
-    advantage: dict | None = None
+    advantage: MetricRow | None = None
     """The newest ``human_advantage`` metric of the run (read when ``read_advantage`` is set)."""
     read_advantage = False
 
@@ -79,24 +80,24 @@ class CheckpointWatcher:
                     log.exception("could not read the advantage estimate")
             try:
                 ck = self.store.latest_checkpoint(run_id)
-                if ck is None or ck["version"] <= have:
+                if ck is None or ck.version <= have:
                     continue
-                actor, meta = load_for_run(self.loader, ck["path"], self._history, f"checkpoint v{ck['version']}")
+                actor, meta = load_for_run(self.loader, ck.path, self._history, f"checkpoint v{ck.version}")
             except HistoryMismatch as e:
                 self.errors += 1
                 with self._lock:
                     same = self._run_id == run_id
                 if same:
-                    self.reject(ck["version"], ck["path"], str(e))
+                    self.reject(ck.version, ck.path, str(e))
                 continue
             except Exception:
                 self.errors += 1
                 log.exception("could not load the newest checkpoint")
                 continue
             with self._lock:
-                if self._run_id == run_id and ck["version"] > self._version:
-                    self._version = ck["version"]
-                    self._pending = (actor, dict(meta, version=ck["version"], loaded_at=time.time()))
+                if self._run_id == run_id and ck.version > self._version:
+                    self._version = ck.version
+                    self._pending = (actor, dict(meta, version=ck.version, loaded_at=time.time()))
                     self.rejected = None
 
 

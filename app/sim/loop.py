@@ -196,7 +196,7 @@ class SimLoop:
         old, self.mode = self.mode, new
         self.switch_count += 1
         store, run_id, index = self.store, self.run_id, self.episode_count
-        self.writer.call(lambda: store.add_switch(run_id, episode_index=index, from_mode=old.value,
+        self.writer.call(lambda: store.add_switch(run_id=run_id, episode_index=index, from_mode=old.value,
                                                   to_mode=new.value, reason=reason),
                          f"the switch {old.value} -> {new.value} at episode {index} of run {run_id}")
         log.info("run %s: %s -> %s at episode %d (%s)", run_id, old.value, new.value, index, reason)
@@ -267,7 +267,7 @@ class SimLoop:
         name = name or time.strftime("run-%Y%m%d-%H%M%S")
         cfg = {"gusts": self.config.gusts, "control_hz": self.config.control_hz, "seed": self.config.seed,
                "model_hash": self.model_hash, "learner": "bc-realtime", "history": int(self.config.history)}
-        return self.store.create_run(name, ENV_ID, cfg)
+        return self.store.create_run(name=name, env_id=ENV_ID, config=cfg)
 
     def _use_run(self, run_id: int) -> None:
         self.run_id = run_id
@@ -286,12 +286,12 @@ class SimLoop:
         rejected = None
         if ck is not None:
             try:
-                self._actor, _ = load_for_run(self.loader, ck["path"], self.run_history, f"checkpoint v{ck['version']}")
-                self.policy_version = ck["version"]
+                self._actor, _ = load_for_run(self.loader, ck.path, self.run_history, f"checkpoint v{ck.version}")
+                self.policy_version = ck.version
             except HistoryMismatch as e:
-                rejected = (ck["version"], ck["path"], str(e))
+                rejected = (ck.version, ck.path, str(e))
             except Exception:
-                log.exception("could not load checkpoint %s", ck["path"])
+                log.exception("could not load checkpoint %s", ck.path)
         # the latency of the last run's last version says nothing about this one
         self.policy_latency_s, self._policy_since = None, None
         self.watcher.watch(run_id, self.policy_version if self.policy_version is not None else -1, self.run_history)

@@ -178,8 +178,9 @@ class EpisodeRecorder:
         ref, store = ep.ref, self.writer.store
         self.flush()  # the covered steps must be in the store before the label that cites them
         window = LIVE_WINDOW_S[1] - LIVE_WINDOW_S[0]
-        self.writer.call(lambda: store.add_label(ref.id, user_id, label, t_start, t_end, LabelSource.LIVE.value,
-                                                 window, client_id),
+        self.writer.call(lambda: store.add_label(episode_id=ref.id, user_id=user_id, label=label, t_start=t_start,
+                                                 t_end=t_end, source=LabelSource.LIVE.value, window_s=window,
+                                                 client_id=client_id),
                          f"a live {label!r} label of episode {ep.index} (steps {t_start}..{t_end})")
         self.labels_live += 1
 
@@ -276,10 +277,10 @@ class StoreWriter:
         if op == "start":
             ref.id = self.store.start_episode(**arg)
         elif op == "steps":
-            self.store.add_steps(ref.id, arg)
+            self.store.add_steps(episode_id=ref.id, steps=arg)
             self.commits.append((arg[-1].wall_time, time.time()))
         elif op == "end":
-            self.store.end_episode(ref.id, **arg)
+            self.store.end_episode(episode_id=ref.id, **arg)
         elif op == "call":
             arg[0]()
 

@@ -5,8 +5,12 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from col_core.cycle import PROGRESSION, BudgetSwitching, Modality
+
+if TYPE_CHECKING:
+    from app.store.rows import MetricRow
 
 
 @dataclass(frozen=True)
@@ -20,14 +24,15 @@ class LiveAdvantageSwitching:
     An estimate older than the episode that just ended is not used.
     """
 
-    read: Callable[[], dict | None]
+    read: Callable[[], MetricRow | None]
+    """The newest ``human_advantage`` metric row (``Store.latest_metric``), or None."""
     margin: float = 0.0
     evaluation_episodes: int = 10
     kind: str = "advantage"
 
-    def _estimate(self) -> dict | None:
+    def _estimate(self) -> MetricRow | None:
         row = self.read()
-        return row if row is not None and math.isfinite(row["value"]) else None
+        return row if row is not None and math.isfinite(row.value) else None
 
     def next_modality(self, current: Modality, history) -> Modality:
         if current is Modality.EVALUATION:
@@ -35,7 +40,7 @@ class LiveAdvantageSwitching:
         if current not in (Modality.DEMONSTRATION, Modality.INTERVENTION):
             return current
         row = self._estimate()
-        if row is None or not row["value"] < -self.margin:
+        if row is None or not row.value < -self.margin:
             return current
         return PROGRESSION[PROGRESSION.index(current) + 1]
 
@@ -43,6 +48,6 @@ class LiveAdvantageSwitching:
         if current is Modality.EVALUATION:
             return f"advantage: budget of {self.evaluation_episodes} evaluation episodes"
         row = self._estimate()
-        value = "none" if row is None else f"{row['value']:.3f}"
+        value = "none" if row is None else f"{row.value:.3f}"
         return f"advantage: mean A_H = {value} < -{self.margin:g} (critic prefers the agent)"
 

@@ -18,8 +18,6 @@ from col_core import vocab
 
 from col_core.envs.quadrotor.landing import ACT_DIM, OBS_DIM
 
-from app.store.models import Base
-
 GUST_DIM = 3
 CONTROLLERS = vocab.values(vocab.Controller)
 MODES = vocab.values(vocab.Modality)
@@ -131,19 +129,6 @@ def _decode(blob: bytes | None, dtype: np.dtype) -> np.ndarray | None:
 def _decode_many(blobs: Sequence[bytes], width: int) -> np.ndarray:
     """Equal-length float32 blobs -> float32[N, width] in one pass."""
     return np.frombuffer(b"".join(blobs), _F32).reshape(-1, width).astype(np.float32)
-
-
-def _as_dict(obj: Base) -> dict[str, Any]:
-    return {c.key: getattr(obj, c.key) for c in obj.__table__.columns}
-
-
-FINAL_STATE = ("final_obs", "final_mj_state")  # bulky blobs: read by ``final_states`` only
-
-
-def _episode_dict(ep) -> dict[str, Any]:
-    """An episode row as the API and the worker see it: every column but the final-state blobs
-    (``ColumnsMixin.final_states`` reads those)."""
-    return {k: v for k, v in _as_dict(ep).items() if k not in FINAL_STATE}
 
 
 def _csv_rows(chunk: Sequence[Any]) -> list[list[Any]]:

@@ -15,8 +15,9 @@ from sqlalchemy.orm import Session
 
 from col_core import vocab
 
-from app.store.codec import StoreError, _as_dict, _episode_dict
+from app.store.codec import StoreError
 from app.store.models import Episode, Label, Step, User
+from app.store.rows import Agreement, EpisodeWithVotes, LabelRow, LabelWithUser, _columns
 
 LABELS = vocab.values(vocab.Label)
 LABEL_SOURCES = vocab.values(vocab.LabelSource)
@@ -28,6 +29,7 @@ class LabelsMixin:
 
     def add_label(
         self,
+        *,
         episode_id: int,
         user_id: int | None,
         label: str,
@@ -54,7 +56,7 @@ class LabelsMixin:
             with self._writer.begin() as s:
                 found = s.scalars(select(Label).where(_label_key(user_id, row["client_id"]))).first()
                 if found is not None:  # inserted since the read above
-                    return _same_label(_as_dict(found), row), False
+                    return _same_label(_columns(LabelRow, found), row), False
                 self._check_label_range(s, row)
                 new = Label(**row, created_at=time.time())
                 s.add(new)
@@ -66,11 +68,11 @@ class LabelsMixin:
                 raise StoreError(f"add_label: {e.orig}") from e
             return _same_label(existing, row), False
 
-    def label_by_key(self, user_id: int | None, client_id: str) -> dict[str, Any] | None:
+    def label_by_key(self, user_id: int | None, client_id: str) -> LabelRow | None:
         """The label this user stored under ``client_id``, or None."""
         with self._read() as s:
             found = s.scalars(select(Label).where(_label_key(user_id, client_id))).first()
-            return None if found is None else _as_dict(found)
+            return None if found is None else _columns(LabelRow, found)
 
     @staticmethod
     def _check_label_range(s: Session, row: dict[str, Any]) -> None:
@@ -88,15 +90,15 @@ class LabelsMixin:
             raise StoreError(f"add_label: steps {row['t_start']}..{row['t_end']} are not within episode "
                              f"{row['episode_id']}: {what}")  # fmt: skip
 
-    def labels(self, episode_id: int) -> list[dict[str, Any]]:
+    def labels(self, episode_id: int) -> list[LabelWithUser]:
         """An episode's labels in the order they were stored, each with the user's name (None: local)."""
         return self._labels(Label.episode_id == episode_id)
 
-    def labels_for_run(self, run_id: int) -> list[dict[str, Any]]:
+    def labels_for_run(self, run_id: int) -> list[LabelWithUser]:
         """Every label of a run's episodes in the order they were stored."""
         return self._labels(Episode.run_id == run_id)
 
-    def _labels(self, where) -> list[dict[str, Any]]:
+    def _labels(self, where) -> list[LabelWithUser]:
         q = (
             select(Label, User.name)
             .join(Episode, Label.episode_id == Episode.id)
@@ -105,9 +107,10 @@ class LabelsMixin:
             .order_by(Label.id)
         )
         with self._read() as s:
-            return [_as_dict(lab) | {"user": name} for lab, name in s.execute(q)]
+            return [_columns(LabelWithUser, lab, user=name) for lab, name in s.execute(q)]
 
-    def label_queue(self, run_id: int | None = None, user_id: int | None = None, limit: int = 20) -> list[dict]:
+    def label_queue(self, run_id: int | None = None, user_id: int | None = None,
+                    limit: int = 20) -> list[EpisodeWithVotes]:
         """Ended episodes (with steps) that ``user_id`` has not labelled yet, the most useful first.
 
         Order: episodes nobody has labelled; then the most disputed (good/bad votes nearest
@@ -129,17 +132,17 @@ class LabelsMixin:
         if run_id is not None:
             q = q.where(Episode.run_id == run_id)
         with self._read() as s:
-            return [_episode_dict(ep) | {"good": g, "bad": b} for ep, g, b in s.execute(q)]
+            return [_columns(EpisodeWithVotes, ep, good=int(g), bad=int(b)) for ep, g, b in s.execute(q)]
 
-    def agreement(self, episode_id: int) -> dict[str, Any]:
-        """Votes on an episode: {"good": n, "bad": n, "agreement": majority share, None without votes}.
+    def agreement(self, episode_id: int) -> Agreement:
+        """Votes on an episode: good, bad and the majority's share (None without votes).
 
         Each label row is one vote (a person may label several ranges of one episode).
         """
         with self._read() as s:
             row = s.execute(_votes().where(Label.episode_id == episode_id)).one_or_none()
         good, bad = (0, 0) if row is None else (int(row.good), int(row.bad))
-        return {"good": good, "bad": bad, "agreement": max(good, bad) / (good + bad) if good + bad else None}
+        return Agreement(good=good, bad=bad, agreement=max(good, bad) / (good + bad) if good + bad else None)
 
 
 
@@ -183,10 +186,10 @@ def _label_row(episode_id, user_id, label, t_start, t_end, source, window_s, cli
                 window_s=window_s, client_id=client_id)  # fmt: skip
 
 
-def _same_label(existing: dict[str, Any], row: dict[str, Any]) -> int:
+def _same_label(existing: LabelRow, row: dict[str, Any]) -> int:
     """The id of a stored label that a retry names again; another label under its key is refused."""
     keys = ("episode_id", "label", "t_start", "t_end")
-    if any(existing[k] != row[k] for k in keys):
-        raise StoreError(f"client_id {row['client_id']!r} already names label {existing['id']} "
-                         f"({', '.join(f'{k}={existing[k]}' for k in keys)})")  # fmt: skip
-    return existing["id"]
+    if any(getattr(existing, k) != row[k] for k in keys):
+        raise StoreError(f"client_id {row['client_id']!r} already names label {existing.id} "
+                         f"({', '.join(f'{k}={getattr(existing, k)}' for k in keys)})")  # fmt: skip
+    return existing.id

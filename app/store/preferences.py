@@ -14,8 +14,9 @@ from sqlalchemy.orm import Session, aliased
 
 from col_core import vocab
 
-from app.store.codec import StoreError, _as_dict
+from app.store.codec import StoreError
 from app.store.models import Episode, PreferenceLabel, User
+from app.store.rows import PreferenceRow, PreferenceWithUser, _columns
 
 PREFERENCES = vocab.values(vocab.Preference)
 CLIP_KEYS = ("episode_a", "a_start", "a_end", "episode_b", "b_start", "b_end")
@@ -41,7 +42,7 @@ class PreferencesMixin:
             with self._writer.begin() as s:
                 found = s.scalars(select(PreferenceLabel).where(_key(user_id, row["client_id"]))).first()
                 if found is not None:  # inserted since the read above
-                    return _same_preference(_as_dict(found), row), False
+                    return _same_preference(_columns(PreferenceRow, found), row), False
                 for ep, lo, hi in ((row["episode_a"], row["a_start"], row["a_end"]),
                                    (row["episode_b"], row["b_start"], row["b_end"])):
                     _check_clip(s, ep, lo, hi)
@@ -55,14 +56,14 @@ class PreferencesMixin:
                 raise StoreError(f"add_preference: {e.orig}") from e
             return _same_preference(existing, row), False
 
-    def preference_by_key(self, user_id: int | None, client_id: str) -> dict[str, Any] | None:
+    def preference_by_key(self, user_id: int | None, client_id: str) -> PreferenceRow | None:
         """The answer this user stored under ``client_id``, or None."""
         with self._read() as s:
             found = s.scalars(select(PreferenceLabel).where(_key(user_id, client_id))).first()
-            return None if found is None else _as_dict(found)
+            return None if found is None else _columns(PreferenceRow, found)
 
     def preferences(self, run_id: int | None = None, user_id: int | None = None, *,
-                    any_user: bool = True, limit: int | None = None) -> list[dict[str, Any]]:
+                    any_user: bool = True, limit: int | None = None) -> list[PreferenceWithUser]:
         """Stored answers in the order they were stored (each with the user's name, None: local);
         ``run_id``: those whose clip A is of that run's episodes; ``any_user`` False: only
         ``user_id``'s; ``limit``: the newest that many."""
@@ -76,7 +77,7 @@ class PreferencesMixin:
         if limit is not None:
             q = q.limit(max(0, int(limit)))
         with self._read() as s:
-            rows = [_as_dict(p) | {"user": name} for p, name in s.execute(q)]
+            rows = [_columns(PreferenceWithUser, p, user=name) for p, name in s.execute(q)]
         return rows[::-1]
 
     def newest_recorded_run(self) -> int | None:
@@ -86,7 +87,7 @@ class PreferencesMixin:
         with self._read() as s:
             return s.scalar(q)
 
-    def preferences_for_run(self, run_id: int) -> list[dict[str, Any]]:
+    def preferences_for_run(self, run_id: int) -> list[PreferenceWithUser]:
         """Every answer of a run (clip A of its episodes), oldest first: the worker's poll."""
         return self.preferences(run_id)
 
@@ -99,11 +100,11 @@ def _key(user_id: int | None, client_id: str):
     return and_(_user(user_id), PreferenceLabel.client_id == client_id)
 
 
-def answered_clips(rows: list[dict[str, Any]]) -> set[tuple]:
+def answered_clips(rows: list[PreferenceRow]) -> set[frozenset]:
     """The unordered pairs of clips of stored answers (a queue offers a pair once per user)."""
     out = set()
     for r in rows:
-        a, b = (r["episode_a"], r["a_start"], r["a_end"]), (r["episode_b"], r["b_start"], r["b_end"])
+        a, b = (r.episode_a, r.a_start, r.a_end), (r.episode_b, r.b_start, r.b_end)
         out.add(frozenset((a, b)))
     return out
 
@@ -138,13 +139,13 @@ def _preference_row(episode_a, a_start, a_end, episode_b, b_start, b_end, answer
     return row | {"answer": answer, "user_id": user_id, "client_id": client_id}
 
 
-def _same_preference(existing: dict[str, Any], row: dict[str, Any]) -> int:
+def _same_preference(existing: PreferenceRow, row: dict[str, Any]) -> int:
     """The id of a stored answer a retry names again; another answer under its key is refused."""
     keys = (*CLIP_KEYS, "answer")
-    if any(existing[k] != row[k] for k in keys):
-        raise StoreError(f"client_id {row['client_id']!r} already names preference {existing['id']} "
-                         f"({', '.join(f'{k}={existing[k]}' for k in keys)})")  # fmt: skip
-    return existing["id"]
+    if any(getattr(existing, k) != row[k] for k in keys):
+        raise StoreError(f"client_id {row['client_id']!r} already names preference {existing.id} "
+                         f"({', '.join(f'{k}={getattr(existing, k)}' for k in keys)})")  # fmt: skip
+    return existing.id
 
 
 __all__ = ["PREFERENCES", "PreferencesMixin", "answered_clips"]

@@ -38,7 +38,7 @@ from sqlalchemy.orm import Session, aliased, sessionmaker
 from col_core.envs.quadrotor.landing import ACTION_NAMES, OBS_NAMES
 
 from app.store.codec import (_F32, _F64, ACT_DIM, CONTROLLERS, GUST_DIM, MODES, OBS_DIM, OUTCOMES, StepRecord, StoreError,
-                             _as_dict, _csv_rows, _decode, _decode_many, _encode_steps, _episode_dict, _vector)
+                             _csv_rows, _decode, _decode_many, _encode_steps, _vector)
 from app.store.engine import BUSY_TIMEOUT_MS, MIGRATION_LOCK_KEY, _make_engine, alembic_config, default_url
 from app.store.columns import ColumnsMixin
 from app.store.human import HumanTimeMixin
@@ -47,6 +47,7 @@ from app.store.preferences import PreferencesMixin
 from app.store.training import TrainingMixin
 from app.store.users import ROLES, UsersMixin, hash_token
 from app.store.models import Base, Episode, Run, Step
+from app.store.rows import EpisodeRow, EpisodeWithVotes, RunCounts, RunRow, StepFeed, StepRow, _columns
 
 log = logging.getLogger("col.store")
 
@@ -127,7 +128,7 @@ class Store(TrainingMixin, UsersMixin, LabelsMixin, PreferencesMixin, ColumnsMix
 
     # ------------------------------------------------------------------------- runs
 
-    def create_run(self, name: str, env_id: str, config: dict[str, Any]) -> int:
+    def create_run(self, *, name: str, env_id: str, config: dict[str, Any]) -> int:
         """Insert a run (status "active") and return its id."""
         with self._write("create_run") as s:
             run = Run(name=name, env_id=env_id, created_at=time.time(), config=dict(config))
@@ -135,40 +136,44 @@ class Store(TrainingMixin, UsersMixin, LabelsMixin, PreferencesMixin, ColumnsMix
             s.flush()
             return run.id
 
-    def get_run(self, run_id: int) -> dict[str, Any] | None:
+    def get_run(self, run_id: int) -> RunRow | None:
         """The run with its counts (episodes, steps, human_steps), or None."""
         with self._read() as s:
             run = s.get(Run, run_id)
-            return None if run is None else _as_dict(run) | self._counts(s, run_id)
+            if run is None:
+                return None
+            c = self._counts(s, run_id)
+            return _columns(RunRow, run, episodes=c.episodes, steps=c.steps, human_steps=c.human_steps)
 
-    def list_runs(self) -> list[dict[str, Any]]:
+    def list_runs(self) -> list[RunRow]:
         """Every run, oldest first, each with its counts (episodes, steps, human_steps)."""
         with self._read() as s:
-            runs = [_as_dict(r) for r in s.scalars(select(Run).order_by(Run.id))]
+            runs = s.scalars(select(Run).order_by(Run.id)).all()
             n_ep = dict(s.execute(select(Episode.run_id, func.count()).group_by(Episode.run_id)).all())
             per = select(Step.run_id, Step.controller, func.count()).group_by(Step.run_id, Step.controller)
             steps: dict[tuple[int, str], int] = {(r, c): n for r, c, n in s.execute(per)}
+        out = []
         for r in runs:
-            human, agent = steps.get((r["id"], "human"), 0), steps.get((r["id"], "agent"), 0)
-            r.update(episodes=n_ep.get(r["id"], 0), steps=human + agent, human_steps=human)
-        return runs
+            human, agent = steps.get((r.id, "human"), 0), steps.get((r.id, "agent"), 0)
+            out.append(_columns(RunRow, r, episodes=n_ep.get(r.id, 0), steps=human + agent, human_steps=human))
+        return out
 
-    def set_run_status(self, run_id: int, status: str) -> None:
+    def set_run_status(self, *, run_id: int, status: str) -> None:
         """Set a run's status (e.g. "active", "finished")."""
         with self._write("set_run_status") as s:
             self._update_one(s, Run, run_id, status=status)
 
-    def counts(self, run_id: int) -> dict[str, int]:
+    def counts(self, run_id: int) -> RunCounts:
         """Episodes, steps and human steps of a run (index-only counts)."""
         with self._read() as s:
             return self._counts(s, run_id)
 
     @staticmethod
-    def _counts(s: Session, run_id: int) -> dict[str, int]:
+    def _counts(s: Session, run_id: int) -> RunCounts:
         episodes = s.scalar(select(func.count()).select_from(Episode).where(Episode.run_id == run_id))
         per = select(Step.controller, func.count()).where(Step.run_id == run_id).group_by(Step.controller)
         by = dict(s.execute(per).all())
-        return {"episodes": episodes, "steps": sum(by.values()), "human_steps": by.get("human", 0)}
+        return RunCounts(episodes=episodes, steps=sum(by.values()), human_steps=by.get("human", 0))
 
     @staticmethod
     def _update_one(s: Session, model: type[Base], row_id: int, **values: Any) -> None:
@@ -179,7 +184,7 @@ class Store(TrainingMixin, UsersMixin, LabelsMixin, PreferencesMixin, ColumnsMix
     # ------------------------------------------------------------------------- episodes
 
     def start_episode(
-        self, run_id: int, index: int, mode: str, seed: int, model_hash: str, policy_version: int | None = None
+        self, *, run_id: int, index: int, mode: str, seed: int, model_hash: str, policy_version: int | None = None
     ) -> int:
         """Insert an open episode and return its id; ``index`` is unique within the run."""
         if mode not in MODES:
@@ -195,6 +200,7 @@ class Store(TrainingMixin, UsersMixin, LabelsMixin, PreferencesMixin, ColumnsMix
 
     def end_episode(
         self,
+        *,
         episode_id: int,
         outcome: str,
         success: bool | None,
@@ -262,7 +268,7 @@ class Store(TrainingMixin, UsersMixin, LabelsMixin, PreferencesMixin, ColumnsMix
             s.execute(update(Episode), rows)
             return len(rows)
 
-    def episodes(self, run_id: int) -> list[dict[str, Any]]:
+    def episodes(self, run_id: int) -> list[EpisodeWithVotes]:
         """A run's episodes in index order, each with its ``good`` and ``bad`` label counts (live
         presses, replay labels and simulated ones alike)."""
         votes = _votes().subquery()
@@ -273,21 +279,22 @@ class Store(TrainingMixin, UsersMixin, LabelsMixin, PreferencesMixin, ColumnsMix
             .order_by(Episode.index)
         )
         with self._read() as s:
-            return [_episode_dict(e) | {"good": int(g), "bad": int(b)} for e, g, b in s.execute(q)]
+            return [_columns(EpisodeWithVotes, e, good=int(g), bad=int(b)) for e, g, b in s.execute(q)]
 
-    def get_episode(self, episode_id: int) -> dict[str, Any] | None:
+    def get_episode(self, episode_id: int) -> EpisodeRow | None:
+        """One episode (without its votes), or None."""
         with self._read() as s:
             ep = s.get(Episode, episode_id)
-            return None if ep is None else _episode_dict(ep)
+            return None if ep is None else _columns(EpisodeRow, ep)
 
-    def set_label(self, episode_id: int, label: str | None) -> None:
+    def set_label(self, *, episode_id: int, label: str | None) -> None:
         """Set (or clear with None) the good/bad label of an episode."""
         with self._write("set_label") as s:
             self._update_one(s, Episode, episode_id, label=label)
 
     # ------------------------------------------------------------------------- steps
 
-    def add_steps(self, episode_id: int, steps: Sequence[StepRecord]) -> None:
+    def add_steps(self, *, episode_id: int, steps: Sequence[StepRecord]) -> None:
         """Append steps to an open episode in one transaction.
 
         Every record is validated first (obs float32[15], action and agent_action float32[4],
@@ -308,15 +315,13 @@ class Store(TrainingMixin, UsersMixin, LabelsMixin, PreferencesMixin, ColumnsMix
                 r["episode_id"], r["run_id"] = episode_id, ep.run_id
             s.execute(insert(Step), rows)
 
-    def steps(self, episode_id: int) -> list[dict[str, Any]]:
+    def steps(self, episode_id: int) -> list[StepRow]:
         """An episode's steps in order, arrays decoded (float32; mj_state float64)."""
         with self._read() as s:
-            rows = [_as_dict(r) for r in s.scalars(select(Step).where(Step.episode_id == episode_id).order_by(Step.id))]
-        for r in rows:
-            for key in ("obs", "action", "agent_action", "gust"):
-                r[key] = _decode(r[key], _F32)
-            r["mj_state"] = _decode(r["mj_state"], _F64)
-        return rows
+            rows = s.scalars(select(Step).where(Step.episode_id == episode_id).order_by(Step.id)).all()
+        return [_columns(StepRow, r, obs=_decode(r.obs, _F32), action=_decode(r.action, _F32),
+                         agent_action=_decode(r.agent_action, _F32), gust=_decode(r.gust, _F32),
+                         mj_state=_decode(r.mj_state, _F64)) for r in rows]  # fmt: skip
 
     def human_samples(
         self, run_id: int, after_id: int = 0, *, limit: int | None = None
@@ -340,14 +345,12 @@ class Store(TrainingMixin, UsersMixin, LabelsMixin, PreferencesMixin, ColumnsMix
         ids, times, obs, act = zip(*rows, strict=True)
         return ids[-1], max(times), _decode_many(obs, OBS_DIM), _decode_many(act, ACT_DIM)
 
-    def step_feed(self, run_id: int, after_id: int = 0, *, limit: int | None = None) -> dict[str, np.ndarray]:
+    def step_feed(self, run_id: int, after_id: int = 0, *, limit: int | None = None) -> StepFeed:
         """The worker's history feed: every step of a run (both controllers) with id > after_id,
         in id order, with what observation-history features need and nothing else.
 
         Returns:
-            ``{"id": int64[N], "episode_id": int64[N], "t": int64[N], "wall_time": float64[N],
-            "human": bool[N], "obs": float32[N, 15], "action": float32[N, 4]}`` (N = 0 when
-            nothing is new). ``limit`` caps N (the oldest come first).
+            the columns (N = 0 when nothing is new); ``limit`` caps N (the oldest come first).
         """
         q = (
             select(Step.id, Step.episode_id, Step.t, Step.wall_time, Step.controller, Step.obs, Step.action)
@@ -358,13 +361,13 @@ class Store(TrainingMixin, UsersMixin, LabelsMixin, PreferencesMixin, ColumnsMix
         with self._engine.connect() as conn:
             rows = conn.execute(q).all()
         if not rows:
-            return {"id": np.empty(0, np.int64), "episode_id": np.empty(0, np.int64), "t": np.empty(0, np.int64),
-                    "wall_time": np.empty(0, np.float64), "human": np.empty(0, bool),
-                    "obs": np.empty((0, OBS_DIM), np.float32), "action": np.empty((0, ACT_DIM), np.float32)}
+            return StepFeed(id=np.empty(0, np.int64), episode_id=np.empty(0, np.int64), t=np.empty(0, np.int64),
+                            wall_time=np.empty(0, np.float64), human=np.empty(0, bool),
+                            obs=np.empty((0, OBS_DIM), np.float32), action=np.empty((0, ACT_DIM), np.float32))
         ids, eps, ts, times, ctl, obs, act = zip(*rows, strict=True)
-        return {"id": np.asarray(ids, np.int64), "episode_id": np.asarray(eps, np.int64), "t": np.asarray(ts, np.int64),
-                "wall_time": np.asarray(times, np.float64), "human": np.asarray([c == "human" for c in ctl], bool),
-                "obs": _decode_many(obs, OBS_DIM), "action": _decode_many(act, ACT_DIM)}
+        return StepFeed(id=np.asarray(ids, np.int64), episode_id=np.asarray(eps, np.int64), t=np.asarray(ts, np.int64),
+                        wall_time=np.asarray(times, np.float64), human=np.asarray([c == "human" for c in ctl], bool),
+                        obs=_decode_many(obs, OBS_DIM), action=_decode_many(act, ACT_DIM))
 
     def export_steps_csv(self, run_id: int, file: TextIO) -> int:
         """Write a run's steps as CSV to a text file, streamed in chunks; return the row count."""

@@ -11,14 +11,16 @@ from typing import Any
 from sqlalchemy import insert, select
 
 
-from app.store.codec import StoreError, _as_dict
+from app.store.codec import StoreError
 from app.store.models import Checkpoint, Metric, Switch
+from app.store.rows import CheckpointRow, MetricRow, SwitchRow, _columns
+
 
 class TrainingMixin:
     """``Store``'s checkpoints, metrics and switches (its ``_write`` / ``_read`` sessions)."""
 
     def add_checkpoint(
-        self, run_id: int, version: int, path: str, n_samples: int, data_time: float, metrics: dict[str, Any]
+        self, *, run_id: int, version: int, path: str, n_samples: int, data_time: float, metrics: dict[str, Any]
     ) -> int:
         """Announce a checkpoint file; ``version`` must be new for the run."""
         with self._write("add_checkpoint") as s:
@@ -30,22 +32,22 @@ class TrainingMixin:
             s.flush()
             return ck.id
 
-    def latest_checkpoint(self, run_id: int) -> dict[str, Any] | None:
+    def latest_checkpoint(self, run_id: int) -> CheckpointRow | None:
         """The run's checkpoint of highest version, or None."""
         with self._read() as s:
             q = select(Checkpoint).where(Checkpoint.run_id == run_id).order_by(Checkpoint.version.desc()).limit(1)
             ck = s.scalars(q).first()
-            return None if ck is None else _as_dict(ck)
+            return None if ck is None else _columns(CheckpointRow, ck)
 
-    def checkpoints(self, run_id: int) -> list[dict[str, Any]]:
+    def checkpoints(self, run_id: int) -> list[CheckpointRow]:
         """A run's checkpoints by version."""
         with self._read() as s:
             q = select(Checkpoint).where(Checkpoint.run_id == run_id).order_by(Checkpoint.version)
-            return [_as_dict(c) for c in s.scalars(q)]
+            return [_columns(CheckpointRow, c) for c in s.scalars(q)]
 
     # ------------------------------------------------------------------------- metrics
 
-    def add_metrics(self, run_id: int, rows: Sequence[dict[str, Any]]) -> None:
+    def add_metrics(self, *, run_id: int, rows: Sequence[dict[str, Any]]) -> None:
         """Append scalars ({"time", "version", "name", "value"}); a non-finite value refuses all."""
         if not rows:
             return
@@ -62,23 +64,23 @@ class TrainingMixin:
         with self._write("add_metrics") as s:
             s.execute(insert(Metric), clean)
 
-    def metrics(self, run_id: int, after_id: int = 0) -> list[dict[str, Any]]:
+    def metrics(self, run_id: int, after_id: int = 0) -> list[MetricRow]:
         """A run's metric rows with id > after_id, ascending id."""
         with self._read() as s:
             q = select(Metric).where(Metric.run_id == run_id, Metric.id > after_id).order_by(Metric.id)
-            return [_as_dict(m) for m in s.scalars(q)]
+            return [_columns(MetricRow, m) for m in s.scalars(q)]
 
-    def latest_metric(self, run_id: int, name: str) -> dict[str, Any] | None:
+    def latest_metric(self, run_id: int, name: str) -> MetricRow | None:
         """The newest row of one metric of a run (highest id), or None."""
         with self._read() as s:
             q = (select(Metric).where(Metric.run_id == run_id, Metric.name == name)
                  .order_by(Metric.id.desc()).limit(1))
             row = s.scalars(q).first()
-            return None if row is None else _as_dict(row)
+            return None if row is None else _columns(MetricRow, row)
 
     # ------------------------------------------------------------------------- modality switches
 
-    def add_switch(self, run_id: int, *, episode_index: int, from_mode: str, to_mode: str, reason: str,
+    def add_switch(self, *, run_id: int, episode_index: int, from_mode: str, to_mode: str, reason: str,
                    at: float | None = None) -> int:
         """Log a change of modality; ``episode_index`` is the first episode in ``to_mode``."""
         if from_mode == to_mode:
@@ -91,8 +93,8 @@ class TrainingMixin:
             s.flush()
             return row.id
 
-    def switches(self, run_id: int) -> list[dict[str, Any]]:
+    def switches(self, run_id: int) -> list[SwitchRow]:
         """A run's modality switches in order."""
         with self._read() as s:
             q = select(Switch).where(Switch.run_id == run_id).order_by(Switch.id)
-            return [_as_dict(r) for r in s.scalars(q)]
+            return [_columns(SwitchRow, r) for r in s.scalars(q)]

@@ -7,14 +7,13 @@ import logging
 import re
 import secrets
 import time
-from typing import Any
-
 from sqlalchemy import select, update
 from sqlalchemy.exc import SQLAlchemyError
 
 
-from app.store.codec import StoreError, _as_dict
+from app.store.codec import StoreError
 from app.store.models import Token, User
+from app.store.rows import TokenRow, TokenUser, UserRow, _columns
 
 log = logging.getLogger("col.store")
 
@@ -45,7 +44,7 @@ def _new_token() -> tuple[str, str]:
 class UsersMixin:
     """``Store``'s users and tokens (its ``_write`` / ``_read`` sessions)."""
 
-    def create_user(self, name: str, role: str) -> tuple[int, str]:
+    def create_user(self, *, name: str, role: str) -> tuple[int, str]:
         """Add a user with a first token; return (user_id, token). The token is not kept: show it once."""
         if not isinstance(name, str) or not _USER_NAME.fullmatch(name):
             raise StoreError("a user name is 1-64 letters, digits or _ . @ -, starting with a letter or digit")
@@ -61,7 +60,7 @@ class UsersMixin:
             s.add(Token(user_id=user.id, token_hash=digest, prefix=token[:TOKEN_PREFIX_CHARS], created_at=time.time()))
             return user.id, token
 
-    def add_token(self, user_id: int) -> str:
+    def add_token(self, *, user_id: int) -> str:
         """Issue another token to an active user and return it (shown once)."""
         token, digest = _new_token()
         with self._write("add_token") as s:
@@ -71,7 +70,7 @@ class UsersMixin:
             s.add(Token(user_id=user_id, token_hash=digest, prefix=token[:TOKEN_PREFIX_CHARS], created_at=time.time()))
         return token
 
-    def revoke_token(self, prefix_or_id: str | int) -> int:
+    def revoke_token(self, *, prefix_or_id: str | int) -> int:
         """Revoke one token, named by its id (int) or its 6-character prefix (str); return its id.
 
         A prefix shared by several active tokens is refused (name the id instead). Revoking an
@@ -91,7 +90,7 @@ class UsersMixin:
             s.execute(update(Token).where(Token.id == active[0]).values(revoked_at=time.time()))
             return active[0]
 
-    def revoke_user(self, name: str) -> int:
+    def revoke_user(self, *, name: str) -> int:
         """Revoke a user and every token of theirs; return how many tokens were still active."""
         now = time.time()
         with self._write("revoke_user") as s:
@@ -102,18 +101,19 @@ class UsersMixin:
             q = update(Token).where(Token.user_id == user_id, Token.revoked_at.is_(None)).values(revoked_at=now)
             return s.execute(q).rowcount
 
-    def users(self) -> list[dict[str, Any]]:
+    def users(self) -> list[UserRow]:
         """Every user, oldest first, with their tokens' id, prefix and times (never a hash)."""
         with self._read() as s:
-            users = [_as_dict(u) for u in s.scalars(select(User).order_by(User.id))]
+            users = s.scalars(select(User).order_by(User.id)).all()
             q = select(Token.id, Token.user_id, Token.prefix, Token.created_at, Token.revoked_at, Token.last_used_at)
-            tokens = s.execute(q.order_by(Token.id)).mappings().all()
-        for u in users:
-            u["tokens"] = [{k: t[k] for k in t if k != "user_id"} for t in tokens if t["user_id"] == u["id"]]
-        return users
+            tokens = s.execute(q.order_by(Token.id)).all()
+        mine: dict[int, list[TokenRow]] = {}
+        for t in tokens:
+            mine.setdefault(t.user_id, []).append(_columns(TokenRow, t))
+        return [_columns(UserRow, u, tokens=tuple(mine.get(u.id, ()))) for u in users]
 
-    def user_for_token(self, token: str) -> dict[str, Any] | None:
-        """The active user a token signs in, as {user_id, name, role, token_id}; None if unknown or revoked.
+    def user_for_token(self, token: str) -> TokenUser | None:
+        """The active user a token signs in; None if unknown or revoked.
 
         Notes the token's ``last_used_at``, writing at most once a minute per token.
         """
@@ -131,7 +131,7 @@ class UsersMixin:
         now = time.time()
         if row.last_used_at is None or now - row.last_used_at >= LAST_USED_EVERY_S:
             self._note_token_use(row.id, now)
-        return {"user_id": row.user_id, "name": row.name, "role": row.role, "token_id": row.id}
+        return TokenUser(user_id=row.user_id, name=row.name, role=row.role, token_id=row.id)
 
     def _note_token_use(self, token_id: int, now: float) -> None:
         stale = (Token.last_used_at.is_(None)) | (Token.last_used_at < now - LAST_USED_EVERY_S)

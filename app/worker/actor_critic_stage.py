@@ -64,7 +64,7 @@ class ActorCriticStage:
         obs, act = self.obs[-ADVANTAGE_WINDOW:], self.act[-ADVANTAGE_WINDOW:]
         value = float(np.mean(critic_advantage(ph.algo)(obs, act))) if len(obs) else math.nan
         if math.isfinite(value):
-            self.store.add_metrics(self.cfg.run_id, [
+            self.store.add_metrics(run_id=self.cfg.run_id, rows=[
                 {"time": time.time(), "version": self.version, "name": "human_advantage", "value": value},
                 {"time": time.time(), "version": self.version, "name": "advantage_states", "value": float(len(obs))}])
         log.info("run %d: mean A_H %.4f over %d human states", self.cfg.run_id, value, len(obs))
@@ -177,12 +177,12 @@ class ActorCriticStage:
         new episodes."""
         ph, new = self.phase, []
         for e in self.store.episodes(self.cfg.run_id):
-            if e["ended_at"] is not None and e["id"] not in ph.episodes and e["n_steps"] > 0:
-                ep = episode_data(e, self.store.steps(e["id"]), self.history)
+            if e.ended_at is not None and e.id not in ph.episodes and e.n_steps > 0:
+                ep = episode_data(e, self.store.steps(e.id), self.history)
                 ph.add_episode(ep)
-                self._ended_at[ep.id] = float(e["ended_at"])
+                self._ended_at[ep.id] = float(e.ended_at)
                 new.append(ep)
-                self.data_time = max(float(e["ended_at"]), self.data_time or -math.inf)
+                self.data_time = max(float(e.ended_at), self.data_time or -math.inf)
         new_labels = ph.add_labels(self.store.labels_for_run(self.cfg.run_id))
         if ph.reward_source is RewardSource.PREFERENCES:  # R_H learns from the answers to "A or B?"
             new_labels = ph.add_preferences(self.store.preferences_for_run(self.cfg.run_id))

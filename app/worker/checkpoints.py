@@ -6,11 +6,15 @@ from __future__ import annotations
 
 import os
 import re
+from typing import TYPE_CHECKING
 
 from col_core.envs.quadrotor.landing import ACT_DIM, OBS_DIM  # the store's feed
 from col_core.learn.checkpoint import actor_of, history_of, read_checkpoint, require_history
 from col_core.learn.history import History
 from col_core.learn.networks import Actor
+
+if TYPE_CHECKING:
+    from app.store.rows import RunRow
 
 VERSION_FILE = re.compile(r"^v(\d+)\.pt$")
 """A published version's file name, ``v<version>.pt``."""
@@ -18,11 +22,11 @@ LEARNER_FILE = "learner.pt"
 """The actor-critic learner between two judged versions (version selection), for restarts."""
 
 
-def run_history(run: dict | None) -> History:
+def run_history(run: RunRow | None) -> History:
     """The observation history of a run's policies: ``config["history"]`` as the run was created
     with it (``SimLoop._create_run``); k = 0 for a run created before history existed. The sim and
     the worker both take it from here, so one run has one k."""
-    config = (run or {}).get("config") or {}
+    config = (run.config if run is not None else None) or {}
     return History(int(config.get("history", 0)), OBS_DIM, ACT_DIM)
 
 
@@ -54,8 +58,3 @@ def load_checkpoint(path: str | os.PathLike, history: History | None = None) -> 
 #: What ``load_checkpoint`` hands back besides the actor (never weights or optimiser states).
 _META = ("algo", "version", "run_id", "n_samples", "last_step_id", "data_time", "time", "phase", "loss_bc",
          "train_seconds", "scaled_on", "stage", "obs_dim", "act_dim", "config", "updates")
-
-
-def _field(row, name: str):
-    """A field of a store row, whether the store hands back dicts or objects."""
-    return row[name] if isinstance(row, dict) else getattr(row, name)

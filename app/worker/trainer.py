@@ -59,8 +59,9 @@ import numpy as np
 import torch
 
 from app.actor_critic import ActorCriticPhase, ActorCriticSettings
+from app.store.rows import StepFeed
 from app.worker.actor_critic_stage import ActorCriticStage
-from app.worker.checkpoints import LEARNER_FILE, VERSION_FILE, _field, run_history
+from app.worker.checkpoints import LEARNER_FILE, VERSION_FILE, run_history
 from app.worker.status import HEARTBEAT_EVERY, Heartbeat, Task, TaskProgress, WorkerStatus, progress_reporter
 from col_core.envs.quadrotor.landing import ACT_DIM, OBS_DIM  # the store's feed
 from col_core.learn.bc import BC, BCConfig
@@ -195,23 +196,23 @@ class LiveTrainer(ActorCriticStage):
                  self.cfg.run_id, len(self.obs), self.history.k, self.version + 1)
 
     def _largest_version(self) -> int:
-        versions = [int(_field(r, "version")) for r in self.store.checkpoints(self.cfg.run_id)]
+        versions = [int(r.version) for r in self.store.checkpoints(self.cfg.run_id)]
         versions += [int(m.group(1)) for f in self.dir.iterdir() if (m := VERSION_FILE.match(f.name))]
         return max(versions, default=0)
 
     def _latest_state(self) -> dict | None:
         """The newest announced checkpoint of this run that can be read (older ones if not)."""
-        rows = sorted(self.store.checkpoints(self.cfg.run_id), key=lambda r: -int(_field(r, "version")))
+        rows = sorted(self.store.checkpoints(self.cfg.run_id), key=lambda r: -int(r.version))
         for row in rows:
             try:
-                state = read_checkpoint(_field(row, "path"))
-                require_history(state, self.history, f"checkpoint {_field(row, 'path')}")
+                state = read_checkpoint(row.path)
+                require_history(state, self.history, f"checkpoint {row.path}")
             except (CheckpointError, HistoryMismatch) as e:
                 log.warning("skipping checkpoint: %s", e)
                 continue
             if int(state.get("run_id", -1)) == self.cfg.run_id and ("opt" in state or "actor_opt" in state):
                 return state
-            log.warning("skipping %s: not a checkpoint of run %d", _field(row, "path"), self.cfg.run_id)
+            log.warning("skipping %s: not a checkpoint of run %d", row.path, self.cfg.run_id)
         return None
 
     def _learner_state(self) -> dict | None:
@@ -234,14 +235,14 @@ class LiveTrainer(ActorCriticStage):
         human step's past may be the agent's), in id order; the features of each episode's new
         steps continue from its tail (``_features``) and only the human steps join D_H."""
         feed = self.store.step_feed(self.cfg.run_id, after_id=self.last_id)
-        if len(feed["id"]) == 0:
+        if len(feed.id) == 0:
             return 0
         feats = self._features(feed)
-        self.last_id = int(feed["id"][-1])
-        human = feed["human"]
+        self.last_id = int(feed.id[-1])
+        human = feed.human
         self.human_seen += int(human.sum())
         # every step goes through the shift (an agent step can be the past a take-over answers)
-        pairs = [p for eid, f, a, h in zip(feed["episode_id"], feats, feed["action"], human)
+        pairs = [p for eid, f, a, h in zip(feed.episode_id, feats, feed.action, human)
                  if (p := self.shift.push(int(eid), f, a, bool(h))) is not None]
         n = len(pairs)
         if n == 0:
@@ -253,8 +254,8 @@ class LiveTrainer(ActorCriticStage):
                              f"fit the checkpoint's {self.bc.obs_dim}/{self.bc.act_dim}")
         self.obs = np.concatenate([self.obs, obs]) if len(self.obs) else obs
         self.act = np.concatenate([self.act, act]) if len(self.act) else act
-        self.last_human_id = int(feed["id"][human][-1])
-        self.data_time = max(float(feed["wall_time"][human].max()), self.data_time or -math.inf)
+        self.last_human_id = int(feed.id[human][-1])
+        self.data_time = max(float(feed.wall_time[human].max()), self.data_time or -math.inf)
         if self.bc is None:
             self.bc = BC(obs.shape[1], act.shape[1], BCConfig.realtime(), seed=self.cfg.seed)
         if self.bc.config.obs_scaling and self.scaled_on < SCALE_REFRESH_UNTIL:
@@ -267,22 +268,22 @@ class LiveTrainer(ActorCriticStage):
         self._tensors = (torch.from_numpy(self.obs), torch.from_numpy(self.act))
         return n
 
-    def _features(self, feed: dict) -> np.ndarray:
+    def _features(self, feed: StepFeed) -> np.ndarray:
         """History features of every step in a feed chunk (``History.episode_features``, so the
         same as the sim's ``HistoryBuffer`` and ``episode_data``). An episode's steps are committed
         in order, so its new steps continue from its tail: the features are computed over
         ``tail + new`` and the rows of the new steps kept (the tail holds the whole episode so
         far while it is shorter than k, so the fill rule at its start holds)."""
         h, k = self.history, self.history.k
-        out = np.empty((len(feed["id"]), h.feature_dim), np.float32)
-        ep = feed["episode_id"]
+        out = np.empty((len(feed.id), h.feature_dim), np.float32)
+        ep = feed.episode_id
         starts = np.flatnonzero(np.r_[True, ep[1:] != ep[:-1]])
         for s, e in zip(starts, np.r_[starts[1:], len(ep)]):
             eid = int(ep[s])
-            obs, act = feed["obs"][s:e], feed["action"][s:e]
+            obs, act = feed.obs[s:e], feed.action[s:e]
             tail = self._tails.get(eid)
             if tail is None:
-                tail = self._episode_tail(eid, int(feed["t"][s]), int(feed["id"][s]))
+                tail = self._episode_tail(eid, int(feed.t[s]), int(feed.id[s]))
             o = np.concatenate([tail[0], obs])
             a = np.concatenate([tail[1], act])
             out[s:e] = h.episode_features(o, a)[len(tail[0]):]
@@ -295,14 +296,14 @@ class LiveTrainer(ActorCriticStage):
         empty = (np.zeros((0, OBS_DIM), np.float32), np.zeros((0, ACT_DIM), np.float32))
         if t == 0 or self.history.k == 0:
             return empty
-        steps = [s for s in self.store.steps(episode_id) if s["id"] < before_id]
+        steps = [s for s in self.store.steps(episode_id) if s.id < before_id]
         log.warning("run %d: episode %d first read at step %d; its history is rebuilt from %d stored steps",
                     self.cfg.run_id, episode_id, t, len(steps))
         if not steps:
             return empty
         k = self.history.k
-        return (np.stack([s["obs"] for s in steps[-k:]]).astype(np.float32),
-                np.stack([s["action"] for s in steps[-k:]]).astype(np.float32))
+        return (np.stack([s.obs for s in steps[-k:]]).astype(np.float32),
+                np.stack([s.action for s in steps[-k:]]).astype(np.float32))
 
     def _batch(self) -> Batch:
         o, a = self._tensors
@@ -371,10 +372,10 @@ class LiveTrainer(ActorCriticStage):
         path = (self.dir / f"v{v}.pt").resolve()
         save_checkpoint(path, {**state, **self._file_meta(phase, v, n_samples, now)})
         metrics = {k: val for k, val in metrics.items() if math.isfinite(val)}  # the store refuses NaN
-        self.store.add_checkpoint(self.cfg.run_id, v, str(path), n_samples, data_time,
-                                  {**metrics, "final": float(final)})
-        self.store.add_metrics(self.cfg.run_id, [{"time": now, "version": v, "name": k, "value": val}
-                                                 for k, val in metrics.items()])
+        self.store.add_checkpoint(run_id=self.cfg.run_id, version=v, path=str(path), n_samples=n_samples,
+                                  data_time=data_time, metrics={**metrics, "final": float(final)})
+        self.store.add_metrics(run_id=self.cfg.run_id, rows=[{"time": now, "version": v, "name": k, "value": val}
+                                                             for k, val in metrics.items()])
         self._last_publish = time.monotonic()
         if phase == "intermediate":
             self._intermediate.append(path)
@@ -392,8 +393,8 @@ class LiveTrainer(ActorCriticStage):
     def _adopt_intermediate(self) -> None:
         """The intermediate files earlier worker processes of this run left count against the cap
         too (else each restart would leave up to ``KEEP_INTERMEDIATE`` more on disk)."""
-        rows = sorted(self.store.checkpoints(self.cfg.run_id), key=lambda r: int(_field(r, "version")))
-        paths = [Path(_field(r, "path")) for r in rows if not (_field(r, "metrics") or {}).get("final")]
+        rows = sorted(self.store.checkpoints(self.cfg.run_id), key=lambda r: int(r.version))
+        paths = [Path(r.path) for r in rows if not (r.metrics or {}).get("final")]
         self._intermediate = [p for p in paths if p.exists()] + self._intermediate
         self._trim_intermediate()
 

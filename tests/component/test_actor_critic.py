@@ -66,15 +66,15 @@ def test_worker_enters_the_actor_critic_phase_learns_labels_and_resumes(tmp_path
     _wait(lambda: store.latest_checkpoint(run))  # BC on the demonstration
     assert worker.phase is None
     _fly(sim, sim.control, "evaluation", 600, label_every=15)
-    pre = _wait(lambda: next((c for c in store.checkpoints(run) if "ac_updates" in c["metrics"]), None))
-    final = _wait(lambda: next((c for c in store.checkpoints(run) if c["version"] > pre["version"]
-                                and c["metrics"].get("labels_learned", 0) > 0 and c["metrics"]["final"]), None))
-    assert pre["version"] < final["version"]
-    actor, meta = load_checkpoint(final["path"])  # the sim can fly it
+    pre = _wait(lambda: next((c for c in store.checkpoints(run) if "ac_updates" in c.metrics), None))
+    final = _wait(lambda: next((c for c in store.checkpoints(run) if c.version > pre.version
+                                and c.metrics.get("labels_learned", 0) > 0 and c.metrics["final"]), None))
+    assert pre.version < final.version
+    actor, meta = load_checkpoint(final.path)  # the sim can fly it
     assert meta["algo"] == "CoL" and meta["stage"] == "actor-critic"
     n_labels = len(store.labels_for_run(run))
-    assert n_labels >= 2 and final["metrics"]["labels_learned"] == n_labels
-    updates = final["metrics"]["ac_updates"]
+    assert n_labels >= 2 and final.metrics["labels_learned"] == n_labels
+    updates = final.metrics["ac_updates"]
     assert updates >= TINY.col.pretrain_steps
     stop.set()
     t.join(10)
@@ -84,10 +84,10 @@ def test_worker_enters_the_actor_critic_phase_learns_labels_and_resumes(tmp_path
     t2 = threading.Thread(target=worker2.run, daemon=True)
     t2.start()
     _fly(sim, sim.control, "rl", 600)
-    later = _wait(lambda: next((c for c in store.checkpoints(run) if c["version"] > final["version"]
-                                and c["metrics"].get("final") and c["metrics"]["ac_updates"] > updates), None))
+    later = _wait(lambda: next((c for c in store.checkpoints(run) if c.version > final.version
+                                and c.metrics.get("final") and c.metrics["ac_updates"] > updates), None))
     assert worker2.phase is not None and worker2.phase.pretrained
-    assert later["metrics"]["expert_samples"] == final["metrics"]["expert_samples"]  # RL adds no human data
+    assert later.metrics["expert_samples"] == final.metrics["expert_samples"]  # RL adds no human data
     stop2.set()
     t2.join(10)
     sim.stop()
@@ -117,11 +117,11 @@ def test_worker_estimates_the_human_advantage_beside_bc(tmp_path):
     t = threading.Thread(target=worker.run, daemon=True)
     t.start()
     row = _wait(lambda: store.latest_metric(run, "human_advantage"))
-    assert np.isfinite(row["value"]) and store.latest_metric(run, "advantage_states")["value"] > 50
+    assert np.isfinite(row.value) and store.latest_metric(run, "advantage_states").value > 50
     critic = worker.phase
     assert critic is not None and len(critic.expert) > 50 and not critic.pretrained
     _fly(sim, sim.control, "evaluation", 300)
-    _wait(lambda: next((c for c in store.checkpoints(run) if "ac_updates" in c["metrics"]), None))
+    _wait(lambda: next((c for c in store.checkpoints(run) if "ac_updates" in c.metrics), None))
     assert worker.phase is critic  # the advantage critic became the actor-critic phase
     stop.set()
     t.join(10)
@@ -136,7 +136,7 @@ def test_worker_reverts_to_the_kept_version_and_resumes_the_selection(tmp_path):
 
     url = f"sqlite:///{tmp_path / 'col.db'}"
     store = Store(url)
-    run = store.create_run("t", "col/QuadrotorLanding-v0", {})
+    run = store.create_run(name="t", env_id="col/QuadrotorLanding-v0", config={})
     settings = replace(TINY, select_block=1, select_tolerance=0.0)
     cfg = WorkerConfig(url, run, tmp_path / "ckpt", actor_critic=settings)
     worker = LiveTrainer(store, cfg)
@@ -145,19 +145,19 @@ def test_worker_reverts_to_the_kept_version_and_resumes_the_selection(tmp_path):
     ph.selection.start(worker.version + 1, ph.actor_state())
     worker._publish_ac("pretrained")
     first = store.latest_checkpoint(run)
-    assert first["version"] == 1 and first["metrics"]["champion_version"] == 1.0
+    assert first.version == 1 and first.metrics["champion_version"] == 1.0
     worker._select(scored_episode(version=1, ret=0.9))  # the first champion's record; the learner is next
     with torch.no_grad():  # stand-in for the learner's updates: the candidate differs
         for p in ph.algo.actor.parameters():
             p.add_(0.1)
     worker._select(scored_episode(version=1, ret=0.9))  # v1 is no longer on trial: ignored
-    assert store.latest_checkpoint(run)["version"] == 2
+    assert store.latest_checkpoint(run).version == 2
     assert read_phase(store, run) == "candidate"
     worker._select(scored_episode(version=2, ret=0.3))  # worse than the kept 0.9: back to v1's weights
     v3 = store.latest_checkpoint(run)
-    assert v3["version"] == 3 and read_phase(store, run) == "reverted"
-    a1, _ = load_checkpoint(first["path"])
-    a3, _ = load_checkpoint(v3["path"])
+    assert v3.version == 3 and read_phase(store, run) == "reverted"
+    a1, _ = load_checkpoint(first.path)
+    a3, _ = load_checkpoint(v3.path)
     obs = np.linspace(-1, 1, 15).astype(np.float32)
     np.testing.assert_allclose(a3.act(obs), a1.act(obs), atol=1e-6)
     np.testing.assert_allclose(ph.algo.act(obs), a1.act(obs), atol=1e-6)  # the learner restarts from it
@@ -180,4 +180,4 @@ def test_worker_reverts_to_the_kept_version_and_resumes_the_selection(tmp_path):
 def read_phase(store, run) -> str:
     from app.worker import read_checkpoint
 
-    return read_checkpoint(store.latest_checkpoint(run)["path"])["phase"]
+    return read_checkpoint(store.latest_checkpoint(run).path)["phase"]

@@ -51,8 +51,8 @@ def env(tmp_path_factory):
     tokens = {}
     with Store(default_url(data)) as store:
         for name, role in [("tess", "trainer"), ("lee", "labeler"), ("vic", "viewer"), ("rex", "trainer")]:
-            tokens[role if name != "rex" else "revoked"] = store.create_user(name, role)[1]
-        store.revoke_user("rex")
+            tokens[role if name != "rex" else "revoked"] = store.create_user(name=name, role=role)[1]
+        store.revoke_user(name="rex")
     settings = Settings(data_dir=data, viewer=False, worker=False, auth="on")
     with TestClient(create_app(settings)) as client:
         yield client, tokens, settings

@@ -47,12 +47,12 @@ def recorded(tmp_path_factory):
     path = tmp_path_factory.mktemp("store") / "col.db"
     store = Store(f"sqlite:///{path}")
     run = _fly(store, "intervention", 700, takeover=lambda i: (i // 40) % 2 == 0)
-    eps = [e for e in store.episodes(run) if e["outcome"] in ("landed", "missed", "timeout")]
+    eps = [e for e in store.episodes(run) if e.outcome in ("landed", "missed", "timeout")]
     assert len(eps) >= 2
-    alice, _ = store.create_user("alice", "labeler")
-    store.add_label(eps[0]["id"], alice, "good", 3, 40, "replay")
-    store.add_label(eps[0]["id"], None, "bad", 30, 50, "live", window_s=2.0)
-    store.add_label(eps[1]["id"], alice, "bad", 0, 10, "replay")
+    alice, _ = store.create_user(name="alice", role="labeler")
+    store.add_label(episode_id=eps[0].id, user_id=alice, label="good", t_start=3, t_end=40, source="replay")
+    store.add_label(episode_id=eps[0].id, user_id=None, label="bad", t_start=30, t_end=50, source="live", window_s=2.0)
+    store.add_label(episode_id=eps[1].id, user_id=alice, label="bad", t_start=0, t_end=10, source="replay")
     yield store, run, path
     store.close()
 
@@ -68,12 +68,12 @@ def test_the_final_state_is_stored_and_a_replay_from_the_seed_recomputes_it_bit_
     data = read_run(store, run)
     env = gym.make("col/QuadrotorLanding-v0", gusts=True)
     for ep in data.episodes:
-        obs, states = replay(env, ep.row["seed"], ep.columns["action"], ep.columns["mj_state"])
+        obs, states = replay(env, ep.row.seed, ep.columns["action"], ep.columns["mj_state"])
         np.testing.assert_array_equal(obs, ep.observations)  # every observation, the last one included
         np.testing.assert_array_equal(states[-1], ep.final_mj_state)
     # an episode recorded before migration 0006 has no final state: the export replays it, to the same arrays
     engine = create_engine(f"sqlite:///{path}")
-    ids = [e.row["id"] for e in data.episodes]
+    ids = [e.row.id for e in data.episodes]
     with engine.begin() as conn:
         saved = conn.execute(text(f"SELECT id, final_obs, final_mj_state FROM episodes WHERE id IN ({ids[0]})")).all()
         conn.execute(text(f"UPDATE episodes SET final_obs = NULL, final_mj_state = NULL WHERE id = {ids[0]}"))
@@ -113,9 +113,9 @@ def test_minari_export_reads_back_bit_for_bit_in_a_fresh_process_and_replays(rec
         for key, counts in ep.label_counts().items():
             np.testing.assert_array_equal(got[f"{i}/infos/label_{key}"][1:], counts)
         meta = summary["meta"][i]
-        assert meta["store_episode_id"] == ep.row["id"] and meta["seed"] == ep.row["seed"]
-        assert meta["outcome"] == ep.row["outcome"] and meta["mode"] == "intervention"
-        stored = [(lab["user_id"], lab["source"], lab["label"], lab["t_start"], lab["t_end"]) for lab in ep.labels]
+        assert meta["store_episode_id"] == ep.row.id and meta["seed"] == ep.row.seed
+        assert meta["outcome"] == ep.row.outcome and meta["mode"] == "intervention"
+        stored = [(lab.user_id, lab.source, lab.label, lab.t_start, lab.t_end) for lab in ep.labels]
         assert [(lab["user_id"], lab["source"], lab["label"], lab["t_start"], lab["t_end"])
                 for lab in json.loads(meta["labels"])] == stored  # fmt: skip
         labels_seen += len(stored)
@@ -151,11 +151,11 @@ def test_minari_import_into_the_store_gives_back_the_recorded_steps(recorded, mi
     export_minari(store, run, "col/back-v0", data_format="arrow")
     out = import_minari(store, "col/back-v0", run_name="imported")
     orig, back = read_run(store, run), read_run(store, out["run_id"])
-    assert store.get_run(out["run_id"])["config"]["imported_from"] == "minari:col/back-v0"
+    assert store.get_run(out["run_id"]).config["imported_from"] == "minari:col/back-v0"
     assert len(back.episodes) == len(orig.episodes) and out["steps"] == orig.steps
     for a, b in zip(orig.episodes, back.episodes, strict=True):
-        assert b.row["mode"] == "demonstration" and b.row["seed"] == a.row["seed"]
-        assert b.row["outcome"] == a.row["outcome"] and b.row["human_steps"] == a.row["human_steps"]
+        assert b.row.mode == "demonstration" and b.row.seed == a.row.seed
+        assert b.row.outcome == a.row.outcome and b.row.human_steps == a.row.human_steps
         for key in ("obs", "action", "agent_action", "human", "handover", "stalled", "reward", "terminated",
                     "truncated", "mj_state", "gust", "wall_time"):  # fmt: skip
             np.testing.assert_array_equal(b.columns[key], a.columns[key], err_msg=key)
@@ -177,7 +177,7 @@ def test_bc_on_the_minari_import_learns_the_same_weights_as_from_the_store(recor
         bc.set_obs_scaling(t.obs.mean(0), t.obs.std(0))
         bc.fit(t.obs, t.action)
         weights.append(bc.state_dict())
-    assert len(from_store) == sum(e.row["human_steps"] for e in read_run(store, run).episodes)
+    assert len(from_store) == sum(e.row.human_steps for e in read_run(store, run).episodes)
     flat = lambda sd: {k: v for k, v in _tensors(sd)}  # noqa: E731
     a, b = flat(weights[0]), flat(weights[1])
     assert a.keys() == b.keys() and a
@@ -246,7 +246,7 @@ def test_lerobot_v3_export_follows_the_format_and_keeps_every_value(recorded, tm
     for row, ep in zip(episodes, data.episodes, strict=True):
         part = frames.slice(row["dataset_from_index"], row["dataset_to_index"] - row["dataset_from_index"])
         c = ep.columns
-        assert row["length"] == len(ep) and row["complementary_info.store_episode_id"] == ep.row["id"]
+        assert row["length"] == len(ep) and row["complementary_info.store_episode_id"] == ep.row.id
         np.testing.assert_array_equal(_matrix(part, "observation.state"), c["obs"])
         np.testing.assert_array_equal(_matrix(part, "action"), c["action"])
         np.testing.assert_array_equal(_matrix(part, "complementary_info.agent_action"), c["agent_action"])
@@ -270,7 +270,7 @@ def test_parquet_and_csv_tables_have_named_columns_and_the_stores_values(recorde
     tables.export_tables(store, run, tmp_path / "pq", "parquet")
     tables.export_tables(store, run, tmp_path / "csv", "csv")
     steps = pq.read_table(tmp_path / "pq" / "steps.parquet")
-    n = sum(e["n_steps"] for e in store.episodes(run))
+    n = sum(e.n_steps for e in store.episodes(run))
     assert steps.num_rows == n  # every episode, the aborted one too
     obs_cols = [f"obs_{name}" for name in OBS_NAMES]
     assert {"stalled", "handover", "controller", *obs_cols, "action_throttle", "agent_action_yaw"} <= set(
@@ -324,7 +324,7 @@ def test_the_export_and_import_commands(recorded, minari_root, tmp_path, capsys)
     assert "--overwrite" in capsys.readouterr().err
     assert main(["import", "minari", *db, "col/cli-v0", "--run-name", "from-cli"]) == 0
     new_run = json.loads(capsys.readouterr().out)["run_id"]
-    assert store.get_run(new_run)["name"] == "from-cli"
+    assert store.get_run(new_run).name == "from-cli"
     assert main(["export", "lerobot", *db, "--run", str(run), str(tmp_path / "lr")]) == 0
     assert (tmp_path / "lr" / "meta" / "info.json").is_file()
     for fmt in ("csv", "parquet"):
@@ -342,7 +342,7 @@ def test_col_train_seeds_its_demonstrations_from_a_minari_export(recorded, minar
     cfg = RunConfig(env_id="col/QuadrotorLanding-v0", algo="bc", demos_from="minari:col/train-v0",
                     algo_overrides={"epochs": 2}, train=TrainConfig(final_eval_episodes=1))  # fmt: skip
     final = train(cfg, out=tmp_path / "run")
-    human = sum(e.row["human_steps"] for e in read_run(store, run).episodes)
+    human = sum(e.row.human_steps for e in read_run(store, run).episodes)
     assert final["demo_samples"] == human and final["history"] == 1
     assert (tmp_path / "run" / "checkpoints" / "final.pt").is_file()
 
@@ -372,7 +372,7 @@ def test_a_dataset_recorded_elsewhere_imports_as_demonstrations_and_trains(minar
     store = Store(f"sqlite:///{tmp_path / 'col.db'}")
     out = import_minari(store, "elsewhere/pilot-v0")
     back = read_run(store, out["run_id"])
-    assert [e.row["mode"] for e in back.episodes] == ["demonstration"] * 2
+    assert [e.row.mode for e in back.episodes] == ["demonstration"] * 2
     assert all(e.columns["human"].all() and e.columns["mj_state"].shape[1] == 0 for e in back.episodes)
     np.testing.assert_array_equal(np.concatenate([e.columns["obs"] for e in back.episodes]), demos.obs)
     tables.export_tables(store, out["run_id"], tmp_path / "t", "parquet")  # the imported run exports like any

@@ -41,11 +41,11 @@ def test_requests_are_logged_shown_and_the_take_over_is_an_intervention(store):
     sim.stop()
     assert any(shown), "a request should have been shown within 150 steps at a 0.3 target rate"
     eps = store.episodes(sim.run_id)
-    steps = [s for e in eps for s in store.steps(e["id"])]
-    requested = [s for s in steps if s["requested"]]
-    assert requested and all(s["controller"] == "agent" for s in requested)
-    assert all(e["mode"] == Modality.REQUESTED_INTERVENTION.value for e in eps)
-    assert sum(e["interventions"] for e in eps) >= 1 and sum(e["human_steps"] for e in eps) == 20
+    steps = [s for e in eps for s in store.steps(e.id)]
+    requested = [s for s in steps if s.requested]
+    assert requested and all(s.controller == "agent" for s in requested)
+    assert all(e.mode == Modality.REQUESTED_INTERVENTION.value for e in eps)
+    assert sum(e.interventions for e in eps) >= 1 and sum(e.human_steps for e in eps) == 20
     # the person's steps are the worker's human samples (D_H), as in the intervention mode
     _, _, obs, _ = store.human_samples(sim.run_id)
     assert len(obs) == 20

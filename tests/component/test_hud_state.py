@@ -21,16 +21,16 @@ def store(tmp_path):
 
 
 def test_episodes_carry_their_label_counts(store):
-    run = store.create_run("t", "col/QuadrotorLanding-v0", {})
-    a, b = store.start_episode(run, 0, "evaluation", 0, "abc"), store.start_episode(run, 1, "evaluation", 1, "abc")
+    run = store.create_run(name="t", env_id="col/QuadrotorLanding-v0", config={})
+    a, b = store.start_episode(run_id=run, index=0, mode="evaluation", seed=0, model_hash="abc"), store.start_episode(run_id=run, index=1, mode="evaluation", seed=1, model_hash="abc")
     z = np.zeros(4, np.float32)
-    store.add_steps(a, [StepRecord(t=t, wall_time=1.0 + t, obs=np.zeros(15, np.float32), action=z, agent_action=z,
+    store.add_steps(episode_id=a, steps=[StepRecord(t=t, wall_time=1.0 + t, obs=np.zeros(15, np.float32), action=z, agent_action=z,
                                    controller="agent", reward=0.0, terminated=False, truncated=False, handover=False,
                                    mj_state=np.zeros(3), gust=None) for t in range(5)])
     for i, label in enumerate(["good", "bad", "good"]):
-        store.add_label(a, None, label, 0, 2, "live", 1.2, f"c{i}")
-    rows = {e["id"]: e for e in store.episodes(run)}
-    assert (rows[a]["good"], rows[a]["bad"]) == (2, 1) and (rows[b]["good"], rows[b]["bad"]) == (0, 0)
+        store.add_label(episode_id=a, user_id=None, label=label, t_start=0, t_end=2, source="live", window_s=1.2, client_id=f"c{i}")
+    rows = {e.id: e for e in store.episodes(run)}
+    assert (rows[a].good, rows[a].bad) == (2, 1) and (rows[b].good, rows[b].bad) == (0, 0)
 
 
 def test_a_new_run_forgets_the_last_versions_latency(store):
@@ -53,9 +53,9 @@ def test_the_state_says_how_the_last_episode_ended_and_whether_one_was_flown(sto
         sim.tick()
     end = sim.state()["last_episode"]
     sim.writer.flush()
-    row = next(e for e in store.episodes(sim.run_id) if e["index"] == end["episode"])
+    row = next(e for e in store.episodes(sim.run_id) if e.index == end["episode"])
     sim.stop()
-    assert end["outcome"] == row["outcome"] != "aborted" and end["mode"] == "autonomous"
-    assert (end["steps"], end["human_steps"], end["episode_id"]) == (row["n_steps"], 0, row["id"])
-    assert end["return"] == pytest.approx(row["ret"], abs=1e-4) and end["distance_m"] >= 0
+    assert end["outcome"] == row.outcome != "aborted" and end["mode"] == "autonomous"
+    assert (end["steps"], end["human_steps"], end["episode_id"]) == (row.n_steps, 0, row.id)
+    assert end["return"] == pytest.approx(row.ret, abs=1e-4) and end["distance_m"] >= 0
     assert end["success"] == (end["outcome"] == "landed")

@@ -14,27 +14,27 @@ HZ = 10.5
 
 
 def _episode(store, run, index, mode, n, human, outcome="landed", success=True):
-    ep = store.start_episode(run, index, mode, seed=index, model_hash="test")
-    store.end_episode(ep, outcome, success, 1.0, n, human, int(human > 0))
+    ep = store.start_episode(run_id=run, index=index, mode=mode, seed=index, model_hash="test")
+    store.end_episode(episode_id=ep, outcome=outcome, success=success, ret=1.0, n_steps=n, human_steps=human, interventions=int(human > 0))
     return ep
 
 
 def _record(store, open_episode=True):
     """A run through every stage, with live and replay labels (each count in seconds at 10.5 Hz)."""
-    run = store.create_run("cycle", "col/QuadrotorLanding-v0", {})
-    a, b = store.create_user("ann", "labeler")[0], store.create_user("bob", "labeler")[0]
+    run = store.create_run(name="cycle", env_id="col/QuadrotorLanding-v0", config={})
+    a, b = store.create_user(name="ann", role="labeler")[0], store.create_user(name="bob", role="labeler")[0]
     _episode(store, run, 0, "demonstration", 42, 42)                    # 4 s flown
     _episode(store, run, 1, "intervention", 63, 21, success=False)      # 2 s flown, 4 s watched
     ev = _episode(store, run, 2, "evaluation", 21, 0)                   # 2 s watched; agent alone: a point
-    store.add_label(ev, None, "good", 0, 20, source="live", window_s=2.0)  # paid by the watching
-    store.add_label(ev, a, "good", 0, 5, source="replay")               # ann watched the 2 s clip ...
-    store.add_label(ev, a, "bad", 10, 20, source="replay")              # ... once, however many ranges
-    store.add_label(ev, b, "good", 0, 20, source="replay")              # bob watched it too: 2 s
+    store.add_label(episode_id=ev, user_id=None, label="good", t_start=0, t_end=20, source="live", window_s=2.0)  # paid by the watching
+    store.add_label(episode_id=ev, user_id=a, label="good", t_start=0, t_end=5, source="replay")               # ann watched the 2 s clip ...
+    store.add_label(episode_id=ev, user_id=a, label="bad", t_start=10, t_end=20, source="replay")              # ... once, however many ranges
+    store.add_label(episode_id=ev, user_id=b, label="good", t_start=0, t_end=20, source="replay")              # bob watched it too: 2 s
     _episode(store, run, 3, "rl", 105, 0, outcome="missed", success=False)  # free; a point
     _episode(store, run, 4, "rl", 30, 0, outcome="aborted", success=None)  # free; not a point
     _episode(store, run, 5, "rl", 60, 21, outcome="landed", success=True)  # a take-over: 2 s flown, no point
     if open_episode:  # not counted yet (a server would close it as interrupted at its start)
-        store.start_episode(run, 6, "evaluation", seed=6, model_hash="test")
+        store.start_episode(run_id=run, index=6, mode="evaluation", seed=6, model_hash="test")
     return run
 
 

@@ -23,8 +23,8 @@ def env(tmp_path_factory):
     tokens = {}
     with Store(default_url(data)) as store:
         for name, role in [("tess", "trainer"), ("vic", "viewer")] + [(f"lab{i}", "labeler") for i in range(5)]:
-            tokens[name] = store.create_user(name, role)[1]
-        run = store.create_run("recorded", "test/Recorded-v0", {})  # not the sim's env: the sim leaves it alone
+            tokens[name] = store.create_user(name=name, role=role)[1]
+        run = store.create_run(name="recorded", env_id="test/Recorded-v0", config={})  # not the sim's env: the sim leaves it alone
         episodes = [fly_episode(store, run, i, seed=i, max_steps=40 + 10 * i) for i in range(3)]
     with TestClient(create_app(Settings(data_dir=data, viewer=False, worker=False, auth="on"))) as client:
         yield client, tokens, run, episodes
@@ -57,13 +57,13 @@ def test_replay_is_the_stored_flight_in_world_coordinates(env):
     s = rep["steps"]
     assert set(s) == {"t", "pos", "euler", "controller", "reward"}
     assert all(len(v) == n for v in s.values())
-    obs = np.stack([st["obs"] for st in stored]).astype(np.float64)
-    assert s["t"] == [st["t"] for st in stored] == list(range(n))
+    obs = np.stack([st.obs for st in stored]).astype(np.float64)
+    assert s["t"] == [st.t for st in stored] == list(range(n))
     np.testing.assert_allclose(np.array(s["pos"]), obs[:, 0:3] + [pad[0], pad[1], 0.0], atol=1e-4)
     np.testing.assert_allclose(np.array(s["euler"]), obs[:, 3:6], atol=1e-4)
-    assert [rep["controller_codes"][c] for c in s["controller"]] == [st["controller"] for st in stored]
+    assert [rep["controller_codes"][c] for c in s["controller"]] == [st.controller for st in stored]
     assert s["controller"][10:25] == [1] * 15 and s["controller"][:10] == [0] * 10
-    np.testing.assert_allclose(s["reward"], [st["reward"] for st in stored], atol=1e-6)
+    np.testing.assert_allclose(s["reward"], [st.reward for st in stored], atol=1e-6)
     # compact: columns of numbers, no object per step
     assert all(isinstance(v, (int, float)) for v in s["t"] + s["controller"] + s["reward"])
     assert len(r.content) < 60 * n + 2000
@@ -98,10 +98,10 @@ def test_a_retried_label_is_stored_once(env):
     again = client.post(f"/api/episodes/{ep}/labels", json=body, headers=h(tokens, "lab1"))
     assert first.status_code == 201 and first.json()["created"] is True
     assert again.status_code == 200 and again.json() == {"id": first.json()["id"], "created": False}
-    mine = [lab for lab in store.labels(ep) if lab["client_id"] == "retry-test:1"]
+    mine = [lab for lab in store.labels(ep) if lab.client_id == "retry-test:1"]
     assert len(mine) == 1
     lab = mine[0]
-    assert (lab["user"], lab["label"], lab["t_start"], lab["t_end"], lab["source"], lab["window_s"]) == (
+    assert (lab.user, lab.label, lab.t_start, lab.t_end, lab.source, lab.window_s) == (
         "lab1", "good", 3, 12, "replay", None)  # fmt: skip
     # the same key for another label is a conflict, not a second row
     other = client.post(f"/api/episodes/{ep}/labels", json={**body, "label": "bad"}, headers=h(tokens, "lab1"))
@@ -167,11 +167,11 @@ def test_many_labelers_at_once_lose_and_duplicate_nothing(env):
     ids = {}
     for name, k, _, label_id in results:
         assert ids.setdefault((name, k), label_id) == label_id  # both sends got the same row
-    stored = [lab for lab in store.labels(ep) if lab["client_id"].startswith("conc-")]
-    assert len(stored) == per_user * len(names) == len({lab["id"] for lab in stored})
-    assert {(lab["user"], lab["client_id"]) for lab in stored} == {(n, f"conc-{k}") for n in names
+    stored = [lab for lab in store.labels(ep) if lab.client_id.startswith("conc-")]
+    assert len(stored) == per_user * len(names) == len({lab.id for lab in stored})
+    assert {(lab.user, lab.client_id) for lab in stored} == {(n, f"conc-{k}") for n in names
                                                                    for k in range(per_user)}  # fmt: skip
-    assert all(lab["source"] == "replay" for lab in stored)
+    assert all(lab.source == "replay" for lab in stored)
 
 
 # ----------------------------------------------------------------------------- queue
@@ -179,8 +179,8 @@ def test_many_labelers_at_once_lose_and_duplicate_nothing(env):
 
 def test_the_queue_puts_unlabelled_and_disputed_episodes_first_and_drops_mine(tmp_path):
     with Store(default_url(tmp_path)) as store:
-        users = [store.create_user(f"q{i}", "labeler") for i in range(3)]
-        run = store.create_run("recorded", "test/Recorded-v0", {})
+        users = [store.create_user(name=f"q{i}", role="labeler") for i in range(3)]
+        run = store.create_run(name="recorded", env_id="test/Recorded-v0", config={})
         eps = [fly_episode(store, run, i, seed=i, max_steps=20) for i in range(3)]
     with TestClient(create_app(Settings(data_dir=tmp_path, viewer=False, worker=False, auth="on"))) as client:
         hdr = [{"Authorization": f"Bearer {tok}"} for _, tok in users]
@@ -232,7 +232,7 @@ def test_roles(env):
 
 def test_auth_off_the_local_trainer_labels(tmp_path):
     with Store(default_url(tmp_path)) as store:
-        ep = fly_episode(store, store.create_run("recorded", "test/Recorded-v0", {}), 0, max_steps=15)
+        ep = fly_episode(store, store.create_run(name="recorded", env_id="test/Recorded-v0", config={}), 0, max_steps=15)
     with TestClient(create_app(Settings(data_dir=tmp_path, viewer=False, worker=False))) as client:
         assert client.get("/label").status_code == 200
         assert [row["id"] for row in client.get("/api/label/queue").json()] == [ep]
@@ -260,5 +260,5 @@ def test_a_live_label_under_a_replay_labels_key_is_refused_not_acknowledged_and_
     assert reply["type"] == "error" and reply["client_id"] == "shared-key-1"
     # nothing reached the sim's recorder: the key still names the one replay label
     assert client.app.state.col.sim.stats()["dropped_writes"] == 0
-    rows = [lab for lab in store.labels(episodes[0]) if lab["client_id"] == "shared-key-1"]
-    assert len(rows) == 1 and rows[0]["source"] == "replay" and rows[0]["label"] == "good"
+    rows = [lab for lab in store.labels(episodes[0]) if lab.client_id == "shared-key-1"]
+    assert len(rows) == 1 and rows[0].source == "replay" and rows[0].label == "good"

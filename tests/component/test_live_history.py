@@ -19,7 +19,7 @@ from col_core.learn.bc import BC, BCConfig
 from col_core.learn.checkpoint import checkpoint, read_checkpoint, save_checkpoint
 from col_core.learn.history import History
 from col_core.pilots import QuadrotorPilot
-from tests.helpers import human_msg
+from tests.helpers import episode_row, human_msg
 
 pytestmark = pytest.mark.timeout(120)
 ENV_ID = "col/QuadrotorLanding-v0"
@@ -52,7 +52,7 @@ def test_the_sim_flies_on_the_features_the_worker_rebuilds_from_the_store(store,
     sim.add_listener(on_event)
     sim.tick()  # creates the run (k = 2 recorded in its config) and flies its first step
     run = sim.run_id
-    assert store.get_run(run)["config"]["history"] == 2 and sim.run_history == History(2, 15, 4)
+    assert store.get_run(run).config["history"] == 2 and sim.run_history == History(2, 15, 4)
     trainer = _trainer(store, run, tmp_path)
     assert trainer.history == History(2, 15, 4)
     pilot, seq = QuadrotorPilot(), 0
@@ -73,29 +73,29 @@ def test_the_sim_flies_on_the_features_the_worker_rebuilds_from_the_store(store,
     trainer.poll_store()
     sim.stop()
 
-    episodes = [e for e in store.episodes(run) if e["n_steps"]]
+    episodes = [e for e in store.episodes(run) if e.n_steps]
     assert len(episodes) >= 2
     want_dh, want_act, history = [], [], trainer.history
     d = reaction_steps(trainer.cfg.actor_critic.delay_compensation, CONTROL_HZ)
     assert d == 3
     for e in episodes:
-        steps = store.steps(e["id"])
+        steps = store.steps(e.id)
         feats = episode_data(e, steps, history).obs  # the actor-critic's rebuild
         assert feats.shape == (len(steps), history.feature_dim)
         for s, f in zip(steps, feats):
-            np.testing.assert_array_equal(f, seen[(e["index"], s["t"])])
+            np.testing.assert_array_equal(f, seen[(e.index, s.t)])
         # D_H pairs step t's features with the person's action d steps later, within a take-over
-        human = np.array([s["controller"] == "human" for s in steps])
+        human = np.array([s.controller == "human" for s in steps])
         src, dst = shifted_pairs(np.zeros(len(steps), int), human, d)
         want_dh += [feats[i] for i in src]
-        want_act += [steps[j]["action"] for j in dst]
+        want_act += [steps[j].action for j in dst]
         # the proposal stored at each step is the actor's output on those features
-        np.testing.assert_allclose(np.stack([s["agent_action"] for s in steps]),
+        np.testing.assert_allclose(np.stack([s.agent_action for s in steps]),
                                    np.stack([sim._actor.act(f) for f in feats]), atol=1e-6)
         # past observations are this episode's: the first step is the fill rule's
-        np.testing.assert_array_equal(feats[0], history.episode_features(steps[0]["obs"][None], np.zeros((0, 4)))[0])
+        np.testing.assert_array_equal(feats[0], history.episode_features(steps[0].obs[None], np.zeros((0, 4)))[0])
     # D_H, built incrementally from the feed (chunks cut inside take-overs), is those pairs in order
-    assert 20 < len(want_dh) < sum(e["human_steps"] for e in episodes)
+    assert 20 < len(want_dh) < sum(e.human_steps for e in episodes)
     np.testing.assert_array_equal(trainer.obs, np.stack(want_dh))
     np.testing.assert_allclose(trainer.act, np.stack(want_act), atol=1e-7)
     # ... and a worker that reads it all at once (a restart) gets the same
@@ -114,7 +114,7 @@ def _publish(store, run, tmp_path, version, k, shift):
     path = tmp_path / f"v{version}.pt"
     save_checkpoint(path, checkpoint(bc, h, version=version, run_id=run, n_samples=1, last_step_id=0,
                                      data_time=time.time(), time=time.time()))
-    store.add_checkpoint(run, version, str(path), 1, time.time(), {})
+    store.add_checkpoint(run_id=run, version=version, path=str(path), n_samples=1, data_time=time.time(), metrics={})
     return bc.actor
 
 
@@ -167,7 +167,7 @@ def test_a_checkpoint_with_another_history_is_refused_and_the_old_policy_keeps_f
 
 
 def test_a_run_without_a_history_entry_is_k0(store):
-    run = store.create_run("old", ENV_ID, {"gusts": True})
+    run = store.create_run(name="old", env_id=ENV_ID, config={"gusts": True})
     assert run_history(store.get_run(run)) == History(0, 15, 4)
     sim = SimLoop(store, ControlState(), SimConfig(mode="autonomous", history=3))
     sim._use_run(run)
@@ -186,14 +186,14 @@ def _records(ts, controller, actions):
 
 
 def test_the_workers_demonstrations_after_a_takeover_carry_the_agent_steps_before_it(store, tmp_path):
-    run = store.create_run("t", ENV_ID, {"history": 2})
-    ep = store.start_episode(run, 0, "intervention", 0, "hash", None)
+    run = store.create_run(name="t", env_id=ENV_ID, config={"history": 2})
+    ep = store.start_episode(run_id=run, index=0, mode="intervention", seed=0, model_hash="hash", policy_version=None)
     agent_a = [np.full(4, -0.1 * (t + 1), np.float32) for t in range(5)]
     human_a = [np.full(4, 0.5, np.float32)] * 3
     trainer = _trainer(store, run, tmp_path, actor_critic=ActorCriticSettings(delay_compensation=0.0))  # the seed's pairs: the features' test
-    store.add_steps(ep, _records(range(5), "agent", agent_a))  # the agent flies t = 0..4
+    store.add_steps(episode_id=ep, steps=_records(range(5), "agent", agent_a))  # the agent flies t = 0..4
     assert trainer.poll_store() == 0 and len(trainer.obs) == 0  # no D_H yet, but the past is kept
-    store.add_steps(ep, _records(range(5, 8), "human", human_a))  # the take-over at t = 5
+    store.add_steps(episode_id=ep, steps=_records(range(5, 8), "human", human_a))  # the take-over at t = 5
     assert trainer.poll_store() == 3
     first = trainer.obs[0]  # the take-over step: [o5, o4, o3, a4, a3]
     h = trainer.history
@@ -207,13 +207,13 @@ def test_the_workers_demonstrations_after_a_takeover_carry_the_agent_steps_befor
     ep_data = episode_data(store.get_episode(ep), store.steps(ep), h)
     np.testing.assert_array_equal(ep_data.obs[ep_data.human], trainer.obs)
     # an episode that starts with a human step: the fill rule (o_0 repeated, zero actions)
-    ep2 = store.start_episode(run, 1, "demonstration", 1, "hash", None)
-    store.add_steps(ep2, _records([0], "human", human_a[:1]))
+    ep2 = store.start_episode(run_id=run, index=1, mode="demonstration", seed=1, model_hash="hash", policy_version=None)
+    store.add_steps(episode_id=ep2, steps=_records([0], "human", human_a[:1]))
     assert trainer.poll_store() == 1
     np.testing.assert_array_equal(trainer.obs[-1], np.concatenate([np.zeros(45), np.zeros(8)]))
     # agent steps arriving alone leave D_H (and what is pending) unchanged
     before = trainer.last_human_id
-    store.add_steps(ep2, _records([1, 2], "agent", agent_a[:2]))
+    store.add_steps(episode_id=ep2, steps=_records([1, 2], "agent", agent_a[:2]))
     assert trainer.poll_store() == 0 and trainer.last_human_id == before and len(trainer.obs) == 4
     # input scales on features: the observation floor per observation, 0.2 per past axis
     floor = std_floor(h, h.feature_dim)
@@ -224,7 +224,7 @@ def test_the_workers_demonstrations_after_a_takeover_carry_the_agent_steps_befor
     assert trainer.bc.obs_dim == h.feature_dim
     trainer._chunk(trainer.bc.config, 3)
     trainer._publish("final")
-    state = read_checkpoint(store.latest_checkpoint(run)["path"])
+    state = read_checkpoint(store.latest_checkpoint(run).path)
     assert state["history"] == h.to_dict() and state["obs_dim"] == h.feature_dim
     phase = ActorCriticPhase(ActorCriticSettings(delay_compensation=0.0), seed=0,  # the seed's pairs, as above
                              bc_actor=trainer.bc.actor.state_dict(), history=h)
@@ -235,4 +235,4 @@ def test_the_workers_demonstrations_after_a_takeover_carry_the_agent_steps_befor
     assert len(phase.expert) == 2 and len(phase.agent) == 7 + 2 and phase.data.count("override") == 2
     assert phase.state_dict()["history"] == h.to_dict()
     with pytest.raises(ValueError, match="history k=2"):
-        phase.add_episode(episode_data({"id": 99, "mode": "intervention"}, store.steps(ep)))  # k = 0 rows
+        phase.add_episode(episode_data(episode_row(99, "intervention"), store.steps(ep)))  # k = 0 rows

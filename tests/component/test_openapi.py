@@ -60,11 +60,11 @@ def signed(tmp_path_factory):
     """The app with sign-in on, flying on its own; a trainer's and a viewer's token."""
     data = tmp_path_factory.mktemp("openapi")
     with Store(default_url(data)) as store:
-        users = {role: store.create_user(role, role) for role in ("trainer", "viewer")}
+        users = {role: store.create_user(name=role, role=role) for role in ("trainer", "viewer")}
         tokens = {role: token for role, (_, token) in users.items()}
         # a replay label whose key a live label may not reuse (the live label route's 409)
-        episode = fly_episode(store, store.create_run("recorded", "test/Recorded-v0", {}), 0, max_steps=20)
-        store.add_label(episode, users["trainer"][0], "good", 0, 5, source="replay", client_id=TAKEN_KEY)
+        episode = fly_episode(store, store.create_run(name="recorded", env_id="test/Recorded-v0", config={}), 0, max_steps=20)
+        store.add_label(episode_id=episode, user_id=users["trainer"][0], label="good", t_start=0, t_end=5, source="replay", client_id=TAKEN_KEY)
     settings = Settings(data_dir=data, viewer=False, worker=False, auth="on", mode="autonomous")
     with TestClient(create_app(settings)) as c:
         yield c, tokens

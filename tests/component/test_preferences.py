@@ -27,9 +27,9 @@ def env(tmp_path_factory):
     """An app with auth on, a labeler, a viewer and 3 recorded episodes of their own run."""
     data = tmp_path_factory.mktemp("preferences")
     with Store(default_url(data)) as store:
-        tokens = {name: store.create_user(name, role)[1]
+        tokens = {name: store.create_user(name=name, role=role)[1]
                   for name, role in [("lab", "labeler"), ("lab2", "labeler"), ("vic", "viewer")]}
-        run = store.create_run("recorded", "test/Recorded-v0", {})
+        run = store.create_run(name="recorded", env_id="test/Recorded-v0", config={})
         episodes = [fly_episode(store, run, i, seed=i, max_steps=40 + 10 * i) for i in range(3)]
     with TestClient(create_app(Settings(data_dir=data, viewer=False, worker=False, auth="on"))) as client:
         yield client, tokens, run, episodes, data
@@ -59,7 +59,7 @@ def test_store_keeps_an_answer_once_and_refuses_bad_ones(env):
         with pytest.raises(StoreError, match=match):
             store.add_preference(**{**kw, **bad, "client_id": "s-bad"})
     rows = store.preferences_for_run(run)
-    assert [(r["id"], r["answer"], r["user"], r["episode_a"], r["b_end"]) for r in rows] == [(pid, "same", None, e0, 4)]
+    assert [(r.id, r.answer, r.user, r.episode_a, r.b_end) for r in rows] == [(pid, "same", None, e0, 4)]
     assert store.preferences(run + 1) == []
 
 
@@ -124,7 +124,7 @@ def test_next_pair_is_ordered_by_the_checkpoints_reward_model(env):
     ph.fit_reward(30)
     path = data / "pref-ck.pt"
     save_checkpoint(path, ph.state_dict())
-    store.add_checkpoint(run, 7, str(path), 0, time.time(), {})
+    store.add_checkpoint(run_id=run, version=7, path=str(path), n_samples=0, data_time=time.time(), metrics={})
     pair = client.get(f"/api/preferences/next?run_id={run}", headers=h(tokens, "lab2")).json()
     assert pair["scored_by"] == 7 and 0.0 <= pair["uncertainty"] <= 1.0
     # the offered pair is the most uncertain of the candidates: recompute every candidate's score
@@ -132,9 +132,9 @@ def test_next_pair_is_ordered_by_the_checkpoints_reward_model(env):
     from app.store.preferences import answered_clips
     from col_core.learn.preferences import uncertainty_scores
 
-    uid = store.user_for_token(tokens["lab2"])["user_id"]
+    uid = store.user_for_token(tokens["lab2"]).user_id
     done = answered_clips(store.preferences(run, uid, any_user=False))
-    eps = [e for e in store.episodes(run) if e["ended_at"] is not None]
+    eps = [e for e in store.episodes(run) if e.ended_at is not None]
     cands = [p for p in candidate_pairs(eps, 32, CANDIDATES, np.random.default_rng([len(done), uid]))
              if frozenset(p) not in done]
     scorer = RewardScorer()
@@ -150,8 +150,8 @@ def _phase(store, run, episodes, source="preferences"):
     ph = ActorCriticPhase(settings, seed=0, bc_actor=BC(h1.feature_dim, 4, BCConfig.realtime(), seed=0).actor.state_dict(),
                           history=h1)
     for e in store.episodes(run):
-        if e["ended_at"] is not None:
-            ph.add_episode(episode_data(e, store.steps(e["id"]), h1))
+        if e.ended_at is not None:
+            ph.add_episode(episode_data(e, store.steps(e.id), h1))
     return ph
 
 
@@ -170,7 +170,7 @@ def test_the_actor_critic_learns_r_h_from_stored_answers(env):
     rows = store.preferences_for_run(run)
     n = ph.add_preferences(rows)
     assert n == len(rows) and ph.add_preferences(rows) == 0  # each answer once
-    assert len(ph.preferences) == sum(r["answer"] != "skip" for r in rows)
+    assert len(ph.preferences) == sum(r.answer != "skip" for r in rows)
     obs = ph.episodes[e0].obs
     assert np.all(ph.reward_model(obs, ph.episodes[e0].action) == 0)  # unfitted: no reward
     fit = ph.fit_reward(200)
@@ -215,7 +215,7 @@ def test_the_live_worker_learns_r_h_from_the_runs_answers(tmp_path):
 
     url = f"sqlite:///{tmp_path / 'col.db'}"
     store = Store(url)
-    run = store.create_run("t", "col/QuadrotorLanding-v0", {})
+    run = store.create_run(name="t", env_id="col/QuadrotorLanding-v0", config={})
     e0, e1 = (fly_episode(store, run, i, seed=i, max_steps=40) for i in range(2))
     settings = ActorCriticSettings(reward_source="preferences", select_block=0, refit_steps=20)
     worker = LiveTrainer(store, WorkerConfig(url, run, tmp_path / "ckpt", actor_critic=settings))
@@ -226,7 +226,7 @@ def test_the_live_worker_learns_r_h_from_the_runs_answers(tmp_path):
     assert len(worker._ac_poll()) == 2 and len(ph.preferences) == 0 and ph.reward_model.updates == 0
     store.add_preference(episode_a=e0, a_start=20, a_end=29, episode_b=e1, b_start=0, b_end=9, answer="a",
                          client_id="w1")
-    store.add_label(e0, None, "good", 0, 5, source="replay", client_id="w2")  # not what this R_H learns from
+    store.add_label(episode_id=e0, user_id=None, label="good", t_start=0, t_end=5, source="replay", client_id="w2")  # not what this R_H learns from
     worker._ac_poll()
     assert len(ph.preferences) == 1 and ph.reward_model.updates == 20  # refitted on the new answer
     worker._ac_poll()

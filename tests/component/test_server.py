@@ -172,4 +172,4 @@ def test_live_labels_over_http_and_the_websocket_are_stored_once(client):
     store = client.app.state.col.store
     client.app.state.col.sim.writer.flush()
     labels = store.labels(s["episode_id"])
-    assert sorted(lab["client_id"] for lab in labels) == ["p1", "p3"]
+    assert sorted(lab.client_id for lab in labels) == ["p1", "p3"]

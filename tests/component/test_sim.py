@@ -31,22 +31,22 @@ def test_demonstration_steps_are_human_and_replay_exactly(store):
     sim, control = make_sim(store, mode="demonstration", gusts=True)
     fly_with_pilot(sim, control, 400)
     sim.stop()
-    eps = [e for e in store.episodes(sim.run_id) if e["outcome"] != "aborted"]
+    eps = [e for e in store.episodes(sim.run_id) if e.outcome != "aborted"]
     assert eps, "the pilot should finish at least one episode in 400 steps"
     ep = eps[0]
-    assert ep["mode"] == "demonstration" and ep["outcome"] in ("landed", "missed", "timeout")
-    steps = store.steps(ep["id"])
-    assert len(steps) == ep["n_steps"] == ep["human_steps"]
-    assert all(s["controller"] == "human" for s in steps)
-    assert [s["t"] for s in steps] == list(range(len(steps)))
+    assert ep.mode == "demonstration" and ep.outcome in ("landed", "missed", "timeout")
+    steps = store.steps(ep.id)
+    assert len(steps) == ep.n_steps == ep.human_steps
+    assert all(s.controller == "human" for s in steps)
+    assert [s.t for s in steps] == list(range(len(steps)))
     # replay: the same seed and the recorded actions give the recorded observations and states
     env = QuadrotorLandingEnv(gusts=True)
-    obs, _ = env.reset(seed=ep["seed"])
+    obs, _ = env.reset(seed=ep.seed)
     for s in steps:
-        np.testing.assert_array_equal(obs, s["obs"])
-        np.testing.assert_array_equal(mj_state(env), s["mj_state"])
-        obs, *_ = env.step(s["action"])
-    assert steps[-1]["terminated"] or steps[-1]["truncated"]
+        np.testing.assert_array_equal(obs, s.obs)
+        np.testing.assert_array_equal(mj_state(env), s.mj_state)
+        obs, *_ = env.step(s.action)
+    assert steps[-1].terminated or steps[-1].truncated
 
 
 def test_intervention_handovers_are_where_the_trigger_changed(store):
@@ -55,16 +55,16 @@ def test_intervention_handovers_are_where_the_trigger_changed(store):
     fly_with_pilot(sim, control, 80, takeover=held)
     sim.stop()
     ep = store.episodes(sim.run_id)[0]
-    steps = store.steps(ep["id"])
-    ctrl = [s["controller"] for s in steps]
+    steps = store.steps(ep.id)
+    ctrl = [s.controller for s in steps]
     assert ctrl[:10] == ["agent"] * 10 and ctrl[10:30] == ["human"] * 20 and ctrl[30:50] == ["agent"] * 20
-    assert [s["t"] for s in steps if s["handover"]] == [10, 30, 50, 60]
-    assert ep["interventions"] == 2 and ep["human_steps"] == 30
+    assert [s.t for s in steps if s.handover] == [10, 30, 50, 60]
+    assert ep.interventions == 2 and ep.human_steps == 30
     # the agent's proposal is recorded on every step, and executed when the agent flies
     for s in steps:
-        assert s["agent_action"] is not None
-        if s["controller"] == "agent":
-            np.testing.assert_array_equal(s["action"], s["agent_action"])
+        assert s.agent_action is not None
+        if s.controller == "agent":
+            np.testing.assert_array_equal(s.action, s.agent_action)
 
 
 def test_stale_input_hands_control_back_to_the_agent(store):
@@ -88,12 +88,12 @@ def test_mode_change_and_reset_abort_the_episode_keeping_its_steps(store):
     sim.tick()
     sim.stop()
     eps = store.episodes(sim.run_id)
-    assert [e["outcome"] for e in eps] == ["aborted", "aborted", "aborted"]
-    assert eps[0]["n_steps"] == 5 and len(store.steps(eps[0]["id"])) == 5
-    assert eps[1]["mode"] == "autonomous"
+    assert [e.outcome for e in eps] == ["aborted", "aborted", "aborted"]
+    assert eps[0].n_steps == 5 and len(store.steps(eps[0].id)) == 5
+    assert eps[1].mode == "autonomous"
     with pytest.raises(ValueError):
         sim.command("mode", "nonsense")
-    assert [(s["from_mode"], s["to_mode"], s["reason"], s["episode_index"]) for s in store.switches(sim.run_id)] == [
+    assert [(s.from_mode, s.to_mode, s.reason, s.episode_index) for s in store.switches(sim.run_id)] == [
         ("demonstration", "autonomous", "manual", 1)]
 
 
@@ -117,7 +117,7 @@ def test_commands_are_dataclasses_and_the_routes_words_build_them(store):
     with pytest.raises(TypeError, match="not a sim command"):
         sim.submit("reset")
     sim.stop()
-    assert [(e["mode"], e["outcome"]) for e in store.episodes(sim.run_id)] == [("demonstration", "aborted")]
+    assert [(e.mode, e.outcome) for e in store.episodes(sim.run_id)] == [("demonstration", "aborted")]
 
 
 def test_budget_switching_runs_the_whole_cycle_and_logs_each_switch(store):
@@ -127,12 +127,12 @@ def test_budget_switching_runs_the_whole_cycle_and_logs_each_switch(store):
     sim.add_listener(events.append)
     fly_with_pilot(sim, control, 1600, takeover=lambda t: False)  # the pilot demonstrates, then lets go
     sim.stop()
-    modes = [e["mode"] for e in store.episodes(sim.run_id)]  # the last (RL) one is cut by stop()
+    modes = [e.mode for e in store.episodes(sim.run_id)]  # the last (RL) one is cut by stop()
     assert modes[:4] == ["demonstration", "intervention", "evaluation", "rl"], modes
     log = store.switches(sim.run_id)
-    assert [(s["from_mode"], s["to_mode"], s["episode_index"]) for s in log] == [
+    assert [(s.from_mode, s.to_mode, s.episode_index) for s in log] == [
         ("demonstration", "intervention", 1), ("intervention", "evaluation", 2), ("evaluation", "rl", 3)]
-    assert all(s["reason"].startswith("budget: 1 ") for s in log)
+    assert all(s.reason.startswith("budget: 1 ") for s in log)
     # listeners saw every state someone acted on: per episode, its first obs then one per step
     obs_events = [e for e in events if e["type"] == "obs"]
     ends = [e for e in events if e["type"] == "episode_end"]
@@ -157,10 +157,10 @@ def test_agent_explores_in_evaluation_and_rl_only(store):
     sim.command("reset")
     assert sim.writer.flush()
     actor = sim._actor
-    by_mode = {e["mode"]: store.steps(e["id"]) for e in store.episodes(sim.run_id)}
-    gap = {m: [np.abs(s["action"] - actor.act(s["obs"])).max() for s in steps] for m, steps in by_mode.items()}
+    by_mode = {e.mode: store.steps(e.id) for e in store.episodes(sim.run_id)}
+    gap = {m: [np.abs(s.action - actor.act(s.obs)).max() for s in steps] for m, steps in by_mode.items()}
     assert len(gap["rl"]) == 20 and np.mean(gap["rl"]) > 0.02  # sigma 0.1 on four axes
-    assert all(s["action"].tolist() == s["agent_action"].tolist() for s in by_mode["rl"])  # flown = proposal
+    assert all(s.action.tolist() == s.agent_action.tolist() for s in by_mode["rl"])  # flown = proposal
     assert len(gap["autonomous"]) == 20 and max(gap["autonomous"]) < 1e-6
     sim.stop()
 
@@ -170,7 +170,7 @@ def test_budget_switching_moves_from_demonstrations_to_interventions(store):
     sim.switching = type(sim.switching)(demonstration_episodes=1, intervention_episodes=1)
     fly_with_pilot(sim, control, 500)
     sim.stop()
-    modes = [e["mode"] for e in store.episodes(sim.run_id) if e["outcome"] != "aborted"]
+    modes = [e.mode for e in store.episodes(sim.run_id) if e.outcome != "aborted"]
     assert modes[:2] == ["demonstration", "intervention"]
 
 
@@ -201,8 +201,8 @@ def test_a_store_that_refuses_steps_makes_the_dropped_count_rise_not_vanish(stor
     sim.label("good")
     sim.stop()
     ep = store.episodes(sim.run_id)[0]
-    assert ep["outcome"] == "aborted" and ep["n_steps"] == 3 and store.steps(ep["id"]) == []
-    assert len(store.labels(ep["id"])) == 1 and sim.stats()["dropped_writes"] == 1
+    assert ep.outcome == "aborted" and ep.n_steps == 3 and store.steps(ep.id) == []
+    assert len(store.labels(ep.id)) == 1 and sim.stats()["dropped_writes"] == 1
 
 
 def test_closing_a_writer_that_is_still_retrying_says_what_is_left(caplog):
@@ -266,7 +266,7 @@ def test_a_published_checkpoint_changes_the_agents_proposal(store, tmp_path):
             prm.add_(0.5)
     path = tmp_path / "v1.pt"
     torch.save(dict(bc.state_dict(), version=1, data_time=time.time()), path)
-    store.add_checkpoint(sim.run_id, 1, str(path), 10, time.time(), {})
+    store.add_checkpoint(run_id=sim.run_id, version=1, path=str(path), n_samples=10, data_time=time.time(), metrics={})
     deadline = time.time() + 30  # the file loads off the loop thread
     while sim.policy_version != 1 and time.time() < deadline:
         time.sleep(0.05)
@@ -324,10 +324,10 @@ def test_live_labels_in_evaluation_mode_cover_the_window_before_the_press(store)
         sim.label("meh")
     sim.stop()
     ep = store.episodes(sim.run_id)[0]
-    labels = sorted(store.labels(ep["id"]), key=lambda lab: lab["t_end"])
-    assert [lab["label"] for lab in labels] == ["good", "bad"]
+    labels = sorted(store.labels(ep.id), key=lambda lab: lab.t_end)
+    assert [lab.label for lab in labels] == ["good", "bad"]
     hz = 10.5
-    assert labels[0]["t_end"] == 29 - round(LIVE_WINDOW_S[0] * hz)
-    assert labels[0]["t_start"] == 29 - round(LIVE_WINDOW_S[1] * hz)
-    assert labels[1]["t_end"] - labels[0]["t_end"] == 5
-    assert all(lab["source"] == "live" for lab in labels)
+    assert labels[0].t_end == 29 - round(LIVE_WINDOW_S[0] * hz)
+    assert labels[0].t_start == 29 - round(LIVE_WINDOW_S[1] * hz)
+    assert labels[1].t_end - labels[0].t_end == 5
+    assert all(lab.source == "live" for lab in labels)

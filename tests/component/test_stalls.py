@@ -95,8 +95,8 @@ def test_an_idle_page_records_no_demonstration_until_the_person_moves(store):
     _tick(sim, clock, control)  # ends the episode; the next one waits again
     sim.stop()
     eps = store.episodes(sim.run_id)
-    assert eps[0]["n_steps"] == eps[0]["human_steps"] == 10 and eps[0]["stalled_steps"] == 0
-    assert all(s["controller"] == "human" for s in store.steps(eps[0]["id"]))
+    assert eps[0].n_steps == eps[0].human_steps == 10 and eps[0].stalled_steps == 0
+    assert all(s.controller == "human" for s in store.steps(eps[0].id))
 
 
 def test_a_stall_while_the_trigger_is_held_is_flagged_and_is_not_a_new_intervention(store):
@@ -114,17 +114,17 @@ def test_a_stall_while_the_trigger_is_held_is_flagged_and_is_not_a_new_intervent
     _tick(sim, clock, control)
     sim.stop()
     ep = store.episodes(sim.run_id)[0]
-    steps = store.steps(ep["id"])
-    stalled = [s["t"] for s in steps if s["stalled"]]
-    assert stalled and all(steps[t]["controller"] == "agent" for t in stalled)
-    assert ep["stalled_steps"] == len(stalled) and ep["interventions"] == 2
+    steps = store.steps(ep.id)
+    stalled = [s.t for s in steps if s.stalled]
+    assert stalled and all(steps[t].controller == "agent" for t in stalled)
+    assert ep.stalled_steps == len(stalled) and ep.interventions == 2
     # the hand-back and the gap before the first take-over are no stall
-    assert not any(steps[t]["stalled"] for t in range(3)) and not any(s["stalled"] for s in steps[-8:])
+    assert not any(steps[t].stalled for t in range(3)) and not any(s.stalled for s in steps[-8:])
 
 
 def test_an_interrupted_episode_recounts_stalls_and_interventions(store):
-    run = store.create_run("t", "col/QuadrotorLanding-v0", {})
-    ep = store.start_episode(run, 0, "intervention", 0, "abc")
+    run = store.create_run(name="t", env_id="col/QuadrotorLanding-v0", config={})
+    ep = store.start_episode(run_id=run, index=0, mode="intervention", seed=0, model_hash="abc")
     z = np.zeros(4, np.float32)
     who = ["agent", "human", "agent", "agent", "human", "agent", "human"]
     stall = [False, False, True, True, False, False, False]
@@ -132,11 +132,11 @@ def test_an_interrupted_episode_recounts_stalls_and_interventions(store):
                        controller=c, reward=0.0, terminated=False, truncated=False,
                        handover=t > 0 and c != who[t - 1], mj_state=np.zeros(3), gust=None, stalled=s)
             for t, (c, s) in enumerate(zip(who, stall))]
-    store.add_steps(ep, recs)
+    store.add_steps(episode_id=ep, steps=recs)
     assert store.mark_interrupted() == 1
     row = store.episodes(run)[0]
     # take-overs at t = 1, 4 (the return after the stall at 2-3 is not one) and 6
-    assert row["stalled_steps"] == 2 and row["interventions"] == 2 and row["human_steps"] == 3
+    assert row.stalled_steps == 2 and row.interventions == 2 and row.human_steps == 3
 
 
 def test_a_resent_live_label_is_stored_once_and_never_holds_up_the_steps(store):

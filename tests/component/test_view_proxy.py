@@ -28,7 +28,7 @@ def signed(tmp_path_factory):
     token and a trainer token."""
     data = tmp_path_factory.mktemp("view")
     with Store(default_url(data)) as store:
-        tokens = {role: store.create_user(role, role)[1] for role in ("viewer", "trainer")}
+        tokens = {role: store.create_user(name=role, role=role)[1] for role in ("viewer", "trainer")}
     settings = Settings(data_dir=data, host="0.0.0.0", worker=False, viser_port=free_port(), gusts=False)
     with TestClient(create_app(settings), base_url="http://col.lan:8000") as c:
         yield c, tokens
@@ -94,10 +94,10 @@ def test_the_proxied_websocket_refuses_a_foreign_origin_and_host(signed):
 def test_a_revoked_token_loses_its_view_within_a_second(signed):
     client, _ = signed
     store = client.app.state.col.store
-    _, token = store.create_user("vera", "viewer")
+    _, token = store.create_user(name="vera", role="viewer")
     with client.websocket_connect("/view", headers=bearer(token), subprotocols=VISER) as ws:
         viser_messages(ws.receive_bytes())
-        store.revoke_user("vera")
+        store.revoke_user(name="vera")
         t0 = time.monotonic()
         with pytest.raises(WebSocketDisconnect) as closed:
             while True:

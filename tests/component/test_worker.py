@@ -67,7 +67,7 @@ def add_steps(store, episode_id, rows, controller="human", actions=None) -> floa
                        agent_action=None, controller=controller, reward=0.0, terminated=False,
                        truncated=False, handover=False, mj_state=s, gust=None)
             for i, (o, _, s) in enumerate(rows)]
-    store.add_steps(episode_id, recs)
+    store.add_steps(episode_id=episode_id, steps=recs)
     return now
 
 
@@ -89,8 +89,8 @@ def heartbeat(ckpt_dir):
 
 
 def new_run(st):
-    run = st.create_run("test", ENV_ID, {})  # no "history" in the config: k = 0 (bare observations)
-    return run, st.start_episode(run, 0, "demonstration", 0, "hash", None)
+    run = st.create_run(name="test", env_id=ENV_ID, config={})  # no "history" in the config: k = 0 (bare observations)
+    return run, st.start_episode(run_id=run, index=0, mode="demonstration", seed=0, model_hash="hash", policy_version=None)
 
 
 def latest(st, run, pred=lambda ck: True):
@@ -108,7 +108,7 @@ def mse(actor, obs, act) -> float:
 def test_round_trip_learns_the_pilot_and_publishes_new_versions(store, tmp_path, flight):
     st, url = store
     run, ep = new_run(st)
-    agent_ep = st.start_episode(run, 1, "intervention", 1, "hash", None)
+    agent_ep = st.start_episode(run_id=run, index=1, mode="intervention", seed=1, model_hash="hash", policy_version=None)
     ckpt_dir = tmp_path / "ck"
     sup = WorkerSupervisor(url, run, ckpt_dir)
     sup.start()
@@ -117,16 +117,16 @@ def test_round_trip_learns_the_pilot_and_publishes_new_versions(store, tmp_path,
         add_steps(st, agent_ep, flight[:50], controller="agent")  # not D_H: must be ignored
         t_data = add_steps(st, ep, flight[:200])
         first = wait_for(lambda: st.latest_checkpoint(run), 60)
-        latency = first["created_at"] - t_data  # printed; `col bench serve` reports the latency, not asserted
+        latency = first.created_at - t_data  # printed; `col bench serve` reports the latency, not asserted
         print(f"\nsamples committed -> first checkpoint announced: {latency * 1000:.0f} ms")
-        assert first["created_at"] >= t_data  # announced after the samples it learnt from
+        assert first.created_at >= t_data  # announced after the samples it learnt from
         # D_H pairs each step with the person's action 0.3 s (3 steps) later: 200 human steps, 197 pairs
-        assert first["version"] == 1 and first["n_samples"] == 197
+        assert first.version == 1 and first.n_samples == 197
 
         # a version with a few hundred updates (the whole rule, 2000, is checked in-process below)
-        trained = wait_for(lambda: latest(st, run, lambda ck: ck["metrics"]["updates"] >= 200), 60)
-        actor, meta = load_checkpoint(trained["path"])
-        assert meta["version"] == trained["version"] and meta["run_id"] == run
+        trained = wait_for(lambda: latest(st, run, lambda ck: ck.metrics["updates"] >= 200), 60)
+        actor, meta = load_checkpoint(trained.path)
+        assert meta["version"] == trained.version and meta["run_id"] == run
         assert meta["n_samples"] == 197 and meta["data_time"] == pytest.approx(t_data)
         obs = np.stack([r[0] for r in flight[:200]])
         act = np.stack([r[1] for r in flight[:200]])
@@ -136,14 +136,14 @@ def test_round_trip_learns_the_pilot_and_publishes_new_versions(store, tmp_path,
             moved = (actor(torch.as_tensor(obs)) - fresh(torch.as_tensor(obs))).abs().max()
         assert moved > 0.05
         assert mse(actor, obs, act) < 0.5 * mse(fresh, obs, act)
-        names = {m["name"] for m in st.metrics(run)}
+        names = {m.name for m in st.metrics(run)}
         assert {"loss_bc", "updates", "n_samples", "train_seconds"} <= names
 
         # (b) more samples later -> a higher version that has learned from them
         t_more = add_steps(st, ep, flight[200:300])
-        newer = wait_for(lambda: latest(st, run, lambda ck: ck["n_samples"] == 297), 60)  # 300 human steps, 297 pairs
-        print(f"more samples -> new version announced: {(newer['created_at'] - t_more) * 1000:.0f} ms")
-        assert newer["version"] > trained["version"]
+        newer = wait_for(lambda: latest(st, run, lambda ck: ck.n_samples == 297), 60)  # 300 human steps, 297 pairs
+        print(f"more samples -> new version announced: {(newer.created_at - t_more) * 1000:.0f} ms")
+        assert newer.version > trained.version
         pid = sup.pid
     finally:
         sup.stop()
@@ -172,15 +172,15 @@ def test_killed_worker_is_restarted_and_resumes_without_losing_data(store, tmp_p
         add_steps(st, ep, flight[150:250])  # flown while the worker is down
         wait_for(lambda: sup.restarts == 1 and sup.alive, 5)
         assert sup.pid != old_pid
-        after = wait_for(lambda: latest(st, run, lambda ck: ck["n_samples"] == 250), 30)
-        versions = [c["version"] for c in st.checkpoints(run)]
+        after = wait_for(lambda: latest(st, run, lambda ck: ck.n_samples == 250), 30)
+        versions = [c.version for c in st.checkpoints(run)]
         assert len(versions) == len(set(versions))
-        new = set(versions) - {c["version"] for c in before}
-        assert new and min(new) > max(c["version"] for c in before)
-        _, meta = load_checkpoint(after["path"])
+        new = set(versions) - {c.version for c in before}
+        assert new and min(new) > max(c.version for c in before)
+        _, meta = load_checkpoint(after.path)
         assert meta["last_step_id"] == st.human_samples(run)[0]
         # resumed, not restarted from scratch: the update count went on from the last version
-        assert meta["updates"] > max(c["metrics"]["updates"] for c in before)
+        assert meta["updates"] > max(c.metrics["updates"] for c in before)
         assert sup.restarts == 1
     finally:
         sup.stop()
@@ -240,7 +240,7 @@ def test_trainer_in_process_resumes_versions_after_the_files(store, tmp_path, fl
     with torch.no_grad():
         assert torch.allclose(trainer.bc.actor(probe), before, atol=1e-5)
     assert not torch.allclose(trainer.bc.actor.obs_std, std)
-    assert st.latest_checkpoint(run)["version"] == 8
+    assert st.latest_checkpoint(run).version == 8
 
 
 def _trainer(st, tmp_path, flight, actions):
@@ -260,9 +260,9 @@ def test_the_rule_stops_after_max_updates_publishing_the_first_version_after_50(
     trainer.bc.config = dataclasses.replace(trainer.bc.config, max_updates=120)  # the same rule, shorter
     trainer.train()
     cks = st.checkpoints(run)
-    assert [c["metrics"]["updates"] for c in cks] == [FIRST_PUBLISH_AFTER, 120]  # publish_every is 60 s
-    assert [c["metrics"]["final"] for c in cks] == [0.0, 1.0]
-    assert cks[-1]["metrics"]["loss_bc"] >= 0.005 and not trainer.pending()
+    assert [c.metrics["updates"] for c in cks] == [FIRST_PUBLISH_AFTER, 120]  # publish_every is 60 s
+    assert [c.metrics["final"] for c in cks] == [0.0, 1.0]
+    assert cks[-1].metrics["loss_bc"] >= 0.005 and not trainer.pending()
 
 
 def test_the_rule_stops_when_the_loss_is_under_the_threshold(store, tmp_path, flight):
@@ -270,8 +270,8 @@ def test_the_rule_stops_when_the_loss_is_under_the_threshold(store, tmp_path, fl
     trainer, run = _trainer(st, tmp_path, flight, np.zeros((64, 4), np.float32))  # near the initial output
     trainer.train()
     final = st.latest_checkpoint(run)
-    assert final["metrics"]["final"] == 1.0 and final["metrics"]["loss_bc"] < 0.005
-    assert final["metrics"]["updates"] < 2000
+    assert final.metrics["final"] == 1.0 and final.metrics["loss_bc"] < 0.005
+    assert final.metrics["updates"] < 2000
 
 
 if __name__ == "__main__":
@@ -282,7 +282,7 @@ def test_intermediate_files_of_earlier_workers_count_against_the_cap(store, tmp_
     from app.worker import KEEP_INTERMEDIATE
 
     store, _ = store
-    run = store.create_run("t", "col/QuadrotorLanding-v0", {})
+    run = store.create_run(name="t", env_id="col/QuadrotorLanding-v0", config={})
     cfg = WorkerConfig("unused", run, tmp_path / "ck", actor_critic=ActorCriticSettings(delay_compensation=0.0))
     state = {"algo": "BC"}
 

@@ -17,7 +17,7 @@ from app.store import Store, default_url
 
 def test_a_real_server_with_auth_on_refuses_the_handshake_and_logs_no_token(tmp_path):
     with Store(default_url(tmp_path)) as store:
-        trainer, labeler = store.create_user("tess", "trainer")[1], store.create_user("lee", "labeler")[1]
+        trainer, labeler = store.create_user(name="tess", role="trainer")[1], store.create_user(name="lee", role="labeler")[1]
     srv = Server(tmp_path, "--auth", "on", "--no-viewer", "--no-worker", token=trainer).start()
     try:
         assert srv.get("/api/auth/me") == {"name": "tess", "role": "trainer", "auth": "on"}

@@ -102,8 +102,8 @@ def test_fly_a_demonstration_and_an_intervention_from_the_browser(server, tmp_pa
             demo = wait_for(lambda: finished("demonstration"), 60, "the demonstration to end")
             store = Store(server.db)
             steps = store.steps(demo["id"])
-            human = sum(s["controller"] == "human" for s in steps)
-            stalled = sum(s["stalled"] for s in steps)  # lost to page stalls (the agent held the drone)
+            human = sum(s.controller == "human" for s in steps)
+            stalled = sum(s.stalled for s in steps)  # lost to page stalls (the agent held the drone)
             assert demo["human_steps"] == human and demo["stalled_steps"] == stalled
             assert human + stalled >= 0.9 * len(steps), (human, stalled, len(steps))
 
@@ -125,11 +125,11 @@ def test_fly_a_demonstration_and_an_intervention_from_the_browser(server, tmp_pa
             store.close()
             # who was meant to fly: a step lost to a page stall while the trigger was held is the
             # person's (the record flags it; a loaded machine stalls the page now and then)
-            ctrl = ["human" if s["stalled"] else s["controller"] for s in steps]
-            wall = [s["wall_time"] for s in steps]
-            assert [s["t"] for s in steps] == list(range(len(steps)))
+            ctrl = ["human" if s.stalled else s.controller for s in steps]
+            wall = [s.wall_time for s in steps]
+            assert [s.t for s in steps] == list(range(len(steps)))
             flips = [t for t in range(1, len(ctrl)) if ctrl[t] != ctrl[t - 1]]
-            assert all(steps[t]["handover"] for t in flips)
+            assert all(steps[t].handover for t in flips)
             # agent -> human (held) -> agent (released) -> human (held to the ground): three
             # hand-overs, each after the test changed the trigger; a stall is no new intervention
             assert len(flips) == 3, (flips, ctrl)
@@ -149,8 +149,8 @@ def test_fly_a_demonstration_and_an_intervention_from_the_browser(server, tmp_pa
             got = wait_for(lambda: (lambda labs: labs if len(labs) >= 2 else None)(store.labels(eval_ep)),
                            10, "two live labels in the store")
             store.close()
-            assert sorted(lab["label"] for lab in got) == ["bad", "good"]
-            assert all(lab["source"] == "live" and lab["t_start"] <= lab["t_end"] for lab in got)
+            assert sorted(lab.label for lab in got) == ["bad", "good"]
+            assert all(lab.source == "live" and lab.t_start <= lab.t_end for lab in got)
 
             # ---------------- the dashboard lists those episodes and draws its plots
             page.goto(server.url + "/dashboard")
@@ -162,7 +162,7 @@ def test_fly_a_demonstration_and_an_intervention_from_the_browser(server, tmp_pa
             assert href == f"/api/runs/{run_id}/export.csv"
             # the version the run keeps (the worker's version selection publishes it as metrics)
             store = Store(server.db)
-            store.add_metrics(run_id, [{"time": time.time(), "version": None, "name": k, "value": v} for k, v in
+            store.add_metrics(run_id=run_id, rows=[{"time": time.time(), "version": None, "name": k, "value": v} for k, v in
                                        (("champion_version", 3.0), ("champion_score", 0.9), ("champion_episodes", 5.0),
                                         ("selection_kept", 1.0), ("selection_rejected", 2.0))])
             store.close()

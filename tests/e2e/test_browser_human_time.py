@@ -25,10 +25,10 @@ def server(tmp_path):
 
 def test_dashboard_plots_success_against_human_minutes(server, browser):
     with Store(server.db) as store:
-        run = store.create_run("recorded", "col/QuadrotorLanding-v0", {})
+        run = store.create_run(name="recorded", env_id="col/QuadrotorLanding-v0", config={})
         for i, (mode, n, human, outcome) in enumerate(EPISODES):
-            ep = store.start_episode(run, i, mode, seed=i, model_hash="test")
-            store.end_episode(ep, outcome, outcome == "landed", 0.0, n, human, int(human > 0))
+            ep = store.start_episode(run_id=run, index=i, mode=mode, seed=i, model_hash="test")
+            store.end_episode(episode_id=ep, outcome=outcome, success=outcome == "landed", ret=0.0, n_steps=n, human_steps=human, interventions=int(human > 0))
     # bypass_csp: the page forbids eval, which wait_for_function's polling of an expression uses
     page = browser.new_page(viewport={"width": 1280, "height": 900}, bypass_csp=True)
     page.goto(f"{server.url}/dashboard?run={run}")

@@ -20,8 +20,8 @@ ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--
 @pytest.fixture
 def setup(tmp_path):
     store = Store(f"sqlite:///{tmp_path / 'col.db'}")
-    user_id, token = store.create_user("lena", "labeler")
-    run = store.create_run("recorded", "col/QuadrotorLanding-v0", {})
+    user_id, token = store.create_user(name="lena", role="labeler")
+    run = store.create_run(name="recorded", env_id="col/QuadrotorLanding-v0", config={})
     episodes = [fly_episode(store, run, i, seed=i, max_steps=80) for i in range(2)]
     store.close()
     srv = Server(tmp_path, "--auth", "on", "--no-worker", "--no-viewer", "--no-gusts", "--new-run").start()
@@ -104,7 +104,7 @@ def test_a_labeler_replays_and_labels_recorded_episodes(setup, tmp_path):
         first, second = store.labels(episodes[1]), store.labels(episodes[0])
     finally:
         store.close()
-    assert [(x["user_id"], x["label"], x["source"], x["t_start"], x["t_end"], x["window_s"]) for x in first] == [
+    assert [(x.user_id, x.label, x.source, x.t_start, x.t_end, x.window_s) for x in first] == [
         (user_id, "good", "replay", a, b, None)]  # fmt: skip
-    assert [(x["user_id"], x["label"], x["source"], x["t_start"], x["t_end"]) for x in second] == [
+    assert [(x.user_id, x.label, x.source, x.t_start, x.t_end) for x in second] == [
         (user_id, "bad", "replay", c, d)]  # fmt: skip

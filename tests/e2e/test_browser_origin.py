@@ -118,7 +118,7 @@ def test_a_page_on_another_loopback_port_can_neither_fly_nor_command(tmp_path, b
 
 def test_the_pages_work_under_their_content_security_policy(tmp_path, browser):
     with Store(default_url(tmp_path)) as store:
-        token = store.create_user("tess", "trainer")[1]
+        token = store.create_user(name="tess", role="trainer")[1]
     srv = Server(tmp_path, "--auth", "on", "--no-worker", "--no-gusts", "--new-run", "--mode", "autonomous",
                  token=token).start()
     try:

@@ -13,8 +13,8 @@ from tests.helpers import fly_episode, sign_in, wait_for
 @pytest.fixture
 def setup(tmp_path):
     with Store(f"sqlite:///{tmp_path / 'col.db'}") as store:
-        user_id, token = store.create_user("lena", "labeler")
-        run = store.create_run("recorded", "col/QuadrotorLanding-v0", {})
+        user_id, token = store.create_user(name="lena", role="labeler")
+        run = store.create_run(name="recorded", env_id="col/QuadrotorLanding-v0", config={})
         episodes = [fly_episode(store, run, i, seed=i, max_steps=80) for i in range(2)]
     srv = Server(tmp_path, "--auth", "on", "--no-worker", "--no-viewer", "--no-gusts", "--new-run").start()
     yield srv, user_id, token, episodes
@@ -47,6 +47,6 @@ def test_a_labeler_answers_a_or_b_and_it_is_stored(setup, browser):
         rows = wait_for(lambda: (r := store.preferences()) and len(r) == 2 and r, 5, "two stored answers")
     clip = lambda c: (c["episode_id"], c["t_start"], c["t_end"])
     for row, pair, answer in zip(rows, (first, second), ("b", "same")):
-        assert row["answer"] == answer and row["user_id"] == user_id and row["user"] == "lena"
-        assert (row["episode_a"], row["a_start"], row["a_end"]) == clip(pair["a"])
-        assert (row["episode_b"], row["b_start"], row["b_end"]) == clip(pair["b"])
+        assert row.answer == answer and row.user_id == user_id and row.user == "lena"
+        assert (row.episode_a, row.a_start, row.a_end) == clip(pair["a"])
+        assert (row.episode_b, row.b_start, row.b_end) == clip(pair["b"])

@@ -16,7 +16,7 @@ CONTROLS = ("#btn-pause", "#btn-reset", "#btn-new-run", "#mode-select", "#btn-go
 @pytest.fixture
 def server(tmp_path):
     with Store(default_url(tmp_path)) as store:
-        tokens = {role: store.create_user(f"{role[:3]}", role)[1] for role in ("trainer", "labeler", "viewer")}
+        tokens = {role: store.create_user(name=f"{role[:3]}", role=role)[1] for role in ("trainer", "labeler", "viewer")}
     srv = Server(tmp_path, "--auth", "on", "--no-worker", "--no-viewer", "--no-gusts", "--new-run").start()
     yield srv, tokens
     srv.stop()

@@ -62,7 +62,7 @@ def test_the_3d_view_connects_through_the_proxy_and_comes_back_after_a_restart(t
 def test_the_trainer_page_over_tls_is_a_secure_context_that_flies_and_shows_the_view(tmp_path, browser):
     cert, key = self_signed(tmp_path / "tls")
     with Store(default_url(tmp_path)) as store:
-        token = store.create_user("tess", "trainer")[1]
+        token = store.create_user(name="tess", role="trainer")[1]
     srv = Server(tmp_path, "--auth", "on", "--no-worker", "--no-gusts", "--new-run", "--mode", "intervention",
                  token=token, tls=(cert, key)).start()  # fmt: skip
     try:

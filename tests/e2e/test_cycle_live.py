@@ -36,10 +36,10 @@ def test_a_live_cycle_with_simulated_people(tmp_path):
     assert by["demonstration"].human_samples > 50 and by["intervention"].human_samples >= by["demonstration"].human_samples
     # the evaluator's presses (live) and episode labels (replay) are in the store, and were learnt
     store = Store(f"sqlite:///{tmp_path / 'p0' / 'col.db'}")
-    run_id = store.list_runs()[-1]["id"]
+    run_id = store.list_runs()[-1].id
     labels = store.labels_for_run(run_id)
-    assert {lab["source"] for lab in labels} == {"live", "replay"}
-    assert sum(lab["source"] == "replay" for lab in labels) == cfg.evaluation_episodes
+    assert {lab.source for lab in labels} == {"live", "replay"}
+    assert sum(lab.source == "replay" for lab in labels) == cfg.evaluation_episodes
     # the learner (version selection publishes judged versions only; its state between them is
     # the learner snapshot) has learnt every label
     learner = read_checkpoint(tmp_path / "p0" / "checkpoints" / f"run-{run_id}" / LEARNER_FILE)
@@ -48,8 +48,8 @@ def test_a_live_cycle_with_simulated_people(tmp_path):
     # stages' human steps (each with the person's action 0.3 s = 3 steps later, learn/delay.py)
     pairs = {}
     for e in store.episodes(run_id):
-        human = np.array([s["controller"] == "human" for s in store.steps(e["id"])], bool)
-        pairs[e["mode"]] = pairs.get(e["mode"], 0) + len(shifted_pairs(np.zeros(len(human), int), human, 3)[0])
+        human = np.array([s.controller == "human" for s in store.steps(e.id)], bool)
+        pairs[e.mode] = pairs.get(e.mode, 0) + len(shifted_pairs(np.zeros(len(human), int), human, 3)[0])
     assert pairs.get("evaluation", 0) == pairs.get("rl", 0) == 0
     assert learner["metrics"]["expert_samples"] == pairs["demonstration"] + pairs["intervention"] > 0
     # the kept versions are the versions the selection kept

@@ -30,10 +30,10 @@ def test_what_people_record_through_a_server_exports_and_comes_back_bit_for_bit(
     run_participant(cfg, 0, tmp_path, log=lambda *_: None)  # the server has stopped: the store is complete
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
     store = Store(f"sqlite:///{tmp_path / 'p0' / 'col.db'}")
-    run = store.list_runs()[-1]["id"]
+    run = store.list_runs()[-1].id
     data = read_run(store, run)
-    assert {e.row["mode"] for e in data.episodes} == set(STAGES)
-    assert {lab["source"] for e in data.episodes for lab in e.labels} == {"live", "replay"}
+    assert {e.row.mode for e in data.episodes} == set(STAGES)
+    assert {lab.source for e in data.episodes for lab in e.labels} == {"live", "replay"}
     export_minari(store, run, "col/live-v0")
     summary, got = minari_in_fresh_process("col/live-v0", tmp_path)
     assert summary["n"] == len(data.episodes)
@@ -46,7 +46,7 @@ def test_what_people_record_through_a_server_exports_and_comes_back_bit_for_bit(
         np.testing.assert_array_equal(got[f"{i}/infos/mj_state"], ep.mj_states)
         np.testing.assert_array_equal(got[f"{i}/infos/human"][1:], ep.columns["human"])
         np.testing.assert_array_equal(got[f"{i}/infos/agent_action"][1:], ep.columns["agent_action"])
-        assert (got[f"{i}/infos/mode"] == MODES.index(ep.row["mode"])).all()
+        assert (got[f"{i}/infos/mode"] == MODES.index(ep.row.mode)).all()
         for key, counts in ep.label_counts().items():
             np.testing.assert_array_equal(got[f"{i}/infos/label_{key}"][1:], counts)
     env = gym.make("col/QuadrotorLanding-v0")

@@ -30,6 +30,7 @@ from app.control import MAX_MESSAGE_BYTES, InputError, parse_message
 from app.main import ASSETS, Settings, create_app
 from app.serverproc import Server
 from app.store import Store, default_url
+from app.store.rows import TokenUser
 from tests.helpers import signed_server as start_signed_server
 
 LIMIT = 16 * 1024  # docs/api.md: the request body limit
@@ -61,7 +62,7 @@ def signed(tmp_path_factory):
     """The app with sign-in on; its tokens by user name (all trainers)."""
     data = tmp_path_factory.mktemp("signed")
     with Store(default_url(data)) as store:
-        tokens = {name: store.create_user(name, "trainer")[1] for name in ("tess", "rita", "toby")}
+        tokens = {name: store.create_user(name=name, role="trainer")[1] for name in ("tess", "rita", "toby")}
     with TestClient(create_app(Settings(data_dir=data, viewer=False, worker=False, auth="on"))) as c:
         yield c, tokens
 
@@ -310,7 +311,7 @@ def test_failed_sign_ins_never_lock_out_a_valid_token(signed):
 
 
 def test_throttled_failures_are_not_counted_and_a_valid_token_always_passes():
-    users = {"good": {"user_id": 1, "name": "tess", "role": "trainer", "token_id": 1}}
+    users = {"good": TokenUser(user_id=1, name="tess", role="trainer", token_id=1)}
     auth = Authenticator("on", users.get, FailureLimiter(limit=2, window_s=60.0))
     codes = []
     for token in ("bad", "bad", "bad", "good", "bad") + ("bad",) * 100:
@@ -331,12 +332,12 @@ def test_revoking_a_user_or_a_token_closes_their_open_websocket_within_a_second(
     store = client.app.state.col.store
     with client.websocket_connect("/ws/control", headers=bearer(tokens["rita"])) as ws:
         assert json.loads(ws.receive_text())["type"] == "state"
-        store.revoke_user("rita")
+        store.revoke_user(name="rita")
         code, took = ws_messages_until_close(ws, 2.0)
     assert code == 4401 and took < 1.0, (code, took)
     with client.websocket_connect(f"/ws/control?token={tokens['toby']}") as ws:
         ws.receive_text()
-        store.revoke_token(tokens["toby"][:6])
+        store.revoke_token(prefix_or_id=tokens["toby"][:6])
         code, took = ws_messages_until_close(ws, 2.0)
     assert code == 4401 and took < 1.0, (code, took)
     with client.websocket_connect("/ws/control", headers=bearer(tokens["tess"])) as ws:  # others keep theirs

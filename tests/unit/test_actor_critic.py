@@ -12,7 +12,7 @@ from app.actor_critic import (ActorCriticPhase, ActorCriticSettings, VersionSele
                               stored_rewards)
 from col_core.learn.reward import stored_label_credit
 from tests.helpers import TINY_ACTOR_CRITIC as TINY
-from tests.helpers import scored_episode
+from tests.helpers import episode_row, label_row, metric_row, scored_episode, step_row
 
 
 def test_stored_label_credit_spreads_a_press_and_weighs_replay_ranges():
@@ -26,22 +26,21 @@ def test_stored_label_credit_spreads_a_press_and_weighs_replay_ranges():
 
 def _steps(controllers, terminated_last=True):
     n = len(controllers)
-    return [{"obs": np.full(15, i, np.float32), "action": np.full(4, 0.5, np.float32),
-             "agent_action": np.full(4, -0.5, np.float32), "controller": c,
-             "terminated": terminated_last and i == n - 1} for i, c in enumerate(controllers)]
+    return [step_row(i, np.full(15, i, np.float32), np.full(4, 0.5, np.float32), np.full(4, -0.5, np.float32), c,
+                     terminated=terminated_last and i == n - 1) for i, c in enumerate(controllers)]
 
 
 def test_episode_data_links_steps_and_drops_a_cut_last_step():
-    ep = episode_data({"id": 1, "mode": "intervention"}, _steps(["agent", "human", "human", "agent"]))
+    ep = episode_data(episode_row(1, "intervention"), _steps(["agent", "human", "human", "agent"]))
     np.testing.assert_array_equal(ep.next_obs[:3, 0], [1, 2, 3])
     assert ep.valid.all() and ep.done.tolist() == [0, 0, 0, 1]
-    cut = episode_data({"id": 2, "mode": "rl"}, _steps(["agent"] * 3, terminated_last=False))
+    cut = episode_data(episode_row(2, "rl"), _steps(["agent"] * 3, terminated_last=False))
     assert cut.valid.tolist() == [True, True, False]
     # R_I: the overridden proposals (d = |0.5 - -0.5| * 2 / 4 = 0.5) and the agent step before them
     r_exec, r_prop = stored_rewards(ep, window_s=1.0)
     np.testing.assert_allclose(r_prop, [-0.5, -0.5, -0.5, 0.0])
     np.testing.assert_allclose(r_exec, [-0.5, 0.0, 0.0, 0.0])
-    assert not stored_rewards(episode_data({"id": 3, "mode": "demonstration"}, _steps(["human"] * 3)))[1].any()
+    assert not stored_rewards(episode_data(episode_row(3, "demonstration"), _steps(["human"] * 3)))[1].any()
 
 
 def test_delay_compensation_puts_the_persons_later_action_in_r_e_and_the_executed_steps_in_r():
@@ -53,7 +52,7 @@ def test_delay_compensation_puts_the_persons_later_action_in_r_e_and_the_execute
     ph = ActorCriticPhase(replace(TINY, delay_compensation=0.2), seed=0, bc_actor=bc.actor.state_dict())
     assert ph.delay_steps == 2  # 0.2 s at 10.5 Hz
     who = ["agent", "agent", "human", "human", "human", "agent", "human"]
-    ep = episode_data({"id": 1, "mode": "intervention"}, _steps(who))
+    ep = episode_data(episode_row(1, "intervention"), _steps(who))
     ph.add_episode(ep)
     # (0 -> 2) is not a pair (step 1 was the agent's); (1 -> 3) and (2 -> 4) are: steps 2..4 the person's,
     # and step 6 answers step 4 only across the agent's step 5 (not a pair)
@@ -70,11 +69,10 @@ def test_phase_buffers_and_labels():
 
     bc = BC(15, 4, BCConfig.realtime(), seed=0)
     ph = ActorCriticPhase(TINY, seed=0, bc_actor=bc.actor.state_dict())
-    ph.add_episode(episode_data({"id": 1, "mode": "intervention"}, _steps(["agent", "human", "human", "agent"])))
-    ph.add_episode(episode_data({"id": 1, "mode": "intervention"}, _steps(["agent"] * 2)))  # same id: ignored
+    ph.add_episode(episode_data(episode_row(1, "intervention"), _steps(["agent", "human", "human", "agent"])))
+    ph.add_episode(episode_data(episode_row(1, "intervention"), _steps(["agent"] * 2)))  # same id: ignored
     assert len(ph.expert) == 2 and len(ph.agent) == 4 + 2  # executed steps + the two overridden proposals
-    labels = [{"id": 7, "episode_id": 1, "t_start": 0, "t_end": 1, "label": "bad", "source": "live"},
-              {"id": 8, "episode_id": 99, "t_start": 0, "t_end": 1, "label": "good", "source": "live"}]
+    labels = [label_row(7, 1, "bad", 0, 1, "live"), label_row(8, 99, "good", 0, 1, "live")]
     assert ph.add_labels(labels) == 1  # episode 99 is not known yet: its label waits
     assert ph.add_labels(labels) == 0  # each label once
     assert ph.data.count("evaluation") == 2
@@ -92,15 +90,15 @@ def test_live_advantage_switching_reads_the_workers_estimate():
     f = LiveAdvantageSwitching(lambda: estimate["row"], margin=0.05, evaluation_episodes=2)
     h = [EpisodeOutcome(D, True)]
     assert f.next_modality(D, h) is D  # no estimate yet
-    estimate["row"] = {"value": -0.01}
+    estimate["row"] = metric_row("human_advantage", -0.01)
     assert f.next_modality(D, h) is D  # within the margin
-    estimate["row"] = {"value": -0.2}
+    estimate["row"] = metric_row("human_advantage", -0.2)
     assert f.next_modality(D, h) is I and f.next_modality(I, h) is E
     assert "-0.200" in f.reason(D, h)
     assert f.next_modality(E, [EpisodeOutcome(E, True)]) is E
     assert f.next_modality(E, [EpisodeOutcome(E, True)] * 2) is RL
     assert f.next_modality(RL, h) is RL
-    estimate["row"] = {"value": float("nan")}
+    estimate["row"] = metric_row("human_advantage", float("nan"))
     assert f.next_modality(D, h) is D
 
 
@@ -176,7 +174,7 @@ def test_pretraining_and_the_reward_fit_report_their_progress():
 
     bc = BC(15, 4, BCConfig.realtime())
     ph = ActorCriticPhase(TINY, seed=0, bc_actor=bc.actor.state_dict())
-    ph.add_episode(episode_data({"id": 1, "mode": "intervention"}, _steps(["agent", "human", "human", "agent"])))
+    ph.add_episode(episode_data(episode_row(1, "intervention"), _steps(["agent", "human", "human", "agent"])))
     fit, train = [], []
     ph.pretrain(reward_progress=lambda d, n: fit.append((d, n)), progress=lambda d, n: train.append((d, n)))
     steps, pre = TINY.reward.fit_steps, TINY.col.pretrain_steps
@@ -192,9 +190,8 @@ def test_an_evaluation_before_any_demonstration_trains_on_the_agents_steps_alone
     from col_core.learn.bc import BC, BCConfig
 
     ph = ActorCriticPhase(TINY, seed=0, bc_actor=BC(15, 4, BCConfig.realtime()).actor.state_dict())
-    ph.add_episode(episode_data({"id": 1, "mode": "evaluation"}, _steps(["agent"] * 6)))
-    ph.add_labels([{"id": 1, "episode_id": 1, "label": "good", "t_start": 0, "t_end": 5, "source": "replay",
-                    "window_s": None, "user_id": None}])
+    ph.add_episode(episode_data(episode_row(1, "evaluation"), _steps(["agent"] * 6)))
+    ph.add_labels([label_row(1, 1, "good", 0, 5, "replay")])
     ph.pretrain()
     assert ph.train(5) == 5 and np.isfinite(list(ph.loss.values())).all()
     assert len(ph.expert) == 0 and len(ph.agent) == 6
