@@ -159,13 +159,13 @@ BENCHES = {
     "pendulum": ("col_core.bench.pendulum", "DDPG with the seed's settings on Pendulum-v1 and its three variants"),
     "morphing": ("col_core.bench.morphing", "the learned wing model's errors and DDPG on it, evaluated on the SMA plant"),
     "tracking": ("col_core.bench.tracking", "PPO+GAE with 20/60/100-episode batches on the strap-down camera tracking task"),
-    "serve": ("app.bench_serve", "the web app's latency, jitter, real-time factor and memory"),
-    "browser-tls": ("app.bench_browser_tls", "page load, first state, 3D view, key to HUD, take-over in Chromium, https and http"),
-    "label": ("app.bench_label", "many remote labelers at once while the trainer flies (auth on)"),
-    "cycle-live": ("app.bench_cycle", "the whole cycle through a real server, flown by simulated people"),
-    "browser": ("app.bench_browser", "what the trainer page's person waits for, in a real browser (loopback)"),
-    "export": ("app.export.bench", "export speed (rows/s) of an hour of flying in every format"),
-    "attack": ("app.bench_attack", "schemathesis, a websocket fuzzer, large bodies, label storm, flood on a real server"),
+    "serve": ("app.bench.serve", "the web app's latency, jitter, real-time factor and memory"),
+    "browser-tls": ("app.bench.browser_tls", "page load, first state, 3D view, key to HUD, take-over in Chromium, https and http"),
+    "label": ("app.bench.label", "many remote labelers at once while the trainer flies (auth on)"),
+    "cycle-live": ("app.bench.cycle_live", "the whole cycle through a real server, flown by simulated people"),
+    "browser": ("app.bench.browser", "what the trainer page's person waits for, in a real browser (loopback)"),
+    "export": ("app.bench.export", "export speed (rows/s) of an hour of flying in every format"),
+    "attack": ("app.bench.attack", "schemathesis, a websocket fuzzer, large bodies, label storm, flood on a real server"),
 }
 
 

@@ -156,7 +156,7 @@ def wait_for(pred, timeout, what):
 def signed_server(data: Path, names=("tess", "rex"), role: str = "trainer"):
     """A real `col serve` with sign-in on (no viewer, worker or gusts) and users ``names`` of
     ``role``, for the ``with`` block: ``(server, {name: token})``; it sends the first one's token."""
-    from app.serverproc import Server
+    from app.bench.serverproc import Server
     from app.store import default_url
 
     with Store(default_url(data)) as store:

@@ -102,7 +102,7 @@ class StepStream:
     """Forwards the sim's step events (``SimLoop.add_listener``) to one websocket client.
 
     For clients that act on every state, not on the 10 Hz HUD state: the simulated people of
-    ``app/bench_cycle.py``, or a researcher's own agent. The sim thread only puts each event on
+    ``app/bench/cycle_live.py``, or a researcher's own agent. The sim thread only puts each event on
     a bounded asyncio queue (``call_soon_threadsafe``); a task sends them. A client that falls
     behind by ``MAX_PENDING`` events loses the oldest, never the sim's time.
     """

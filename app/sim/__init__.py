@@ -29,7 +29,7 @@ the previous policy keeps flying.
 Step listeners (``add_listener``) get, on the loop thread, an ``obs`` event for every state
 someone is about to act on (the episode's first, then after every step, with the agent's
 proposal for it) and an ``episode_end`` event: the websocket streams them to clients that ask
-(simulated people, ``app/bench_cycle.py``).
+(simulated people, ``app/bench/cycle_live.py``).
 
 Writes never block the loop: ``recorder.py`` queues them for a writer thread, which commits
 them in order and counts (``dropped_writes``) and logs any it has to give up. Pacing and its

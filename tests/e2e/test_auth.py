@@ -11,7 +11,7 @@ import pytest
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
-from app.serverproc import Server
+from app.bench.serverproc import Server
 from app.store import Store, default_url
 
 

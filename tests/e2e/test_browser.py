@@ -12,7 +12,7 @@ import time
 import pytest
 
 from app.store import Store
-from app.serverproc import Server
+from app.bench.serverproc import Server
 from tests.helpers import CHROMIUM, not_blank, wait_for
 
 FAKE_PAD = """

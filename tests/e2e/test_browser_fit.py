@@ -3,7 +3,7 @@ the sim paused and an error shown, the HUD does not scroll and every control is 
 
 import pytest
 
-from app.serverproc import Server
+from app.bench.serverproc import Server
 from tests.helpers import CHROMIUM, CHROMIUM_ARGS
 
 

@@ -3,7 +3,7 @@ connected, then its raw axes, the dead-zone's effect, the mapped action and the 
 
 import pytest
 
-from app.serverproc import Server
+from app.bench.serverproc import Server
 from tests.helpers import CHROMIUM, CHROMIUM_ARGS, fake_pad_script
 
 

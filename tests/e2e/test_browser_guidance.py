@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from app.serverproc import Server
+from app.bench.serverproc import Server
 from tests.helpers import CHROMIUM, CHROMIUM_ARGS, fake_pad_script, wait_for
 
 

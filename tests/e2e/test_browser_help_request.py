@@ -3,7 +3,7 @@ for help, the trainer page shows the prompt (and beeps); taking over clears it."
 
 import pytest
 
-from app.serverproc import Server
+from app.bench.serverproc import Server
 from tests.e2e.test_browser_fit import MEASURE
 from tests.helpers import fake_pad_script, wait_for
 

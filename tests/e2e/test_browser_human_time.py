@@ -4,7 +4,7 @@ some recorded episodes its axes are "human minutes" and "success", its points ar
 
 import pytest
 
-from app.serverproc import Server
+from app.bench.serverproc import Server
 from app.store import Store
 
 #: (mode, steps, human steps, outcome): at 10.5 Hz, 42 steps = 4 s, 21 steps = 2 s.

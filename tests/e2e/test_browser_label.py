@@ -9,7 +9,7 @@ The store must then hold both labels with the labeler's user id, source "replay"
 
 import pytest
 
-from app.serverproc import Server
+from app.bench.serverproc import Server
 from app.store import Store
 from tests.helpers import CHROMIUM, fly_episode, not_blank, wait_for
 

@@ -1,4 +1,4 @@
-"""The key-to-motion measurement of ``col bench browser`` (``app/bench_motion.py``) sees what it
+"""The key-to-motion measurement of ``col bench browser`` (``app/bench/motion.py``) sees what it
 says it sees, in Debian's chromium: the hook in the 3D view's frame gets the drone's pose message
 only after a key press on a waiting demonstration, the pose is a moved one, and the stage stamps
 of the server, the proxy and the view come in the order the data flows."""
@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import time
 
-from app.bench_motion import MOTION_HOOK, clock_offset, motion_trial, view_frame
-from app.serverproc import Server
+from app.bench.motion import MOTION_HOOK, clock_offset, motion_trial, view_frame
+from app.bench.serverproc import Server
 
 
 def test_a_key_press_on_a_waiting_demonstration_moves_the_drone_in_the_view_and_each_stage_is_stamped(

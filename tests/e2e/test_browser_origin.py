@@ -15,7 +15,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
 
-from app.serverproc import Server, free_port
+from app.bench.serverproc import Server, free_port
 from app.store import Store, default_url
 
 

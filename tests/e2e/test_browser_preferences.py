@@ -5,7 +5,7 @@ the labeler's user id and the clips the page showed."""
 
 import pytest
 
-from app.serverproc import Server
+from app.bench.serverproc import Server
 from app.store import Store
 from tests.helpers import fly_episode, sign_in, wait_for
 

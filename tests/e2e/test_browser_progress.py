@@ -7,7 +7,7 @@ import re
 
 import pytest
 
-from app.serverproc import Server
+from app.bench.serverproc import Server
 from tests.helpers import CHROMIUM, CHROMIUM_ARGS, fake_pad_script, wait_for
 
 PRETRAIN = 20_000  # long enough to be seen on a busy machine; the test ends the server before it is done

@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from app.serverproc import Server
+from app.bench.serverproc import Server
 from app.store import Store, default_url
 from tests.helpers import CHROMIUM, CHROMIUM_ARGS, sign_in
 

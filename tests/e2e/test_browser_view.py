@@ -8,7 +8,7 @@ counts a client once its page reported its camera over the websocket, and viser 
 from __future__ import annotations
 
 
-from app.serverproc import Server
+from app.bench.serverproc import Server
 from app.store import Store, default_url
 from app.tls import self_signed
 from tests.helpers import not_blank, wait_for

@@ -1,4 +1,4 @@
-"""The whole cycle through a real server (``app/bench_cycle.py``) at toy sizes: simulated people
+"""The whole cycle through a real server (``app/bench/cycle_live.py``) at toy sizes: simulated people
 fly, take over, label; the budget switching function moves the run through the four stages;
 the worker's policy after each stage is kept. No claim of improvement at these sizes."""
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from col_core.learn.delay import shifted_pairs
-from app.bench_cycle import STAGES, LiveCycleConfig, evaluate_stages, report, run_participant
+from app.bench.cycle_live import STAGES, LiveCycleConfig, evaluate_stages, report, run_participant
 from app.store import Store
 from app.worker import LEARNER_FILE, read_checkpoint
 from col_core.learn.checkpoint import history_of

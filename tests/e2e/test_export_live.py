@@ -1,4 +1,4 @@
-"""Round trip of what simulated people record through a real server (``app/bench_cycle.py`` at
+"""Round trip of what simulated people record through a real server (``app/bench/cycle_live.py`` at
 toy sizes: demonstrations, interventions, evaluations with live presses and replay labels, RL):
 the store exported to Minari and read back in a fresh process bit for bit, an episode replayed in
 the recovered env to the same final position, the parquet tables, and the import back."""
@@ -10,7 +10,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from app.bench_cycle import STAGES, LiveCycleConfig, run_participant
+from app.bench.cycle_live import STAGES, LiveCycleConfig, run_participant
 from app.export.importer import import_minari
 from app.export.minari import export_minari
 from app.export.source import MODES, read_run

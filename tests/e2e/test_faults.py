@@ -10,7 +10,7 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 from app.store import Store
-from app.serverproc import Server
+from app.bench.serverproc import Server
 
 
 def pump_input(url: str, seconds: float, takeover=False):

@@ -16,7 +16,7 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 from app.control import FLOOD_LIMIT
-from app.serverproc import Server
+from app.bench.serverproc import Server
 from tests.helpers import signed_server
 
 CONNECTIONS = 10

@@ -4,7 +4,7 @@ Origin are checked (DNS rebinding, cross-site requests and websockets); failed s
 out a valid token; a revoked token's open websocket is closed; ids beyond the store's range are a
 422; huge numbers in a websocket frame get the documented error reply; one websocket frame limit; run
 names are bounded; every response carries the security headers. In-process (TestClient) and on
-real servers (``app.serverproc``, loopback only). What a browser does is tests/test_browser_origin.py.
+real servers (``app.bench.serverproc``, loopback only). What a browser does is tests/e2e/test_browser_origin.py.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from app.auth import Authenticator, FailureLimiter
 from app.cli import main
 from app.control import MAX_MESSAGE_BYTES, InputError, parse_message
 from app.main import ASSETS, Settings, create_app
-from app.serverproc import Server
+from app.bench.serverproc import Server
 from app.store import Store, default_url
 from tests.helpers import signed_server as start_signed_server
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from app.bench_attack import _uncommitted, failures_of
-from app.bench_attack_cases import ws_cases
+from app.bench.attack import _uncommitted, failures_of
+from app.bench.attack_cases import ws_cases
 from app.control import InputError, MessageTooLarge, parse_message
 
 

@@ -29,8 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from app.bench_motion import MOTION_HOOK, measure_motion
-from app.serverproc import Server, poll_until
+from app.bench.motion import MOTION_HOOK, measure_motion
+from app.bench.serverproc import Server, poll_until
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-quic",
@@ -150,7 +150,7 @@ def run_variant(name: str, loads: int, tries: int, out_dir: Path, motions: int =
             ctx.add_cookies([{"name": "col_token", "value": token, "url": srv.url}])
             ctx.add_init_script(PROBE)
             if motions:
-                ctx.add_init_script(MOTION_HOOK)  # in the page and in the view's frame (bench_motion.py)
+                ctx.add_init_script(MOTION_HOOK)  # in the page and in the view's frame (motion.py)
             page = None
             for _ in range(loads):
                 if page is not None:

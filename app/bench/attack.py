@@ -1,6 +1,6 @@
 """``col bench attack``: the security review's attacks, for a fixed budget, on a real ``col serve``.
 
-A real server on loopback (``app.serverproc.Server``: sign-in on, the viewer and the training
+A real server on loopback (``app.bench.serverproc.Server``: sign-in on, the viewer and the training
 worker as ``col serve`` runs them, Evaluation mode so that the agent flies and every step is
 recorded) meets, one phase after the other:
 
@@ -44,8 +44,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from app.bench_attack_cases import ws_cases
-from app.serverproc import Server
+from app.bench.attack_cases import ws_cases
+from app.bench.serverproc import Server
 from app.sim import SimConfig
 from col_core.envs.quadrotor.landing import CONTROL_HZ
 

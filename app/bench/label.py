@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.serverproc import Server
+from app.bench.serverproc import Server
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 from app.control import FLOOD_LIMIT
-from app.serverproc import Server
+from app.bench.serverproc import Server
 from col_core.envs.quadrotor.landing import CONTROL_HZ
 
 FLOOD_SECONDS = 5.0

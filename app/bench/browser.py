@@ -15,7 +15,7 @@ not add to them except where said:
   "AGENT FLYING"): the input, the sim's next control step (10.5 Hz) and the next state;
 - key to drone moving in the 3D view: W pressed on a demonstration waiting for the person to the
   end of the view's first animation frame with the drone's new pose, and that path in stages
-  (``app/bench_motion.py``: server's input, sim step, viser push, pose in the view's page, frame);
+  (``app/bench/motion.py``: server's input, sim step, viser push, pose in the view's page, frame);
 - policy refresh after a demonstration: a demonstration flown down to its end with the keyboard
   (S held), from the page seeing the episode's end to it seeing a newer policy version; and the
   server's own ``policy_latency_s`` (samples committed to the version flying) of that version.
@@ -31,8 +31,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from app.bench_motion import MOTION_HOOK, measure_motion
-from app.serverproc import Server
+from app.bench.motion import MOTION_HOOK, measure_motion
+from app.bench.serverproc import Server
 from app.sim.timing import quantile
 from col_core.bench.runner import command_line
 

@@ -151,7 +151,7 @@ def _input(action, takeover: bool, seq: int) -> dict:
 def run_participant(cfg: LiveCycleConfig, participant: int, work: Path, log=print) -> ParticipantResult:
     from websockets.sync.client import connect
 
-    from app.serverproc import Server
+    from app.bench.serverproc import Server
 
     budget = cfg.budget()
     args = ["--new-run", "--no-viewer", "--switching", "budget", "--budget", str(cfg.demo_episodes),
@@ -412,6 +412,3 @@ def main(argv: list[str] | None = None) -> int:
             tmp.cleanup()
     return 0
 
-
-if __name__ == "__main__":
-    sys.exit(main())

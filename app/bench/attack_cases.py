@@ -1,4 +1,4 @@
-"""The websocket fuzzer's frames for ``col bench attack`` (``app/bench_attack.py``).
+"""The websocket fuzzer's frames for ``col bench attack`` (``app/bench/attack.py``).
 
 ``ws_cases(seed)`` yields ``(name, frame, expected)``: every frame here is one the server must
 refuse. ``expected`` is ``"error"`` (an error reply, the connection kept open: docs/api.md,

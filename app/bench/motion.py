@@ -34,7 +34,7 @@ import random
 import statistics
 import time
 
-from app.serverproc import poll_until
+from app.bench.serverproc import poll_until
 
 POLL_S = 0.01
 """Seconds between the bench's polls of the server and the view."""
