@@ -18,13 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
+from app.sim.env import ENV_ID, model_hash
+from app.store import StepRecord, Store
 from col_core.bench.runner import command_line, mean_se
 from col_core.envs.quadrotor.landing import CONTROL_HZ, QuadrotorLandingEnv
 from col_core.envs.quadrotor.state import mj_state
 from col_core.pilots import QuadrotorPilot
-
-from app.sim.env import ENV_ID, model_hash
-from app.store import StepRecord, Store
 
 
 def fly_hour(store: Store, steps: int, seed: int = 0) -> int:

@@ -26,8 +26,8 @@ import threading
 import time
 from pathlib import Path
 
-from app.control import FLOOD_LIMIT
 from app.bench.serverproc import Server
+from app.control import FLOOD_LIMIT
 from col_core.envs.quadrotor.landing import CONTROL_HZ
 
 FLOOD_SECONDS = 5.0

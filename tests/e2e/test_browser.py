@@ -11,8 +11,8 @@ import time
 
 import pytest
 
-from app.store import Store
 from app.bench.serverproc import Server
+from app.store import Store
 from tests.helpers import CHROMIUM, not_blank, wait_for
 
 FAKE_PAD = """

@@ -9,8 +9,8 @@ import pytest
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from app.store import Store
 from app.bench.serverproc import Server
+from app.store import Store
 
 
 def pump_input(url: str, seconds: float, takeover=False):

@@ -15,8 +15,8 @@ import time
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from app.control import FLOOD_LIMIT
 from app.bench.serverproc import Server
+from app.control import FLOOD_LIMIT
 from tests.helpers import signed_server
 
 CONNECTIONS = 10

@@ -25,10 +25,10 @@ from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
 from app.auth import Authenticator, FailureLimiter
+from app.bench.serverproc import Server
 from app.cli import main
 from app.control import MAX_MESSAGE_BYTES, InputError, parse_message
 from app.main import ASSETS, Settings, create_app
-from app.bench.serverproc import Server
 from app.store import Store, default_url
 from tests.helpers import signed_server as start_signed_server
 
