@@ -19,6 +19,9 @@ recorded) meets, one phase after the other:
 5. ``flood``: ``--connections`` websocket connections of the trainer, each sending ``--flood-rate``
    messages a second (under the per-connection limit), reconnecting when closed.
 
+Phases 1-2 are ``attack_fuzz.py``'s, 3-5 ``attack_load.py``'s; this module runs them, watches the
+server and reports.
+
 Beside each phase a monitor samples, every 0.25 s: the sim's ticks and overruns (``/api/stats``;
 ticks/s over the time it was neither paused nor waiting for a person), the server's resident
 memory, and the longest span of flight not yet committed (now minus the wall time of the newest
@@ -28,35 +31,26 @@ step in the store, while the sim records; the recorder commits at least every 2 
 
 from __future__ import annotations
 
-import asyncio
 import itertools
 import json
 import os
-import random
-import socket
 import sqlite3
 import tempfile
 import threading
 import time
-import urllib.request
-from collections import Counter
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from app.bench.attack_cases import ws_cases
+from app.bench.attack_fuzz import attack_openapi, attack_websocket
+from app.bench.attack_load import FLUSH_S, attack_bodies, attack_flood, attack_labels
 from app.bench.serverproc import Server
-from app.sim import SimConfig
 from col_core.envs.quadrotor.landing import CONTROL_HZ
 
 GOAL_TICKS_PER_S = 10.4
 GOAL_RSS_MB = 1024.0
-FLUSH_S = SimConfig().flush_every_s
 FLUSH_SLACK_S = 1.0 / CONTROL_HZ + 0.25
 """The flush is checked once a control step (it comes 2.0-2.1 s after the last), and the monitor
 samples every 0.25 s: a longer span than flush + this is a stall of the recorder."""
-WS_FUZZ_RATE = 100.0
-"""Frames a second of the websocket fuzzer (the flood limit is 200)."""
 
 
 @dataclass(frozen=True)
@@ -170,229 +164,6 @@ def _uncommitted(samples: list[dict]) -> list[float]:
         elif x["newest_step"] is not None or since is not None:
             spans.append(x["wall"] - max(x["newest_step"] or 0.0, since or 0.0))
     return spans
-
-
-# ----------------------------------------------------------------------------- 1. schemathesis
-
-
-def attack_openapi(srv: Server, token: str, examples: int) -> dict:
-    """Schemathesis over the schema, with and without the token: cases, statuses, failed checks."""
-    import schemathesis
-    from schemathesis import GenerationMode
-
-    schema = schemathesis.openapi.from_url(srv.url + "/openapi.json")
-    codes, failures, errors = Counter(), Counter(), []
-    passes = [({"Authorization": f"Bearer {token}"}, examples), ({}, max(1, examples // 3))]
-    for headers, n in passes:
-        for result in schema.get_all_operations():
-            op = result.ok()
-            for mode in (GenerationMode.POSITIVE, GenerationMode.NEGATIVE):
-                try:
-                    _fuzz(srv, op, mode, n, headers, codes, failures)
-                except Exception as exc:  # the strategy could not generate (e.g. no invalid case exists)
-                    errors.append(f"{op.label} {mode.value}: {type(exc).__name__}")
-    return {"cases": sum(codes.values()), "status": dict(sorted(codes.items())),
-            "5xx": sum(v for k, v in codes.items() if k >= 500), "check_failures": dict(failures.most_common(20)),
-            "not_generated": errors}  # fmt: skip
-
-
-def _fuzz(srv: Server, op, mode, n: int, headers: dict, codes: Counter, failures: Counter) -> None:
-    """``n`` cases of one operation: each sent, its status counted, the response checked."""
-    from hypothesis import HealthCheck, Phase, given, settings
-    from schemathesis.checks import not_a_server_error
-    from schemathesis.specs.openapi.checks import (
-        content_type_conformance,
-        response_schema_conformance,
-        status_code_conformance,  # fmt: skip
-    )
-
-    checks = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance]
-
-    @settings(max_examples=n, deadline=None, database=None, phases=[Phase.generate],
-              suppress_health_check=list(HealthCheck), derandomize=True)  # fmt: skip
-    @given(case=op.as_strategy(generation_mode=mode))
-    def one(case):
-        r = case.call(base_url=srv.url, headers=headers, timeout=30)
-        codes[r.status_code] += 1
-        try:
-            case.validate_response(r, checks=checks)
-        except Exception as exc:  # a FailureGroup of the checks that failed
-            for f in getattr(exc, "exceptions", [exc]):
-                failures[f"{op.label}: {getattr(f, 'title', type(f).__name__)}"] += 1
-
-    one()
-
-
-# ----------------------------------------------------------------------------- 2. websocket fuzzer
-
-
-def attack_websocket(ws_url: str, seed: int) -> dict:
-    """Each malformed frame on an open connection: its answer (error, or close 1009 if oversize)."""
-    from websockets.exceptions import ConnectionClosed
-    from websockets.sync.client import connect
-
-    outcomes, failures, ws = Counter(), [], None
-    for name, frame, expect in ws_cases(seed):
-        time.sleep(1.0 / WS_FUZZ_RATE)  # under the flood limits: each frame is judged on its own
-        if ws is None:
-            ws = connect(ws_url, open_timeout=30, max_size=1 << 20)
-        try:
-            ws.send(frame)
-            got = _answer(ws)
-        except ConnectionClosed as exc:
-            got, ws = f"close {exc.rcvd.code if exc.rcvd else 'abnormal'}", None
-        outcomes[got] += 1
-        if got != expect:
-            failures.append(f"{name}: {got} (expected {expect})")
-        if ws is not None and got.startswith("close"):
-            ws = None
-    if ws is not None:
-        ws.close()
-    return {"cases": sum(outcomes.values()), "outcomes": dict(outcomes), "failures": len(failures),
-            "failed": failures[:10]}  # fmt: skip
-
-
-def _answer(ws, timeout: float = 5.0) -> str:
-    """``"error"`` at the first error reply (state messages skipped); ConnectionClosed passes."""
-    deadline = time.monotonic() + timeout
-    while (left := deadline - time.monotonic()) > 0:
-        try:
-            msg = json.loads(ws.recv(timeout=left))
-        except TimeoutError:
-            break
-        if msg.get("type") == "error":
-            return "error"
-    return "no answer"
-
-
-# ----------------------------------------------------------------------------- 3. large bodies
-
-
-def attack_bodies(srv: Server, clients: int, body_mb: float, seconds: float) -> dict:
-    """``clients`` threads, each streaming ``body_mb`` MB bodies to the sign-in route without a token."""
-    statuses, lock = Counter(), threading.Lock()
-    t_end = time.monotonic() + seconds
-
-    def client(i: int) -> None:
-        n = 0
-        while time.monotonic() < t_end:
-            status = _big_request(srv.port, int(body_mb * 2**20), chunked=(i + n) % 2 == 1)
-            with lock:
-                statuses[status] += 1
-            n += 1
-
-    threads = [threading.Thread(target=client, args=(i,)) for i in range(clients)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(seconds + 120)
-    return {"cases": sum(statuses.values()), "status": dict(statuses),
-            "5xx": sum(v for k, v in statuses.items() if k.startswith("5"))}  # fmt: skip
-
-
-def _big_request(port: int, size: int, chunked: bool) -> str:
-    """Stream a ``size``-byte body until the server answers or closes; its status (or what happened)."""
-    chunk = b"x" * 65536
-    length = "Transfer-Encoding: chunked" if chunked else f"Content-Length: {size}"
-    head = (f"POST /api/auth/login HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\n"
-            f"{length}\r\nConnection: close\r\n\r\n").encode()  # fmt: skip
-    frame = f"{len(chunk):x}\r\n".encode() + chunk + b"\r\n" if chunked else chunk
-    with socket.create_connection(("127.0.0.1", port), timeout=30) as s:
-        try:
-            s.sendall(head)
-            for _ in range(size // len(chunk)):
-                s.sendall(frame)
-            s.sendall(b"0\r\n\r\n" if chunked else b"")
-        except OSError:  # refused mid-body: the answer is waiting
-            pass
-        try:
-            line = s.recv(64).split(b"\r\n")[0].decode(errors="replace")
-        except OSError as exc:
-            return f"no answer ({type(exc).__name__})"
-    parts = line.split()
-    return parts[1] if len(parts) > 1 and parts[0].startswith("HTTP/") else f"no answer ({line[:20]!r})"
-
-
-# ----------------------------------------------------------------------------- 4. retried labels
-
-
-def attack_labels(srv: Server, token: str, ids: int, repeats: int, seconds: float) -> dict:
-    """Each live label sent, then resent ``repeats`` times (HTTP and websocket alternately) over
-    ``seconds`` while the sim steps: how many were stored per ``client_id``."""
-    from websockets.sync.client import connect
-
-    keys = [f"storm-{random.getrandbits(32):08x}-{i}" for i in range(ids)]
-    sends = [(k, r) for r in range(repeats + 1) for k in keys]
-    statuses, posts, gap = Counter(), [], seconds / max(1, len(sends))
-    t0 = time.monotonic()
-    with connect(f"{srv.url.replace('http', 'ws')}/ws/control?token={token}", open_timeout=30) as ws, \
-            ThreadPoolExecutor(8) as pool:  # the HTTP ones concurrently: the storm keeps its pace
-        for n, (key, r) in enumerate(sends):
-            time.sleep(max(0.0, t0 + n * gap - time.monotonic()))
-            body = {"label": "good" if n % 2 else "bad", "client_id": key}
-            if r % 2 == 0:
-                posts.append(pool.submit(_post, srv, "/api/sim/label", body))
-            else:
-                ws.send(json.dumps({"type": "label", **body}))
-                statuses["ws"] += 1
-        statuses.update(f.result() for f in posts)
-    time.sleep(FLUSH_S + 1.0)  # the last labels reach the store
-    with sqlite3.connect(f"file:{srv.data_dir / 'col.db'}?mode=ro", uri=True) as db:
-        stored = dict(db.execute("SELECT client_id, count(*) FROM labels WHERE client_id LIKE 'storm-%' "
-                                 "GROUP BY client_id").fetchall())  # fmt: skip
-    counts = Counter(stored.get(k, 0) for k in keys)
-    return {"cases": len(sends), "status": dict(statuses), "5xx": sum(v for k, v in statuses.items()
-            if str(k).startswith("5")), "labels": ids, "stored_once": counts.get(1, 0),
-            "stored_twice_or_more": sum(v for c, v in counts.items() if c > 1), "missing": counts.get(0, 0)}  # fmt: skip
-
-
-def _post(srv: Server, path: str, body: dict) -> str:
-    req = urllib.request.Request(srv.url + path, data=json.dumps(body).encode(), method="POST",
-                                 headers={"Content-Type": "application/json", "Authorization": f"Bearer {srv.token}"})
-    try:
-        with urllib.request.urlopen(req, timeout=30) as r:
-            return str(r.status)
-    except urllib.error.HTTPError as exc:
-        return str(exc.code)
-
-
-# ----------------------------------------------------------------------------- 5. flood
-
-
-def attack_flood(srv: Server, token: str, connections: int, rate: float, seconds: float) -> dict:
-    """``connections`` clients of one user, each at ``rate`` messages/s; closed ones reconnect."""
-    before = srv.get("/api/stats")["input_messages"]
-    out = asyncio.run(_flood(f"{srv.url.replace('http', 'ws')}/ws/control?token={token}", connections, rate, seconds))
-    out["accepted_per_s"] = (srv.get("/api/stats")["input_messages"] - before) / seconds
-    return out
-
-
-async def _flood(url: str, connections: int, rate: float, seconds: float) -> dict:
-    from websockets.asyncio.client import connect
-    from websockets.exceptions import ConnectionClosed, InvalidStatus
-
-    msg = json.dumps({"type": "input", "seq": 0, "axes": [0.0, 0.0, 0.0, 0.0], "takeover": False,
-                      "source": "gamepad", "age_ms": 0})  # fmt: skip
-    closes, sent, refused = Counter(), [0], [0]
-    t_end = time.monotonic() + seconds
-
-    async def client() -> None:
-        while time.monotonic() < t_end:
-            try:
-                async with connect(url, open_timeout=30, max_queue=None) as ws:
-                    while time.monotonic() < t_end:
-                        await ws.send(msg)
-                        sent[0] += 1
-                        await asyncio.sleep(1.0 / rate)
-            except ConnectionClosed as exc:
-                closes[exc.rcvd.code if exc.rcvd else "abnormal"] += 1
-                await asyncio.sleep(0.1)
-            except (InvalidStatus, OSError, TimeoutError):
-                refused[0] += 1
-                await asyncio.sleep(0.1)
-
-    await asyncio.gather(*(client() for _ in range(connections)))
-    return {"cases": sent[0], "sent_per_s": sent[0] / seconds, "closed": dict(closes), "refused": refused[0]}
 
 
 # ----------------------------------------------------------------------------- the run
