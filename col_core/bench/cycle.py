@@ -4,12 +4,13 @@ and mean ± s.e. (``col_core.cycle.run_full_cycles``; docs/learning.md)."""
 
 from __future__ import annotations
 
-import argparse
 import time
+from dataclasses import dataclass, replace
+from typing import Annotated
 
 from col_core.bench.runner import command_line, mean_se
+from col_core.cli import Opt, flat, parse
 from col_core.cycle import FULL_PROGRESSION, FullCycleConfig, run_full_cycles
-from col_core.learn.history import DEFAULT_HISTORY
 
 
 def report(rows: list[dict], command: str, gusts: bool, history: int, eval_episodes: int, wall_s: float) -> str:
@@ -32,31 +33,45 @@ def report(rows: list[dict], command: str, gusts: bool, history: int, eval_episo
     return "\n".join(lines)
 
 
+#: The bench evaluates the seed's 100 landings after each stage; ``FullCycleConfig``'s own
+#: default (50) keeps the tests short. This instance is where the bench's defaults differ.
+DEFAULTS = FullCycleConfig(eval_episodes=100)
+
+
+@dataclass(frozen=True)
+class CycleBench:
+    """The whole Cycle-of-Learning offline with simulated people: success after each stage."""
+
+    cycle: Annotated[FullCycleConfig, flat] = DEFAULTS
+    """One participant's cycle (``participant`` is set per participant: 0 .. N-1)."""
+    participants: int = 5
+    """Simulated participants (seeds 0 .. N-1), one cycle each."""
+    workers: int = 2
+    """Processes the participants' cycles run in."""
+
+    def __post_init__(self) -> None:
+        if self.participants < 1 or self.workers < 1:
+            raise ValueError("--participants and --workers must be >= 1")
+
+
+#: The options of ``col bench cycle`` among ``FullCycleConfig``'s fields.
+SHOWN = {FullCycleConfig: {"gusts": Opt(), "demo_episodes": Opt(), "intervention_episodes": Opt(),
+                           "evaluation_episodes": Opt(), "rl_episodes": Opt(), "eval_episodes": Opt(),
+                           "history": Opt(metavar="K")}}
+
+
+def options(argv: list[str] | None = None) -> CycleBench:
+    """``col bench cycle``'s command line, parsed (``--help``: the options; exit 2 on a bad one)."""
+    return parse(CycleBench, argv, prog="col bench cycle", shown=SHOWN)
+
+
 def main(argv: list[str] | None = None) -> int:
-    d = FullCycleConfig()  # the defaults live in the config
-    p = argparse.ArgumentParser(prog="col bench cycle", description=__doc__.splitlines()[0])
-    p.add_argument("--participants", type=int, default=5)
-    p.add_argument("--gusts", action="store_true")
-    p.add_argument("--demo-episodes", type=int, default=d.demo_episodes)
-    p.add_argument("--intervention-episodes", type=int, default=d.intervention_episodes)
-    p.add_argument("--evaluation-episodes", type=int, default=d.evaluation_episodes)
-    p.add_argument("--rl-episodes", type=int, default=d.rl_episodes)
-    p.add_argument("--eval-episodes", type=int, default=100,
-                   help="landings evaluated after each stage (the seed's 100; the config's own default is "
-                        f"{d.eval_episodes}, for tests)")
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--history", type=int, default=DEFAULT_HISTORY, metavar="K", help="observation history k")
-    a = p.parse_args(argv)
-    try:
-        cfgs = [FullCycleConfig(participant=i, gusts=a.gusts, demo_episodes=a.demo_episodes,
-                                intervention_episodes=a.intervention_episodes,
-                                evaluation_episodes=a.evaluation_episodes, rl_episodes=a.rl_episodes,
-                                eval_episodes=a.eval_episodes, history=a.history) for i in range(a.participants)]
-    except ValueError as e:
-        p.error(str(e))
+    a = options(argv)
+    cfgs = [replace(a.cycle, participant=i) for i in range(a.participants)]
     t0 = time.perf_counter()
     rows = run_full_cycles(cfgs, workers=a.workers)
-    print(report(rows, command_line("cycle", argv), a.gusts, a.history, a.eval_episodes, time.perf_counter() - t0))
+    c = a.cycle
+    print(report(rows, command_line("cycle", argv), c.gusts, c.history, c.eval_episodes, time.perf_counter() - t0))
     return 0
 
 

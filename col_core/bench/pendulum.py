@@ -15,12 +15,14 @@ and the learning curve (evaluation return against training episodes, mean over s
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
+
+from col_core.cli import Opt, every, flat, parse
 
 ENVS = ("Pendulum-v1", "col/PendulumHeavy-v0", "col/PendulumLong-v0", "col/PendulumLowGravity-v0")
 SATISFACTORY = -200.0  # the seed's mark per episode
@@ -32,21 +34,31 @@ class PendulumBenchConfig:
     """Budget of ``col bench pendulum`` (training episodes of 200 steps)."""
 
     episodes: int = 100
+    """Training episodes (200 steps each) per run."""
     seeds: int = 2
+    """Runs per env (seeds 0 .. N-1)."""
     eval_every: int = 10
     """Training episodes between evaluations of the deterministic actor."""
     eval_episodes: int = 5
+    """Episodes of each evaluation during training."""
     final_episodes: int = 20
+    """Episodes of the final evaluation."""
     learning_starts: int = 1_000
     """Random-policy-free warm-up: env steps before the first update (not in the seed)."""
     workers: int = 1
+    """Parallel runs (processes)."""
     envs: tuple[str, ...] = ENVS
+    """The envs to train on."""
 
     def __post_init__(self) -> None:
         if min(self.episodes, self.seeds, self.eval_every, self.eval_episodes, self.final_episodes, self.workers) < 1:
             raise ValueError("budgets must be >= 1")
         if not set(self.envs) <= set(ENVS):
             raise ValueError(f"envs must be among {ENVS}")
+
+
+SHOWN = every(PendulumBenchConfig, envs=Opt(choices=ENVS))
+"""``col bench pendulum``'s options: every field of the config."""
 
 
 def make_env(env_id: str):
@@ -118,30 +130,31 @@ def render(results: list[dict], command: str, cfg: PendulumBenchConfig) -> str:
     return "\n".join(lines)
 
 
+@dataclass(frozen=True)
+class PendulumBench:
+    """DDPG with the seed's settings on Pendulum-v1 and its three variants."""
+
+    bench: Annotated[PendulumBenchConfig, flat] = PendulumBenchConfig()
+    save: bool = True
+    """Write the results as JSON under data/bench (``--no-save``: print only)."""
+
+
+def options(argv: list[str] | None = None) -> PendulumBench:
+    """``col bench pendulum``'s command line, parsed (``--help``: the options; exit 2 on a bad one)."""
+    return parse(PendulumBench, argv, prog="col bench pendulum", shown={PendulumBenchConfig: SHOWN})
+
+
 def main(argv: list[str] | None = None) -> int:
     from col_core.bench.learn import _map, save
     from col_core.bench.runner import command_line
 
-    d = PendulumBenchConfig()
-    p = argparse.ArgumentParser(prog="col bench pendulum", description=__doc__.splitlines()[0])
-    p.add_argument("--episodes", type=int, default=d.episodes, help="training episodes (200 steps each) per run")
-    p.add_argument("--seeds", type=int, default=d.seeds)
-    p.add_argument("--eval-every", type=int, default=d.eval_every, help="training episodes between evaluations")
-    p.add_argument("--eval-episodes", type=int, default=d.eval_episodes)
-    p.add_argument("--final-episodes", type=int, default=d.final_episodes)
-    p.add_argument("--learning-starts", type=int, default=d.learning_starts)
-    p.add_argument("--workers", type=int, default=d.workers)
-    p.add_argument("--envs", nargs="+", choices=ENVS, default=list(ENVS))
-    p.add_argument("--no-save", action="store_true")
-    a = p.parse_args(argv)
-    cfg = PendulumBenchConfig(episodes=a.episodes, seeds=a.seeds, eval_every=a.eval_every,
-                              eval_episodes=a.eval_episodes, final_episodes=a.final_episodes,
-                              learning_starts=a.learning_starts, workers=a.workers, envs=tuple(a.envs))
+    a = options(argv)
+    cfg = a.bench
     t0 = time.perf_counter()
     results = _map(run_one, [(e, s, cfg) for e in cfg.envs for s in range(cfg.seeds)], cfg.workers)
     print(render(results, command_line("pendulum", argv), cfg))
     print(f"  ({time.perf_counter() - t0:.0f} s)")
-    if not a.no_save:
+    if a.save:
         print(f"  saved {save(results, 'pendulum')}")
     return 0
 

@@ -14,12 +14,14 @@ training (``--final-episodes`` seeded episodes), each mean +- s.e. over seeds.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
+
+from col_core.cli import Opt, every, flat, parse
 
 IDS = {"static": "col/TargetTracking-v0", "linear": "col/TargetTrackingLinear-v0",
        "random": "col/TargetTrackingRandom-v0"}
@@ -34,12 +36,17 @@ class TrackingBenchConfig:
     episodes: int = 300
     """Training episodes per run (the seed: 20,000 per agent, 50,000 for the best)."""
     seeds: int = 2
+    """Runs per (motion, batch) (seeds 0 .. N-1)."""
     batches: tuple[int, ...] = BATCHES
+    """Episodes per PPO update, one run each."""
     motions: tuple[str, ...] = tuple(IDS)
+    """The target's motions to train on."""
     block: int = 100
     """Training episodes per point of the learning curve."""
     final_episodes: int = 20
+    """Episodes of the final evaluation."""
     workers: int = 1
+    """Parallel runs (processes)."""
 
     def __post_init__(self) -> None:
         if min(self.episodes, self.seeds, self.block, self.final_episodes, self.workers, *self.batches) < 1:
@@ -120,23 +127,27 @@ def render(results: list[dict], command: str, cfg: TrackingBenchConfig) -> str:
     return "\n".join(lines)
 
 
+@dataclass(frozen=True)
+class TrackingBench:
+    """PPO+GAE with 20/60/100-episode batches on the strap-down camera tracking task."""
+
+    bench: Annotated[TrackingBenchConfig, flat] = TrackingBenchConfig()
+    save: bool = True
+    """Write the results as JSON under data/bench (``--no-save``: print only)."""
+
+
+def options(argv: list[str] | None = None) -> TrackingBench:
+    """``col bench tracking``'s command line, parsed (``--help``: the options; exit 2 on a bad one)."""
+    return parse(TrackingBench, argv, prog="col bench tracking",
+                 shown={TrackingBenchConfig: every(TrackingBenchConfig, motions=Opt(choices=tuple(IDS)))})
+
+
 def main(argv: list[str] | None = None) -> int:
     from col_core.bench.learn import save
     from col_core.bench.runner import command_line, process_pool
 
-    d = TrackingBenchConfig()
-    p = argparse.ArgumentParser(prog="col bench tracking", description=__doc__.splitlines()[0])
-    p.add_argument("--episodes", type=int, default=d.episodes, help="training episodes per run")
-    p.add_argument("--seeds", type=int, default=d.seeds)
-    p.add_argument("--batches", type=int, nargs="+", default=list(d.batches), help="episodes per PPO update")
-    p.add_argument("--motions", nargs="+", choices=tuple(IDS), default=list(d.motions))
-    p.add_argument("--block", type=int, default=d.block, help="training episodes per learning-curve point")
-    p.add_argument("--final-episodes", type=int, default=d.final_episodes)
-    p.add_argument("--workers", type=int, default=d.workers)
-    p.add_argument("--no-save", action="store_true")
-    a = p.parse_args(argv)
-    cfg = replace(d, episodes=a.episodes, seeds=a.seeds, batches=tuple(a.batches), motions=tuple(a.motions),
-                  block=a.block, final_episodes=a.final_episodes, workers=a.workers)
+    a = options(argv)
+    cfg = a.bench
     jobs = [(b, m, s, cfg) for m in cfg.motions for b in cfg.batches for s in range(cfg.seeds)]
     t0 = time.perf_counter()
     results = []
@@ -147,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"final {100 * r['final_fraction']:.1f}% of the minute ({r['wall_s']:.0f} s)", flush=True)
     print(render(results, command_line("tracking", argv), cfg))
     print(f"  ({time.perf_counter() - t0:.0f} s)")
-    if not a.no_save:
+    if a.save:
         print(f"  saved {save(results, 'tracking')}")
     return 0
 
