@@ -11,7 +11,8 @@ Subcommands:
                     print each episode's outcome; the main job until the web app exists
     col bench env   simulation speed: control steps/s, real-time factor, overhead over mj_step
     col bench pilots  success rates / returns of the scripted pilots and simulated humans
-    col train       train one algorithm on one env from demonstrations (checkpoints, CSV under data/)
+    col train       train one algorithm on one env from demonstrations (checkpoints, CSV under data/;
+                    app/train.py, its options generated from RunConfig and TrainConfig)
     col eval        evaluate a checkpoint over seeded episodes
     col bench learn the seed's learning comparisons (lunar, quadrotor, throughput tables)
     col sweep       hyper-parameter search over a run's configs with Ray Tune and ASHA (extra col[ray])
@@ -53,71 +54,6 @@ def _fly(args: argparse.Namespace) -> int:
         f"mean reward {summary['mean_reward']:.3f}"
     )
     return 0
-
-
-def _train(args: argparse.Namespace) -> int:
-    import time
-    from pathlib import Path
-
-    from col_core.learn.registry import ALGORITHMS
-    from col_core.learn.run import RunConfig, run
-    from col_core.learn.trainer import TrainConfig
-
-    overrides = {}
-    if args.pretrain_steps is not None:
-        overrides["pretrain_steps"] = args.pretrain_steps
-    if args.q_scale is not None:
-        overrides["q_scale"] = args.q_scale
-    if args.noise is not None:
-        overrides["noise"] = args.noise
-    if args.pretrain_loss is not None:
-        overrides["pretrain_loss"] = args.pretrain_loss
-    spec = ALGORITHMS[args.algo]
-    if args.ensemble is not None:
-        if spec.off_policy:
-            raise SystemExit("--ensemble is a BC setting (--algo bc or hg-dagger)")
-        overrides["ensemble"] = args.ensemble
-    if args.critic_ensemble is not None:
-        if not spec.off_policy:
-            raise SystemExit("--critic-ensemble is an actor-critic setting (not --algo bc or hg-dagger)")
-        overrides["critic_ensemble"] = args.critic_ensemble
-    utd = args.updates_per_step if args.updates_per_step is not None else spec.updates_per_step
-    train = TrainConfig(env_steps=args.env_steps, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
-                        final_eval_episodes=args.final_eval_episodes, seed=args.seed, updates_per_step=utd)
-    config = RunConfig(env_id=args.env, algo=args.algo, demos=args.demos, demonstrator=args.demonstrator,
-                       train=train, algo_overrides=overrides, history=args.history, demos_from=args.demos_from,
-                       delay_compensation=args.delay_compensation)
-    name = args.name or f"{args.algo}-{args.env.replace('/', '_')}-s{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
-    out = Path(args.out) / name
-    bar = _Bar(args.env_steps)
-    final = run(config, out=out, progress=bar)
-    bar.close()
-    if "recipe" in final:
-        print(f"{args.algo} chose {final['recipe']} from the demonstrations' reward (docs/learning.md, 'One default')")
-    print(f"final ({train.final_eval_episodes} episodes, history k={final['history']}): return {final['eval_return']:.2f} "
-          f"+- {final['eval_se']:.2f}, success {100 * final['eval_success']:.1f}%")
-    print(f"run directory: {out}  (metrics.csv, checkpoints/)")
-    return 0
-
-
-class _Bar:
-    """tqdm over environment steps, fed by the trainer's log rows."""
-
-    def __init__(self, total: int):
-        from tqdm import tqdm
-
-        self.bar = tqdm(total=total, unit="step", dynamic_ncols=True)
-
-    def __call__(self, row: dict) -> None:
-        steps = int(row.get("env_steps", 0))
-        self.bar.update(max(0, steps - self.bar.n))
-        if "eval_return" in row:
-            self.bar.set_postfix(phase=row["phase"], eval=f"{row['eval_return']:.1f}")
-        elif "loss" in row:
-            self.bar.set_postfix(phase=row["phase"], updates=row["updates"], loss=f"{row['loss']:.3f}")
-
-    def close(self) -> None:
-        self.bar.close()
 
 
 def _eval(args: argparse.Namespace) -> int:
@@ -396,40 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("sweep", help="hyper-parameter search with Ray Tune and ASHA (--help: its options)")
 
-    from col_core.learn.registry import ALGORITHMS
-
-    tr = sub.add_parser("train", help="train one algorithm on one env")
-    tr.add_argument("--env", default="LunarLanderContinuous-v3")
-    tr.add_argument("--algo", choices=tuple(ALGORITHMS), default="col")
-    tr.add_argument("--demos", type=int, default=20)
-    tr.add_argument("--demonstrator", choices=("clean", "human"), default="clean")
-    tr.add_argument("--env-steps", type=int, default=50_000)
-    tr.add_argument("--pretrain-steps", type=int, default=None, help="default: the algorithm's (2e4 for CoL)")
-    tr.add_argument("--q-scale", choices=("none", "mean_abs"), default=None)
-    tr.add_argument("--noise", choices=("ou", "gaussian", "none"), default=None)
-    tr.add_argument("--pretrain-loss", choices=("col", "bc", "bc+q1"), default=None)
-    tr.add_argument("--eval-every", type=int, default=5_000)
-    tr.add_argument("--eval-episodes", type=int, default=20)
-    tr.add_argument("--final-eval-episodes", type=int, default=100)
-    tr.add_argument("--seed", type=int, default=0)
-    tr.add_argument("--ensemble", type=int, default=None, metavar="N",
-                    help="BC only: the mean action of N networks trained independently (default 1)")
-    tr.add_argument("--critic-ensemble", type=int, default=None, metavar="N",
-                    help="actor-critics: N critics, TD target the minimum of 2 random ones (default: the algorithm's)")
-    tr.add_argument("--updates-per-step", type=int, default=None, metavar="U",
-                    help="gradient updates per environment step (default: the algorithm's, 1 but for rlpd's 4)")
-    tr.add_argument("--history", type=int, default=None, metavar="K",
-                    help=f"observation history: the last K observations and actions besides the current one "
-                         f"(default: {DEFAULT_HISTORY} on the quadrotor tasks, 0 elsewhere)")
-    tr.add_argument("--delay-compensation", type=float, default=None, metavar="S",
-                    help="BC from a person's demos imitates their action S seconds after each observation "
-                         "(their reaction delay; default 0.3 for people's data on the quadrotor, 0 otherwise)")
-    tr.add_argument("--demos-from", default=None, metavar="minari:ID",
-                    help="demonstrations from a Minari dataset (its human steps; its spaces must be the env's) "
-                         "instead of --demos episodes of the demonstrator")
-    tr.add_argument("--out", default="data/runs", help="parent directory of the run directory")
-    tr.add_argument("--name", default=None, help="run directory name (default: algo-env-seed-time)")
-    tr.set_defaults(func=_train)
+    sub.add_parser("train", help="train one algorithm on one env (--help: its options)")
 
     ev = sub.add_parser("eval", help="evaluate a checkpoint")
     ev.add_argument("checkpoint")
@@ -450,6 +353,10 @@ def main(argv: list[str] | None = None) -> int:
         from col_core.learn import sweep
 
         return int(sweep.main(argv[1:]) or 0)
+    if argv[:1] == ["train"]:  # generated from RunConfig and TrainConfig (col_core/cli.py)
+        from app import train
+
+        return int(train.main(argv[1:]) or 0)
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "episodes", 1) < 1:

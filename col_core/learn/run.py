@@ -34,7 +34,9 @@ class RunConfig:
     """What to train, on what, from which demonstrations."""
 
     env_id: str = "LunarLanderContinuous-v3"
+    """The gymnasium id of the env (``col/...``: this project's tasks)."""
     algo: str = "col"
+    """The algorithm, a name of ``registry.ALGORITHMS``."""
     demos: int = 20
     """Demonstration episodes (ignored by algorithms that use none)."""
     demonstrator: str = "clean"

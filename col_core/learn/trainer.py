@@ -41,10 +41,13 @@ class TrainConfig:
     eval_every: int = 5_000
     """Environment steps between evaluations."""
     eval_episodes: int = 20
+    """Episodes of each evaluation during training."""
     final_eval_episodes: int = 100
+    """Episodes of the final evaluation (the return reported)."""
     eval_seed: int = 10_000
     """Evaluation episode i is seeded ``eval_seed + i`` in every run."""
     seed: int = 0
+    """Seed of the networks, the exploration and the demonstrations."""
 
     def __post_init__(self) -> None:
         if self.env_steps < 0 or self.updates_per_step < 0 or self.eval_every < 1:
