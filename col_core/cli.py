@@ -76,6 +76,13 @@ def every(cls: type, **opts: Opt) -> dict[str, Opt]:
     return {f.name: opts.get(f.name, Opt()) for f in dataclasses.fields(cls)}
 
 
+def _joined(helptext):
+    """A field's docstring as one paragraph (tyro keeps some of its line breaks)."""
+    if callable(helptext):
+        return lambda: _joined(helptext())
+    return None if helptext is None else " ".join(helptext.split())
+
+
 def _optional(typ: Any) -> bool:
     return type(None) in getattr(typ, "__args__", ())
 
@@ -95,8 +102,8 @@ def registry(shown: Shown) -> ConstructorRegistry:
         names = {f.name for f in spec.fields}
         if unknown := set(opts) - names:
             raise TypeError(f"{info.type.__name__} has no field(s) {sorted(unknown)}")
-        fields = tuple(dataclasses.replace(f, type=opts[f.name].annotate(f.type) if f.name in opts
-                                           else Annotated[f.type, tyro.conf.Suppress])
+        fields = tuple(dataclasses.replace(f, type=opts[f.name].annotate(f.type), helptext=_joined(f.helptext))
+                       if f.name in opts else dataclasses.replace(f, type=Annotated[f.type, tyro.conf.Suppress])
                        for f in spec.fields)
         return StructConstructorSpec(instantiate=spec.instantiate, fields=fields)
 

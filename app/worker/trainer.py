@@ -102,13 +102,17 @@ class WorkerConfig:
     """One worker process."""
 
     db_url: str
+    """SQLAlchemy URL of the store."""
     run_id: int
+    """The run whose steps it learns from (a row of the store)."""
     ckpt_dir: Path
+    """Where its versions (checkpoints) are written."""
     poll: float = 0.1
     """Seconds between polls of the store when idle (and the least between two while training)."""
     publish_every: float = 0.25
     """Seconds between intermediate checkpoints while training."""
     seed: int = 0
+    """Seed of the networks and of the batches."""
     parent_pid: int | None = None
     """Exit when this process is no longer our parent (the server died without stopping us)."""
     actor_critic: ActorCriticSettings = field(default_factory=ActorCriticSettings)
