@@ -1,0 +1,122 @@
+"""The command lines generated from the config dataclasses (col_core/cli.py): their defaults are
+the configs', a bad value exits 2 with a message, and the command lines the docs quote parse to
+the configs they mean (parsing only: nothing is trained)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from app.actor_critic import ActorCriticSettings
+from app.train import train_options
+from app.worker.__main__ import options as worker_options
+from app.worker.trainer import WorkerConfig
+from col_core.bench import cycle, pendulum, tracking
+from col_core.cycle import FullCycleConfig
+from col_core.learn.run import RunConfig
+from col_core.learn.trainer import TrainConfig
+
+WORKER = ["--db", "sqlite:///x.db", "--run-id", "3", "--ckpt-dir", "ckpt"]  # the required ones
+
+
+def test_bench_defaults_are_the_configs():
+    from col_core.bench.pendulum import PendulumBenchConfig
+    from col_core.bench.tracking import TrackingBenchConfig
+
+    assert pendulum.options([]).bench == PendulumBenchConfig()
+    assert tracking.options([]).bench == TrackingBenchConfig()
+    # col bench cycle: the config's defaults, except the landings evaluated after each stage,
+    # the seed's 100 (the config's 50 keeps the tests short): the one difference, on purpose
+    got = cycle.options([]).cycle
+    assert got == dataclasses.replace(FullCycleConfig(), eval_episodes=100) == cycle.DEFAULTS
+    assert FullCycleConfig().eval_episodes == 50
+
+
+def test_train_and_worker_defaults_are_the_configs():
+    a = train_options([])
+    assert a.run == RunConfig() and a.train == TrainConfig()
+    assert a.config().train.updates_per_step == 1 and a.config().algo_overrides == {}  # col's own
+    assert train_options(["--algo", "rlpd"]).config().train.updates_per_step == 4  # the recipe's ratio
+    w = worker_options(WORKER)
+    assert w == WorkerConfig("sqlite:///x.db", 3, w.ckpt_dir)
+    assert w.actor_critic == ActorCriticSettings() and w.actor_critic.col.pretrain_steps == 2000
+
+
+@pytest.mark.parametrize("parse, argv, message", [
+    (cycle.options, ["--rl-episodes", "x"], "--rl-episodes"),
+    (cycle.options, ["--demo-episodes", "0"], "at least one demonstration"),  # FullCycleConfig's own check
+    (cycle.options, ["--participants", "0"], "--participants"),
+    (pendulum.options, ["--envs", "Pendulum-v9"], "Pendulum-v9"),
+    (tracking.options, ["--seeds", "0"], "budgets must be >= 1"),
+    (train_options, ["--algo", "nope"], "nope"),
+    (train_options, ["--algo", "ddpg", "--ensemble", "3"], "--ensemble is a BC setting"),
+    (train_options, ["--demos-from", "hf:x"], "minari:"),
+    (train_options, ["--history", "-1"], "history"),
+    (worker_options, ["--run-id", "3"], "--db"),  # a required option missing
+    (worker_options, WORKER + ["--select-block", "-1"], "select_block"),
+    (worker_options, WORKER + ["--reward-source", "stars"], "stars"),
+])
+def test_a_bad_value_exits_2_with_a_message(parse, argv, message, capsys):
+    with pytest.raises(SystemExit) as exc:
+        parse(argv)
+    assert exc.value.code == 2
+    out = capsys.readouterr()
+    assert message in out.err + out.out
+
+
+def test_documented_bench_command_lines_parse_to_their_configs():
+    # docs/case_studies.md
+    p = pendulum.options("--episodes 100 --seeds 1 --eval-every 20 --eval-episodes 3 --final-episodes 10 "
+                         "--workers 2".split())
+    assert (p.bench.episodes, p.bench.seeds, p.bench.eval_every, p.bench.eval_episodes, p.bench.final_episodes,
+            p.bench.workers, p.save) == (100, 1, 20, 3, 10, 2, True)
+    t = tracking.options("--episodes 500 --seeds 2 --batches 20 60 100 --motions static random --block 100 "
+                         "--final-episodes 10 --workers 2 --no-save".split())
+    assert (t.bench.batches, t.bench.motions, t.save) == ((20, 60, 100), ("static", "random"), False)
+    # README: col bench cycle [--participants N] [--gusts] [--evaluation-episodes N] [--rl-episodes N]
+    c = cycle.options("--participants 3 --gusts --evaluation-episodes 4 --rl-episodes 40".split())
+    assert (c.participants, c.cycle.gusts, c.cycle.evaluation_episodes, c.cycle.rl_episodes) == (3, True, 4, 40)
+    assert c.cycle.eval_episodes == 100 and c.workers == 2
+
+
+def test_documented_train_command_lines_parse_to_their_configs():
+    quad = "col/QuadrotorLanding-v0"
+    # docs/learning.md
+    r = train_options(f"--env {quad} --algo bc --demos 10 --demonstrator clean --ensemble 5".split()).config()
+    assert (r.env_id, r.algo, r.demos, r.demonstrator, r.algo_overrides) == (quad, "bc", 10, "clean", {"ensemble": 5})
+    r = train_options(f"--env {quad} --algo bc --demos 3 --seed 1 --history 0".split()).config()
+    assert (r.demos, r.train.seed, r.history, r.k) == (3, 1, 0, 0)
+    r = train_options("--env LunarLanderContinuous-v3 --algo col+qnorm --demos 2 --env-steps 1500".split()).config()
+    assert (r.algo, r.demos, r.train.env_steps) == ("col+qnorm", 2, 1500)
+    r = train_options("--algo col --critic-ensemble 10 --updates-per-step 20".split()).config()
+    assert r.algo_overrides == {"critic_ensemble": 10} and r.train.updates_per_step == 20
+    # docs/data.md
+    r = train_options(f"--env {quad} --algo bc --demos-from minari:col/demo-v0".split()).config()
+    assert r.demos_from == "minari:col/demo-v0" and r.delay_s == 0.3
+    # the flags of --help before the generated CLI
+    r = train_options("--pretrain-steps 5000 --q-scale mean_abs --noise none --pretrain-loss bc+q1 "
+                      "--delay-compensation 0 --eval-every 40 --eval-episodes 1 --final-eval-episodes 2".split()).config()
+    assert r.algo_overrides == {"pretrain_steps": 5000, "q_scale": "mean_abs", "noise": "none", "pretrain_loss": "bc+q1"}
+    assert (r.delay_compensation, r.train.eval_every, r.train.eval_episodes, r.train.final_eval_episodes) == (0, 40, 1, 2)
+
+
+def test_the_supervisors_worker_command_line_parses():
+    # app/worker/supervisor.py's command, with the extra arguments that col serve and the tests pass
+    w = worker_options(WORKER + ["--parent-pid", "123", "--ac-pretrain-steps", "50", "--reward-source", "preferences",
+                                 "--delay-compensation", "0.2", "--advantage", "--select-block", "0"])
+    assert (w.db_url, w.run_id, str(w.ckpt_dir), w.parent_pid, w.advantage) == ("sqlite:///x.db", 3, "ckpt", 123, True)
+    ac = w.actor_critic
+    assert (ac.col.pretrain_steps, ac.reward_source, ac.delay_compensation, ac.select_block) == (50, "preferences", 0.2, 0)
+    assert ac.col == dataclasses.replace(ActorCriticSettings().col, pretrain_steps=50)  # the rest: the cycle's
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["bench", "--help"], ["bench", "cycle", "--help"],
+                                  ["bench", "pendulum", "--help"], ["train", "--help"]])
+def test_help_prints_and_exits_0(argv, capsys):
+    from app.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 0
+    assert "usage: col" in capsys.readouterr().out
