@@ -28,7 +28,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 from collections.abc import Mapping, Sequence
-from typing import Annotated, Any, Literal, TypeVar
+from typing import Annotated, Any, Literal, TypeVar, get_origin
 
 import tyro
 from tyro.constructors import ConstructorRegistry, StructConstructorSpec
@@ -57,6 +57,9 @@ class Opt:
     """Help text; default: the docstring under the field."""
 
     def annotate(self, typ: Any) -> Any:
+        markers: tuple = ()
+        if get_origin(typ) is Annotated:  # keep the field's own markers (e.g. tyro.conf.Positional)
+            typ, markers = typ.__origin__, typ.__metadata__
         if self.choices is not None:
             choice = Literal[tuple(self.choices)]  # type: ignore[valid-type]
             if getattr(typ, "__origin__", None) is tuple:  # tuple[str, ...]: several of the choices
@@ -64,7 +67,7 @@ class Opt:
             else:
                 typ = choice | None if _optional(typ) else choice
         arg = tyro.conf.arg(name=self.name, aliases=self.aliases or None, metavar=self.metavar, help=self.help)
-        return Annotated[typ, arg]
+        return Annotated[(typ, *markers, arg)]
 
 
 Shown = Mapping[type, Mapping[str, Opt]]

@@ -22,14 +22,18 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
+import tyro
 
 from col_core.bench import human_time
-from col_core.bench.runner import add_ray_argument, check_ray_address, mean_se, parallel, require_ray
+from col_core.bench.runner import check_ray_address, mean_se, parallel, require_ray
+from col_core.cli import Opt, error, every, flat, parse
 from col_core.learn.run import RunConfig, run
 from col_core.learn.trainer import TrainConfig
 
@@ -48,18 +52,27 @@ class LearnBenchConfig:
     """Budget of one table."""
 
     env_steps: int = 20_000
+    """Env steps per run after pre-training."""
     pretrain_steps: int = 5_000
+    """Pre-training updates of the methods that pre-train."""
     seeds: int = 3
+    """Runs per (method, demonstrator) (seeds 0 .. N-1)."""
     eval_every: int = 5_000
+    """Env steps between evaluations during training."""
     eval_episodes: int = 20
+    """Episodes of each evaluation during training."""
     final_eval_episodes: int = 100
+    """Episodes of the final evaluation (the protocol table: its evaluation landings)."""
     workers: int = 2
+    """Parallel runs (processes, one torch thread each)."""
     demos: int = 20
+    """Demonstration episodes of each run (Lunar)."""
     history: int | None = None
     """Observation history k of every learner (None: each env's default, ``run.default_history``)."""
     ray: str | None = None
-    """None: ``workers`` processes; else the runs as Ray tasks: ``"local"`` (a local Ray of
-    ``workers`` CPUs) or a cluster's address (``bench.runner.parallel``)."""
+    """Run as Ray tasks (extra col[ray]): ``--ray`` alone, a local Ray of --workers CPUs; with
+    ADDRESS (auto, HOST:PORT, ray://HOST:10001) that cluster; after the positional arguments.
+    None: ``workers`` processes (``bench.runner.parallel``)."""
 
     def __post_init__(self) -> None:
         if min(self.env_steps, self.seeds, self.eval_every, self.workers, self.demos) < 1:
@@ -219,53 +232,71 @@ def save(results: list[dict], name: str, root: Path = Path("data/bench")) -> Pat
     return path
 
 
+TABLES = ("lunar", "quadrotor", "protocol", "throughput", "human-time", "all")
+
+
+@dataclass(frozen=True)
+class LearnBench:
+    """The seed's learning comparisons, reproduced at budgets that run here."""
+
+    table: Annotated[str, tyro.conf.Positional]
+    """The table: lunar, quadrotor, protocol, throughput, human-time or all."""
+    budget: Annotated[LearnBenchConfig, flat] = LearnBenchConfig()
+    reward: tuple[str, ...] = ("dense",)
+    """Lunar's reward(s): dense, sparse."""
+    methods: tuple[str, ...] = ()
+    """The algorithms (default: every one on Lunar, each table's own on the quadrotor and human-time)."""
+    demonstrators: tuple[str, ...] = ("clean", "human")
+    """Lunar's demonstrators."""
+    td3: bool = True
+    """Stable-Baselines3's TD3 as the outside reference (``--no-td3``: skip it)."""
+    participants: int = 4
+    """Simulated participants (protocol and human-time tables)."""
+    episode_counts: tuple[int, ...] = (4, 8, 12, 20)
+    """Episodes per session (protocol and human-time tables)."""
+    calm: bool = False
+    """Protocol table in calm air, like the seed's demonstrations + interventions study."""
+
+
+def options(argv: list[str] | None = None) -> LearnBench:
+    """``col bench learn``'s command line, parsed (``--help``: the options; exit 2 on a bad one).
+
+    ``--ray`` alone means a local Ray (``runner.LOCAL``), as ``--ray local``."""
+    from col_core.bench.runner import LOCAL
+    from col_core.learn.registry import ALGORITHMS
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    for i in reversed(range(len(args))):  # --ray without its ADDRESS
+        if args[i] == "--ray" and (i + 1 == len(args) or args[i + 1].startswith("-")):
+            args.insert(i + 1, LOCAL)
+    shown = {LearnBench: {"table": Opt(choices=TABLES), "budget": Opt(name=""), "reward": Opt(choices=("dense", "sparse")),
+                          "methods": Opt(choices=tuple(ALGORITHMS)), "demonstrators": Opt(choices=("clean", "human")),
+                          "td3": Opt(), "participants": Opt(), "episode_counts": Opt(), "calm": Opt()},
+             LearnBenchConfig: every(LearnBenchConfig, history=Opt(metavar="K"), ray=Opt(metavar="ADDRESS"))}
+    shown[LearnBenchConfig].pop("demos")  # 20, as the seed's Lunar study
+    return parse(LearnBench, args, prog="col bench learn", shown=shown)
+
+
 def main(argv: list[str] | None = None) -> int:
     """``col bench learn TABLE``: parse, run the table(s), print each with its command."""
-    import argparse
-
     from col_core.bench import protocol, throughput
     from col_core.bench.runner import command_line
     from col_core.learn.history import DEFAULT_HISTORY
     from col_core.learn.registry import ALGORITHMS
 
-    d = LearnBenchConfig()  # the defaults live in the config
-    p = argparse.ArgumentParser(prog="col bench learn", description=__doc__.splitlines()[0])
-    p.add_argument("table", choices=("lunar", "quadrotor", "protocol", "throughput", "human-time", "all"))
-    p.add_argument("--env-steps", type=int, default=d.env_steps, help="env steps per run after pre-training")
-    p.add_argument("--pretrain-steps", type=int, default=d.pretrain_steps)
-    p.add_argument("--seeds", type=int, default=d.seeds)
-    p.add_argument("--eval-every", type=int, default=d.eval_every)
-    p.add_argument("--eval-episodes", type=int, default=d.eval_episodes)
-    p.add_argument("--final-eval-episodes", type=int, default=d.final_eval_episodes)
-    p.add_argument("--workers", type=int, default=d.workers, help="parallel runs (processes, one torch thread each)")
-    p.add_argument("--reward", nargs="+", choices=("dense", "sparse"), default=["dense"])
-    p.add_argument("--methods", nargs="+", choices=tuple(ALGORITHMS), default=list(ALGORITHMS))
-    p.add_argument("--demonstrators", nargs="+", choices=("clean", "human"), default=["clean", "human"])
-    p.add_argument("--no-td3", action="store_true", help="skip the Stable-Baselines3 TD3 reference")
-    p.add_argument("--participants", type=int, default=4, help="simulated participants (protocol table)")
-    p.add_argument("--episode-counts", type=int, nargs="+", default=[4, 8, 12, 20], help="protocol table")
-    p.add_argument("--history", type=int, default=None, metavar="K",
-                   help=f"observation history of every learner (default: {DEFAULT_HISTORY} on the quadrotor, "
-                        f"0 on Lunar)")
-    p.add_argument("--calm", action="store_true",
-                   help="protocol table in calm air, like the seed's demonstrations + interventions study")
-    add_ray_argument(p)  # the runs, or the protocol's sessions, as Ray tasks
-    a = p.parse_args(argv)
-    cmd = command_line("learn", argv)
-    try:
-        cfg = LearnBenchConfig(env_steps=a.env_steps, pretrain_steps=a.pretrain_steps, seeds=a.seeds,
-                               eval_every=a.eval_every, eval_episodes=a.eval_episodes,
-                               final_eval_episodes=a.final_eval_episodes, workers=a.workers, history=a.history,
-                               ray=a.ray)
-        if a.ray is not None:
+    a = options(argv)
+    cfg = a.budget
+    if cfg.ray is not None:
+        try:
             require_ray()
-    except (ValueError, ImportError) as e:
-        p.error(str(e))
+        except ImportError as e:
+            error("col bench learn", str(e))
+    cmd = command_line("learn", argv)
     if a.table in ("throughput", "all"):
         print(throughput.report(throughput.run()), flush=True)
     if a.table in ("lunar", "all"):
         for reward in a.reward:
-            res = run_lunar(cfg, reward, a.methods, a.demonstrators, td3=not a.no_td3)
+            res = run_lunar(cfg, reward, a.methods or tuple(ALGORITHMS), a.demonstrators, td3=a.td3)
             title = (f"LunarLanderContinuous {reward}, {cfg.demos} demonstrations, {cfg.env_steps} env steps, "
                      f"{cfg.pretrain_steps} pre-training updates, {cfg.seeds} seeds (mean +- s.e. across seeds)")
             print(table(res, cmd, title, cfg.final_eval_episodes), flush=True)
@@ -273,8 +304,7 @@ def main(argv: list[str] | None = None) -> int:
                                                     "roll-outs watched)"), flush=True)
             print(f"  results: {save(res, f'lunar-{reward}')}", flush=True)
     if a.table in ("quadrotor", "all"):
-        chosen = a.methods if a.methods != list(ALGORITHMS) else None  # None: the table's default
-        res = run_quadrotor(cfg, **({"methods": tuple(chosen)} if chosen else {}))
+        res = run_quadrotor(cfg, **({"methods": a.methods} if a.methods else {}))  # else: the table's own
         k = DEFAULT_HISTORY if cfg.history is None else cfg.history
         title = (f"Quadrotor landing (sparse, gusts), 5 pilot demonstrations, history k={k}, {cfg.env_steps} env "
                  f"steps, {cfg.pretrain_steps} pre-training updates, {cfg.seeds} seeds")
@@ -285,13 +315,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  results: {save(res, 'quadrotor')}", flush=True)
     if a.table in ("protocol", "all"):
         t0 = time.perf_counter()
-        k = DEFAULT_HISTORY if a.history is None else a.history
-        rows = protocol.run(participants=a.participants, episode_counts=tuple(a.episode_counts), workers=a.workers,
-                            eval_episodes=a.final_eval_episodes, gusts=not a.calm, history=k, ray=a.ray)
+        k = DEFAULT_HISTORY if cfg.history is None else cfg.history
+        rows = protocol.run(participants=a.participants, episode_counts=a.episode_counts, workers=cfg.workers,
+                            eval_episodes=cfg.final_eval_episodes, gusts=not a.calm, history=k, ray=cfg.ray)
         print(protocol.report(rows, cmd, time.perf_counter() - t0, history=k), flush=True)
     if a.table == "human-time":
-        chosen = a.methods if a.methods != list(ALGORITHMS) else list(HUMAN_TIME_METHODS)
-        print(human_time_table(cfg, tuple(chosen), a.participants, tuple(a.episode_counts), cmd), flush=True)
+        print(human_time_table(cfg, a.methods or HUMAN_TIME_METHODS, a.participants, a.episode_counts, cmd),
+              flush=True)
     return 0
 
 

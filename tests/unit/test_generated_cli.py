@@ -80,6 +80,29 @@ def test_documented_bench_command_lines_parse_to_their_configs():
     assert c.cycle.eval_episodes == 100 and c.workers == 2
 
 
+def test_documented_bench_learn_command_lines_parse():
+    from col_core.bench import learn
+
+    # docs/learning.md
+    a = learn.options("lunar --env-steps 20000 --pretrain-steps 5000 --seeds 3 --workers 2 --methods col-pt col-bc "
+                      "bc+ddpg col+per --demonstrators clean --no-td3".split())
+    assert (a.table, a.budget.env_steps, a.budget.pretrain_steps, a.budget.seeds, a.budget.workers) == (
+        "lunar", 20000, 5000, 3, 2)
+    assert (a.methods, a.demonstrators, a.td3, a.reward) == (("col-pt", "col-bc", "bc+ddpg", "col+per"), ("clean",),
+                                                             False, ("dense",))
+    assert learn.options(["lunar", "--reward", "sparse"]).reward == ("sparse",)
+    a = learn.options("protocol --calm --participants 4 --episode-counts 20".split())
+    assert (a.calm, a.participants, a.episode_counts) == (True, 4, (20,))
+    a = learn.options(["quadrotor"])
+    assert a.budget == learn.LearnBenchConfig() and a.methods == () and a.episode_counts == (4, 8, 12, 20)
+    # docs/scale.md: --ray alone is a local Ray; --ray ADDRESS a cluster; before the table it is refused
+    assert learn.options(["protocol", "--ray"]).budget.ray == "local"
+    assert learn.options("protocol --ray ray://HEAD:10001 --workers 3".split()).budget.ray == "ray://HEAD:10001"
+    with pytest.raises(SystemExit) as exc:
+        learn.options(["--ray", "protocol"])
+    assert exc.value.code == 2
+
+
 def test_documented_train_command_lines_parse_to_their_configs():
     quad = "col/QuadrotorLanding-v0"
     # docs/learning.md
