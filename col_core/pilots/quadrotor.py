@@ -191,10 +191,18 @@ class QuadrotorTakeoverConfig:
     """Beyond this offset, takes over when the drone moves away from the pad..."""
     away_speed: float = 0.6
     """...faster than this, m/s."""
-    predicted_miss: float = 0.45
-    """Takes over when the extrapolated touchdown point misses the pad centre by more."""
+    predicted_miss: float = 1.0
+    """Takes over when the extrapolated touchdown point misses the pad centre by more, m (the
+    pad's success radius is 0.5 m: a person takes over for a clear miss, not a near one)."""
     predict_below: float = 4.0
     """Only extrapolates the touchdown point below this height above the pad."""
+    predict_within: float = 2.0
+    """...and only when touchdown is at most this far ahead, s (a person judges where the
+    drone will land shortly before it does, not from a slow descent seconds away)."""
+    perceived_tau: float = 1.0
+    """The velocities the touchdown prediction uses are what a person perceives from the video:
+    the observed ones low-passed with this time constant, s (0: the instantaneous ones). Gusts
+    jolt the instantaneous velocity; extrapolated, a jolt reads as a miss."""
     max_descent: float = 1.8
     """Takes over when descending faster than this."""
     max_tilt: float = 0.6
@@ -213,6 +221,15 @@ class QuadrotorTakeoverConfig:
     def __post_init__(self) -> None:
         if self.recovered_offset >= self.max_offset:
             raise ValueError("recovered_offset must be below max_offset (hysteresis)")
+        if not (self.perceived_tau >= 0 and self.predict_within > 0):
+            raise ValueError("perceived_tau must be >= 0 and predict_within > 0")
+
+    @classmethod
+    def instantaneous(cls) -> QuadrotorTakeoverConfig:
+        """The rule before the gust calibration (instantaneous velocities, any horizon, 0.45 m
+        miss): in gusts it takes over on nearly every flight, landing or not (docs/learning.md,
+        "The simulated person's take-over rule in gusts"). For reproducing older tables."""
+        return cls(predicted_miss=0.45, predict_within=math.inf, perceived_tau=0.0)
 
 
 class QuadrotorTakeoverRule:
@@ -220,13 +237,29 @@ class QuadrotorTakeoverRule:
 
     def __init__(self, config: QuadrotorTakeoverConfig | None = None):
         self.config = config or QuadrotorTakeoverConfig()
+        tau = self.config.perceived_tau
+        self._alpha = 1.0 - math.exp(-1.0 / (CONTROL_HZ * tau)) if tau > 0 else 1.0
+        self.reset()
 
     def reset(self) -> None:
-        return None
+        self._velocity: np.ndarray | None = None
+        self._seen_step: int | None = None
+
+    def _perceive(self, o: np.ndarray, step: int) -> np.ndarray:
+        """The perceived velocity (vx, vy, vz): the observed one low-passed over the steps seen
+        (once per control step, whichever of ``in_danger`` / ``recovered`` is asked)."""
+        v = o[[OBS_VX, OBS_VY, OBS_VZ]]
+        if self._velocity is None:
+            self._velocity = v.copy()
+        elif step != self._seen_step:
+            self._velocity = self._velocity + self._alpha * (v - self._velocity)
+        self._seen_step = step
+        return self._velocity
 
     def in_danger(self, obs: np.ndarray, step: int) -> bool:
         c = self.config
         o = np.asarray(obs, dtype=np.float64)
+        vx, vy, vz = self._perceive(o, step)
         height = o[OBS_Z] - PAD_TOP
         dist = math.hypot(o[OBS_X], o[OBS_Y])
         if dist > c.max_offset or height > c.ceiling or step >= c.late_step:
@@ -235,15 +268,16 @@ class QuadrotorTakeoverRule:
             return True
         if max(abs(o[3]), abs(o[4])) > c.max_tilt or -o[OBS_VZ] > c.max_descent:
             return True
-        if height < c.predict_below and o[OBS_VZ] < -0.05:
-            t = max(height, 0.0) / -o[OBS_VZ]
-            miss = math.hypot(o[OBS_X] + o[OBS_VX] * t, o[OBS_Y] + o[OBS_VY] * t)
-            return miss > c.predicted_miss
+        if height < c.predict_below and vz < -0.05:
+            t = max(height, 0.0) / -vz
+            if t <= c.predict_within:
+                return math.hypot(o[OBS_X] + vx * t, o[OBS_Y] + vy * t) > c.predicted_miss
         return False
 
     def recovered(self, obs: np.ndarray, step: int) -> bool:
         c = self.config
         o = np.asarray(obs, dtype=np.float64)
+        self._perceive(o, step)
         height = o[OBS_Z] - PAD_TOP
         return (
             math.hypot(o[OBS_X], o[OBS_Y]) < c.recovered_offset

@@ -73,3 +73,31 @@ def test_human_rescues_a_bad_agent_and_is_counted_only_while_in_control():
         assert human.takeovers >= 1
     assert landed >= 5
     assert 0 < human_steps < total_steps
+
+
+def _takeover_fires(rule, pilot, env, seed: int) -> bool:
+    """Whether ``rule`` watching ``pilot`` fly one seeded episode would take over at some step."""
+    obs, _ = env.reset(seed=seed)
+    pilot.reset(seed)
+    rule.reset()
+    fired, step = False, 0
+    while True:
+        fired = fired or rule.in_danger(obs, step)
+        obs, _, terminated, truncated, _ = env.step(pilot.act(obs))
+        step += 1
+        if terminated or truncated:
+            return fired
+
+
+def test_the_take_over_rule_lets_a_pilot_that_lands_in_gusts_fly():
+    """In gusts the scripted pilot lands every time; a person who grabs the stick on those
+    flights is not judging failure. The instantaneous rule did on nearly all of them."""
+    from col_core.pilots import QuadrotorTakeoverConfig, QuadrotorTakeoverRule
+
+    env = QuadrotorLandingEnv(gusts=True)
+    seeds = range(20_000, 20_006)
+    perceived = [_takeover_fires(QuadrotorTakeoverRule(), QuadrotorPilot(), env, s) for s in seeds]
+    instantaneous = [_takeover_fires(QuadrotorTakeoverRule(QuadrotorTakeoverConfig.instantaneous()),
+                                     QuadrotorPilot(), env, s) for s in seeds]
+    assert sum(perceived) <= 1, perceived
+    assert sum(instantaneous) >= 5, instantaneous

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from col_core.pilots import QuadrotorTakeoverRule, SimulatedHuman
+from col_core.pilots import QuadrotorTakeoverConfig, QuadrotorTakeoverRule, SimulatedHuman
 from col_core.pilots.human import HumanConfig
 
 
@@ -93,6 +93,54 @@ def test_takeover_rule_on_hand_made_observations():
     miss = obs.copy()
     miss[2] = 1.52 + 1.0
     miss[8] = -1.0  # 1 s to touchdown ...
-    miss[6] = 0.8  # ... drifting 0.8 m/s: misses by 0.8 m
+    miss[6] = 1.5  # ... drifting 1.5 m/s: misses by 1.5 m
+    rule.reset()  # a new episode: the perceived velocity starts from what is seen first
     assert rule.in_danger(miss, 10)
+    near_miss = miss.copy()
+    near_miss[6] = 0.8  # misses by 0.8 m: outside the pad, but not the clear miss a person grabs for
+    rule.reset()
+    assert not rule.in_danger(near_miss, 10)
     assert rule.recovered(obs, 10) and not rule.recovered(far, 10)
+
+
+def _descending(vx: float, height: float = 1.0, vz: float = -1.0) -> np.ndarray:
+    obs = np.zeros(15, np.float32)
+    obs[2], obs[6], obs[8] = 1.52 + height, vx, vz
+    return obs
+
+
+def test_takeover_rule_judges_the_perceived_velocity_not_a_gusts_jolt():
+    rule = QuadrotorTakeoverRule()
+    for step in range(10):  # a steady descent straight onto the pad
+        assert not rule.in_danger(_descending(0.0), step)
+    # One step's jolt to 2 m/s sideways (a gust): extrapolated as is it would miss by 2 m, but
+    # low-passed over 1 s it is 0.1 x 2 = 0.2 m/s, a 0.2 m miss: no take-over.
+    assert not rule.in_danger(_descending(2.0), 10)
+    # The same drift held for 2 s is perceived (1 - e^-2 = 86 %, 1.7 m/s): take-over.
+    assert any(rule.in_danger(_descending(2.0), step) for step in range(11, 32))
+    # The same call twice in one control step updates the perception once.
+    rule.reset()
+    rule.in_danger(_descending(0.0), 0)
+    assert not rule.in_danger(_descending(2.0), 0) and not rule.recovered(_descending(2.0), 0)
+    # The rule before calibration extrapolates the jolt itself.
+    old = QuadrotorTakeoverRule(QuadrotorTakeoverConfig.instantaneous())
+    old.in_danger(_descending(0.0), 0)
+    assert old.in_danger(_descending(2.0), 1)
+
+
+def test_takeover_rule_predicts_only_a_touchdown_close_ahead():
+    slow = _descending(0.5, height=3.0, vz=-0.3)  # touchdown 10 s ahead, 5 m off: too far to judge
+    assert not QuadrotorTakeoverRule().in_danger(slow, 0)
+    assert QuadrotorTakeoverRule(QuadrotorTakeoverConfig.instantaneous()).in_danger(slow, 0)
+    soon = _descending(0.6, height=1.5, vz=-1.0)  # 1.5 s ahead, 0.9 + ... = 0.9 m off: a near miss
+    assert not QuadrotorTakeoverRule().in_danger(soon, 0)
+    assert QuadrotorTakeoverRule().in_danger(_descending(0.8, height=1.5, vz=-1.0), 0)  # 1.2 m off
+
+
+def test_takeover_config_rejects_a_negative_time_constant_or_horizon():
+    import pytest
+
+    with pytest.raises(ValueError, match="perceived_tau"):
+        QuadrotorTakeoverConfig(perceived_tau=-1.0)
+    with pytest.raises(ValueError, match="predict_within"):
+        QuadrotorTakeoverConfig(predict_within=0.0)
