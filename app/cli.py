@@ -93,6 +93,7 @@ BENCHES = {
     "cycle": ("col_core.bench.cycle", "the whole cycle (demos, interventions, evaluations, RL) offline"),
     "preferences": ("col_core.bench.preferences", "R_H from A-or-B preferences vs good/bad labels, per simulated teacher"),
     "requests": ("col_core.bench.requests", "the agent asks for help vs the person noticing: AUC, take-over steps, success"),
+    "takeover": ("col_core.bench.takeover", "the simulated person's take-over rule as a failure detector: false alarms, hits, lead"),
     "selection": ("col_core.bench.selection", "how often version selection keeps the worse version"),
     "cybersteer": ("col_core.bench.cybersteer", "CyberSteer #1 / #2 vs DDPG on the avoidance task"),
     "onpolicy": ("col_core.bench.onpolicy", "DAPG, PPO, TRPO, GAIL and GCL tables"),
