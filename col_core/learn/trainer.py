@@ -20,9 +20,10 @@ import gymnasium as gym
 import numpy as np
 
 from col_core.evaluate import evaluate
-from col_core.learn.buffers import ExpertBuffer, MixedSampler, PrioritizedReplay, ReplayBuffer
+from col_core.learn.buffers import ExpertBuffer, MixedSampler, ReplayBuffer
 from col_core.learn.col import CoL
 from col_core.learn.demos import Transitions
+from col_core.learn.prioritized import PrioritizedReplay
 
 if TYPE_CHECKING:
     from col_core.learn.interventions import TakeoverRelabel

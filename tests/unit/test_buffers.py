@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from col_core.learn.buffers import ExpertBuffer, MixedSampler, PrioritizedReplay, ReplayBuffer, SumTree
+from col_core.learn.buffers import ExpertBuffer, MixedSampler, ReplayBuffer
+from col_core.learn.prioritized import PrioritizedReplay, SumTree
 from col_core.learn.types import Batch
 
 OBS, ACT = 3, 2
