@@ -8,7 +8,7 @@ saved as JSON under ``data/bench``):
 - ``ppo-quad``: SB3's PPO on the 2-, 3- and 4-action landing task with binary task-completion
   reward (the seed's PPO baseline); success %.
 - ``gcl``: Guided Cost Learning on Pendulum-v1 from 5/10/15/20 near-optimal demonstrations
-  (energy-shaping swing-up + PD catch, ``irl.PendulumSwingUp``), with PPO on the true reward at
+  (energy-shaping swing-up + PD catch, ``col_core.pilots.pendulum.PendulumSwingUp``), with PPO on the true reward at
   the same budget as a reference and uniform random actions as the floor (default 1e5 steps,
   where PPO on the true reward solves Pendulum).
 - ``gail``: GAIL on Lunar (clean heuristic, 25 demos, the seed's best count) and on the landing
@@ -160,7 +160,7 @@ density); 1000-step roll-outs hold five whole 200-step episodes. Measured on the
 steps; rl-zoo's exact settings (4 envs, gSDE) reach -150 at 25k. Both solve it by 1e5."""
 
 PENDULUM_GCL = {"cost_form": "quadratic", "cost_steps": 3}
-"""GCL's settings for Pendulum (``irl.GCLConfig``, the rest its defaults: per-step weights,
+"""GCL's settings for Pendulum (``gcl.GCLConfig``, the rest its defaults: per-step weights,
 balance-heuristic mixture, 5 roll-outs of history): Finn et al.'s cost form ``||A y(s) + b||^2``
 on the state, and 3 cost updates per 1000-step roll-out (docs/onpolicy_irl.md, section (c))."""
 
@@ -183,8 +183,9 @@ def _gcl_job(args) -> dict:
     import gymnasium as gym
 
     from col_core.learn.demos import collect
-    from col_core.learn.irl import GCLConfig, PendulumSwingUp, train_gcl
+    from col_core.learn.gcl import GCLConfig, train_gcl
     from col_core.learn.onpolicy import OnPolicyConfig, train_ppo
+    from col_core.pilots.pendulum import PendulumSwingUp
 
     t0 = time.perf_counter()
     env_id = "Pendulum-v1"
@@ -210,7 +211,7 @@ def _gcl_job(args) -> dict:
 def _gail_job(args) -> dict:
     env_id, method, seed, cfg = args
     _setup()
-    from col_core.learn.irl import train_gail
+    from col_core.learn.gail import train_gail
     from col_core.learn.onpolicy import OnPolicyConfig, train_trpo
 
     t0 = time.perf_counter()

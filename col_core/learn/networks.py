@@ -115,7 +115,7 @@ class PairNet(_Scaled):
     """A scalar of a state-action pair, ``f(s, a)``: the observation (scaled) and the action are
     concatenated into one MLP. The one network of every (s, a) -> scalar learner: the critic's
     ``Q(s, a)`` (``Critic``), R_H's logits (``reward.RewardModel``), GAIL's discriminator and
-    GCL's cost (``irl.py``)."""
+    GCL's cost (``gail.py``, ``gcl.py``)."""
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (128, 128, 128),
                  activation: str = "elu", layer_norm: bool = False):

@@ -11,7 +11,7 @@ library computes what we think it does.
 Rewards: ``BinarySuccess`` replaces an env's reward by the seed's binary task completion (PPO
 baseline of the demonstrations chapter, SPEC §2/§3): 1 at the last step of a successful episode
 (``info["success"]``), 0 otherwise. ``LearnedReward`` replaces it by a learned ``R_H(s, a)``
-(GAIL's discriminator, GCL's cost; irl.py) and records the (s, a) pairs the policy produced, for
+(GAIL's discriminator, gail.py; GCL's cost, gcl.py) and records the (s, a) pairs the policy produced, for
 the reward learner to read after each roll-out. Both keep the env's own reward in
 ``info["env_reward"]``.
 
@@ -110,6 +110,17 @@ class LearnedReward(gym.Wrapper):
                 np.zeros((0,) + self.action_space.shape, np.float32), np.zeros(0, bool)
         o, a, e = zip(*rows)
         return np.stack(o), np.stack(a), np.asarray(e)
+
+
+def learned_reward_of(model) -> LearnedReward:
+    """The ``LearnedReward`` wrapper inside an SB3 model's (vectorised, maybe normalised) env."""
+    venv = model.get_env()
+    while hasattr(venv, "venv"):
+        venv = venv.venv
+    env = venv.envs[0]
+    while not isinstance(env, LearnedReward):
+        env = env.env
+    return env
 
 
 # ----------------------------------------------------------------------------- config

@@ -236,7 +236,7 @@ class RewardModelConfig:
 class LearnedRewardBase:
     """What the cycle needs of a learned reward R(s, a) around ``self.net`` (a scaled network):
     ``reward_tensor`` (subclasses), ``__call__``, ``set_obs_scaling`` and checkpoints. Shared by
-    ``RewardModel`` and the inverse-RL rewards (``irl.py``: GAIL's discriminator, GCL's cost)."""
+    ``RewardModel`` and the inverse-RL rewards (``gail.py``: GAIL's discriminator, ``gcl.py``: GCL's cost)."""
 
     config_cls: type
     obs_dim: int

@@ -7,8 +7,10 @@ import gymnasium as gym
 import numpy as np
 
 from col_core.learn.demos import collect
-from col_core.learn.irl import GAILConfig, GCLConfig, PendulumSwingUp, train_gail, train_gcl
+from col_core.learn.gail import GAILConfig, train_gail
+from col_core.learn.gcl import GCLConfig, train_gcl
 from col_core.learn.onpolicy import OnPolicyConfig
+from col_core.pilots.pendulum import PendulumSwingUp
 
 
 def test_pendulum_expert_is_near_optimal():

@@ -9,19 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from col_core.learn.irl import (
-    GAILConfig,
-    GAILDiscriminator,
-    GCLConfig,
-    GCLCost,
-    Trajectory,
-    discriminator_loss,
-    gail_reward,
-    gcl_loss,
-    importance_weights,
-    mixture_log_density,
-    per_step,
-)
+from col_core.learn.gail import GAILConfig, GAILDiscriminator, discriminator_loss, gail_reward
+from col_core.learn.gcl import GCLConfig, GCLCost, Trajectory, gcl_loss, importance_weights, mixture_log_density, per_step
 from col_core.learn.reward import RelabelledSampler, human_reward
 from col_core.learn.types import Batch
 
