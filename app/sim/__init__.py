@@ -33,16 +33,20 @@ proposal for it) and an ``episode_end`` event: the websocket streams them to cli
 
 Writes never block the loop: ``recorder.py`` queues them for a writer thread, which commits
 them in order and counts (``dropped_writes``) and logs any it has to give up. Pacing and its
-stats (jitter, compute time, real-time factor) are ``timing.py``'s; ``stats()`` adds the
-input-to-applied latency of each new human sample.
+stats (jitter, compute time, real-time factor) are ``timing.py``'s; ``stats()`` (``hud.py``) adds
+the input-to-applied latency of each new human sample.
 
 Changing the modality by hand restarts the episode (an episode has one modality); the cut
 episode keeps its committed steps and ends as "aborted", as does one cut by reset or new run.
 
-Where things live (every name is also importable from ``app.sim`` itself):
+Where things live (the names other modules use are also importable from ``app.sim`` itself):
 
 - ``loop.py``: ``SimLoop`` and ``SimConfig``, the agent's proposal (``EXPLORING``,
-  ``EXPLORATION_SIGMA``), listeners, the HUD's ``state()`` and ``stats()``;
+  ``EXPLORATION_SIGMA``), listeners, runs and episodes, the tick;
+- ``hud.py``: what the HUD shows (``state``, ``stats``, the tick's ``snapshot``, ``episode_summary``),
+  read through ``SimLoop.state()`` and ``SimLoop.stats()``;
+- ``help_requests.py``: ``HelpRequests``, requested interventions (the ``RequestRule`` on the
+  agent's uncertainty, the standing request shown for ``REQUEST_SHOW_S``);
 - ``env.py``: ``ENV_ID`` and what a stored step needs to replay (``model_hash``, ``mj_state``),
   ``outcome_of``;
 - ``arbitration.py``: ``arbitrate``, who flies a step and which action is applied (a pure

@@ -15,20 +15,21 @@ import torch
 
 from app.control import ControlState
 from app.sim.arbitration import acts, arbitrate
-from app.sim import commands
+from app.sim import commands, hud
 from app.sim.checkpoints import CheckpointWatcher, load_for_run
 from app.sim.env import ENV_ID, mj_state, model_hash, outcome_of
+from app.sim.help_requests import HelpRequests
 from app.sim.recorder import Episode, EpisodeRecorder, StoreWriter
 from app.sim.switching import LiveAdvantageSwitching
-from app.sim.timing import STATS_WINDOW, LoopTimer, quantile
+from app.sim.timing import STATS_WINDOW, LoopTimer
 from app.store import StepRecord, Store
 from app.worker import load_checkpoint, run_history
 from col_core.cycle import EpisodeOutcome, Modality, make_switching
 from col_core.envs.quadrotor.landing import ACT_DIM, CONTROL_HZ, OBS_DIM, QuadrotorLandingEnv
 from col_core.learn.bc import BC, BCConfig
 from col_core.learn.history import DEFAULT_HISTORY, History, HistoryBuffer, HistoryMismatch
-from col_core.learn.uncertainty import RequestRule, policy_uncertainty
-from col_core.vocab import ACTOR_CRITIC_MODALITIES, Controller, Label, values
+from col_core.learn.uncertainty import policy_uncertainty
+from col_core.vocab import ACTOR_CRITIC_MODALITIES, Label, values
 
 log = logging.getLogger("col.sim")
 
@@ -38,8 +39,6 @@ log = logging.getLogger("col.sim")
 EXPLORING = ACTOR_CRITIC_MODALITIES
 EXPLORATION_SIGMA = 0.1
 LABELS = values(Label)
-REQUEST_SHOW_S = 3.0
-"""How long the HUD asks the person to take over after a request (unless they take over sooner)."""
 
 
 @dataclass
@@ -61,14 +60,6 @@ class SimConfig:
     request_rate: float = 0.05
     """Requested interventions: the target share of agent steps on which the agent asks the
     person to take over (``uncertainty.RequestRule``; the trainer changes it live)."""
-
-
-def episode_summary(ep: Episode, outcome: str, success: bool | None, distance_m: float) -> dict:
-    """An ended episode as the HUD's ``last_episode``: its index and id, mode, outcome, success,
-    return, steps (all and the person's) and the horizontal distance from the pad's centre."""
-    return {"episode": ep.index, "episode_id": ep.ref.id, "mode": ep.mode.value, "outcome": outcome,
-            "success": success, "return": round(float(ep.ret), 4), "steps": ep.steps,
-            "human_steps": ep.human_steps, "distance_m": round(float(distance_m), 2)}
 
 
 class SimLoop:
@@ -127,14 +118,8 @@ class SimLoop:
         self._noise_rng = np.random.default_rng(self.config.seed)
         self._next_proposal: tuple[int | None, np.ndarray] | None = None
         self.switch_count = 0
-        self.requests = RequestRule(self.config.request_rate)
-        """When the agent asks for help (requested interventions): its uncertainty's recent
-        values and the trainer's target rate."""
-        self.uncertainty: float | None = None
-        """The agent's uncertainty at the last step it flew in requested-intervention mode."""
-        self._asked_at: int | None = None
-        """The episode step of the standing request (None: none, or the person answered it)."""
-        self.episode_requests = 0
+        self.requests = HelpRequests(self.config.request_rate)
+        """When the agent asks for help (requested interventions)."""
 
     @property
     def episode(self) -> Episode | None:
@@ -275,7 +260,7 @@ class SimLoop:
         self.recent.clear()
         self.last_episode = None
         self.episode_count = len(self.store.episodes(run_id))
-        self.requests = RequestRule(self.requests.rate)  # a new policy: its own uncertainties
+        self.requests.new_policy()  # a new policy: its own uncertainties
         self.run_history = run_history(self.store.get_run(run_id))
         if self.run_history.k != self.config.history:
             log.warning("run %d flies with its own history k=%d (k=%d applies to new runs)",
@@ -311,7 +296,7 @@ class SimLoop:
                             model_hash=self.model_hash, policy_version=self.policy_version,
                             input_since=self.control.clock())
         self.episode_count += 1
-        self._asked_at, self.episode_requests = None, 0
+        self.requests.new_episode()
         self._noise_rng = np.random.default_rng([self.config.seed, index])
         self._announce(obs, new_episode=True)
         if self.viewer is not None:
@@ -329,7 +314,7 @@ class SimLoop:
         """``distance_m``: the drone's horizontal distance from the pad's centre at the end."""
         ep = self.recorder.end(outcome, success, final_mj_state=mj_state(self.env))
         self.last_outcome = outcome
-        self.last_episode = (ep.ref, episode_summary(ep, outcome, success, distance_m))
+        self.last_episode = (ep.ref, hud.episode_summary(ep, outcome, success, distance_m))
         self._emit({"type": "episode_end", "episode": ep.index, "mode": ep.mode.value, "outcome": outcome,
                     "success": success, "steps": ep.steps, "episode_id": ep.ref.id})
         if outcome != "aborted":
@@ -381,6 +366,10 @@ class SimLoop:
             if committed is not None:
                 self.policy_latency_s = max(0.0, time.time() - committed)
                 self.latencies.append(self.policy_latency_s)
+
+    def policy_age_s(self) -> float | None:
+        """How long the flying version has flown (None: none has arrived for this run)."""
+        return None if self._policy_since is None else time.monotonic() - self._policy_since
 
     def features(self) -> np.ndarray:
         """The agent's input for the state about to be acted on: the run's history features of
@@ -438,7 +427,8 @@ class SimLoop:
         if decision.human and sample.seq != self._last_seq:
             self.input_latency.append(self.control.clock() - sample.received)
             self._last_seq = sample.seq
-        requested = self._ask(ep, controller, decision.stalled)
+        requested = self.requests.ask(self.mode, controller, decision.stalled, ep.steps,
+                                      lambda: policy_uncertainty(self._actor, self.features()))
         handover = self.recorder.hand_to(controller, stalled=decision.stalled)
         state = mj_state(self.env)
         obs2, reward, terminated, truncated, info = self.env.step(action)
@@ -464,106 +454,27 @@ class SimLoop:
             self.recorder.flush_if_due()
             self._announce(obs2)
 
-    def _ask(self, ep: Episode, controller: str, stalled: bool) -> bool:
-        """Requested interventions: whether the agent asks for help at this step (its uncertainty
-        at the state about to be acted on tops the rule's threshold); the person flying answers
-        a standing request."""
-        if self.mode is not Modality.REQUESTED_INTERVENTION:
-            return False
-        if controller == Controller.HUMAN.value:
-            self._asked_at = None
-            return False
-        if stalled:
-            return False
-        self.uncertainty = policy_uncertainty(self._actor, self.features())
-        if not self.requests.update(self.uncertainty):
-            return False
-        self._asked_at = ep.steps
-        self.episode_requests += 1
-        return True
-
     def help_requested(self) -> bool:
         """Whether the HUD asks the person to take over now (a request of the last ``REQUEST_SHOW_S``)."""
         ep = self.episode
-        return (ep is not None and self._asked_at is not None
-                and ep.steps - self._asked_at < REQUEST_SHOW_S * self.config.control_hz)
+        return ep is not None and self.requests.shown(ep.steps, self.config.control_hz)
 
-    # ------------------------------------------------------------------ state for the HUD
+    # ------------------------------------------------------------------ state for the HUD (hud.py)
     def _publish(self, obs, controller, sample, fresh) -> None:
         ep = self.episode
-        snap = {
-            "controller": controller,
-            "episode": ep.index if ep else None,
-            "step": ep.steps if ep else 0,
-            "pad": [float(obs[12]), float(obs[13]), float(obs[14])],
-            "position": self.env.drone_position().round(3).tolist(),
-            "input_fresh": bool(fresh),
-            "input_source": sample.source if sample is not None else None,
-            "takeover": bool(fresh and sample.takeover),
-            "help_requested": self.help_requested(),
-        }
+        snap = hud.snapshot(ep, obs, self.env.drone_position(), controller, sample, fresh, self.help_requested())
         with self._lock:
             self._snapshot = snap
 
-    def state(self) -> dict:
+    def snapshot(self) -> dict:
+        """A copy of what the loop thread last published for the HUD (``hud.snapshot``)."""
         with self._lock:
-            snap = dict(self._snapshot)
-        ep = self.episode
-        rejected = self.watcher.rejected  # a version refused for its history (it does not fly)
-        out = {
-            "type": "state",
-            "mode": self.mode.value,
-            "switching": self.switching.kind,
-            "controller": snap.get("controller", "agent"),
-            "paused": self.paused,
-            "run_id": self.run_id,
-            "episode": ep.index if ep else snap.get("episode"),
-            "episode_id": ep.ref.id if ep else None,
-            "step": ep.steps if ep else 0,
-            "policy_version": self.policy_version,
-            "policy_latency_s": self.policy_latency_s,
-            # how long the flying version has flown: a latency is news only just after it arrived
-            "policy_age_s": None if self._policy_since is None else time.monotonic() - self._policy_since,
-            "history": self.run_history.k,
-            "policy_history": self.run_history.k,  # a version of another k is never flown
-            "policy_error": rejected["error"] if rejected else None,
-            "policy_rejected_version": rejected["version"] if rejected else None,
-            "recent_successes": list(self.recent),
-            "last_outcome": self.last_outcome,
-            "input_fresh": snap.get("input_fresh", False),
-            "input_source": snap.get("input_source"),
-            "takeover": snap.get("takeover", False),
-            # requested interventions: the agent asks the person to take over (the HUD's prompt)
-            "help_requested": snap.get("help_requested", False),
-            "request_rate": self.requests.rate,
-            "uncertainty": self.uncertainty,
-            "requests": self.episode_requests,
-            "input_rate_hz": self.control.rate_hz(),
-            "pad": snap.get("pad", [-1.0, -1.0, 0.0]),
-            "position": snap.get("position", [0.0, 0.0, 0.0]),
-            "rtf": self.timer.rtf(),
-            "dropped_writes": self.writer.dropped,  # recorded data the store never got
-            "store_queue": self.writer.pending,  # writes queued for the store, not yet committed
-            # a demonstration that waits for the person's first move (nothing is recorded yet)
-            "waiting_for_person": bool(ep is not None and ep.waiting),
-            "stalled_steps": ep.stalled_steps if ep else 0,
-            "human_steps": ep.human_steps if ep else 0,  # a flown episode: the page asks before aborting it
-            "last_episode": None if self.last_episode is None else {**self.last_episode[1],
-                                                                    "episode_id": self.last_episode[0].id},
-        }
-        return out
+            return dict(self._snapshot)
+
+    def state(self) -> dict:
+        """The HUD's ``state`` message (``hud.state``)."""
+        return hud.state(self)
 
     def stats(self) -> dict:
-        return {
-            **self.timer.stats(),
-            "input_latency_median_s": quantile(self.input_latency, 0.5),
-            "input_latency_p99_s": quantile(self.input_latency, 0.99),
-            "policy_latency_median_s": quantile(self.latencies, 0.5),
-            "rtf": self.timer.rtf(),
-            "store_errors": self.writer.errors,
-            "dropped_writes": self.writer.dropped,
-            # the last demonstration's first step, wall times (s): its input arrived, the step
-            # began; the viewer stamps when it sent that step's first pose (``traced_push_time``)
-            "first_motion": self.first_motion,
-        }
-
+        """The loop's timing and latency figures (``hud.stats``)."""
+        return hud.stats(self)
