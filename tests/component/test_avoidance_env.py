@@ -1,5 +1,6 @@
-"""Component tests of col/QuadrotorAvoidance-v0 (determinism, rules; the env checker runs on every
-registered id in test_envs.py), its scripted pilot and take-over rule."""
+"""Component tests of col/QuadrotorAvoidance-v0 (its rules; the env checker, finite observations
+and seeded determinism are test_envs.py's, for every registered id), its scripted pilot and
+take-over rule."""
 
 from __future__ import annotations
 
@@ -39,38 +40,21 @@ def _fly(env, action, seed=0, **options):
             return obs, np.array(rewards), infos, term, trunc
 
 
-def test_reset_and_step_zeros_give_finite_obs_in_space(env):
-    obs, info = env.reset(seed=3)
-    assert env.observation_space.contains(obs)
+def test_flying_straight_pays_the_progress_and_reports_it(env):
+    _, info = env.reset(seed=3)
     assert info["completion"] == 0.0 and not info["collision"]
     for _ in range(20):
-        obs, reward, terminated, truncated, info = env.step(ZERO)
-        assert np.all(np.isfinite(obs)) and env.observation_space.contains(obs)
+        _, reward, _, _, info = env.step(ZERO)
         assert reward == pytest.approx(info["progress"]) and reward > 0
     assert {"completion", "progress", "collision", "hit", "success", "x", "y"} <= set(info)
 
 
-def _trace(seed, n=40):
-    env = QuadrotorAvoidanceEnv()
-    pilot = AvoidancePilot()
-    obs, _ = env.reset(seed=seed)
-    out = [obs]
-    for _ in range(n):
-        obs, *_, term, trunc, _ = env.step(pilot.act(obs))
-        out.append(obs)
-        if term or trunc:
-            break
-    return np.array(out), env.trees
-
-
-def test_deterministic_for_a_seed_and_different_across_seeds():
-    a, trees_a = _trace(11)
-    b, trees_b = _trace(11)
-    c, trees_c = _trace(12)
-    np.testing.assert_array_equal(a, b)
-    np.testing.assert_array_equal(trees_a, trees_b)
-    assert not np.array_equal(trees_a, trees_c)
-    assert a.shape != c.shape or not np.array_equal(a, c)
+def test_a_seed_places_the_same_trees_and_another_seed_others():
+    a, b, c = QuadrotorAvoidanceEnv(), QuadrotorAvoidanceEnv(), QuadrotorAvoidanceEnv()
+    for env, seed in ((a, 11), (b, 11), (c, 12)):
+        env.reset(seed=seed)
+    np.testing.assert_array_equal(a.trees, b.trees)
+    assert not np.array_equal(a.trees, c.trees)
 
 
 def test_frames_are_stacked_oldest_first(env):

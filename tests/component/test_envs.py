@@ -1,6 +1,7 @@
 """gymnasium's env checker, without a warning, on every environment id the project registers
 (``col_core.envs.ENV_IDS``) and on the observation history wrapper around the landing task and the
-lander; the spaces each one declares. Behaviour of each env: its own test file."""
+lander; the spaces each one declares; reset and zero actions stay finite in the space; a seed
+repeats its rollout and another seed differs. Behaviour of each env: its own test file."""
 
 from __future__ import annotations
 
@@ -72,3 +73,40 @@ def test_env_checker_passes_without_warnings(env_id, k, monkeypatch):
     assert [str(w.message) for w in caught if not (wrapper and WRAPPER_NOTICE in str(w.message))] == []
     assert env.observation_space.shape == obs_shape and env.observation_space.dtype == np.float32
     assert env.action_space.shape == act_shape
+
+
+def _rollout(env_id: str, seed: int, steps: int = 30) -> list:
+    """Observations, rewards and end flags of ``steps`` steps from ``reset(seed)`` under actions
+    drawn from the action space seeded with ``seed`` (reset again where an episode ends)."""
+    env = gym.make(env_id)
+    env.action_space.seed(seed)
+    obs, _ = env.reset(seed=seed)
+    trace = [obs]
+    for _ in range(steps):
+        obs, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+        trace += [obs, reward, terminated, truncated]
+        if terminated or truncated:
+            obs, _ = env.reset()
+            trace.append(obs)
+    env.close()
+    return trace
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_reset_and_zero_actions_give_finite_observations_in_space(env_id):
+    env = gym.make(env_id)
+    obs, _ = env.reset(seed=3)
+    assert env.observation_space.contains(obs)
+    for _ in range(20):
+        obs, reward, terminated, truncated, _ = env.step(np.zeros(env.action_space.shape, env.action_space.dtype))
+        assert np.all(np.isfinite(obs)) and env.observation_space.contains(obs) and np.isfinite(reward)
+        if terminated or truncated:
+            obs, _ = env.reset()
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_a_seed_repeats_its_rollout_and_another_seed_differs(env_id):
+    a, b, c = _rollout(env_id, 11), _rollout(env_id, 11), _rollout(env_id, 12)
+    assert len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert len(a) != len(c) or not all(np.array_equal(x, y) for x, y in zip(a, c))

@@ -1,5 +1,5 @@
-"""Component tests of col/QuadrotorLanding-v0 and its variants (determinism, rules; the env checker
-runs on every registered id in test_envs.py)."""
+"""Component tests of col/QuadrotorLanding-v0 and its variants (their rules; the env checker, finite
+observations and seeded determinism are test_envs.py's, for every registered id)."""
 
 from __future__ import annotations
 
@@ -14,41 +14,19 @@ from col_core.envs.quadrotor import QuadrotorLandingConfig, QuadrotorLandingEnv
 from col_core.envs.quadrotor.autopilot import V_HEAVE_MAX, V_LAT_MAX, V_LON_MAX, YAW_RATE_MAX
 from col_core.envs.quadrotor.gusts import GustConfig
 from col_core.envs.quadrotor.landing import MAX_STEPS, OBS_NAMES, PAD_RADIUS
-from col_core.pilots import QuadrotorPilot
 
 IDS = {"col/QuadrotorLanding-v0": 4, "col/QuadrotorLanding3Action-v0": 3, "col/QuadrotorLanding2Action-v0": 2}
 
 
 @pytest.mark.parametrize("env_id", IDS)
-def test_reset_and_step_zeros_give_finite_obs_in_space(env_id):
+def test_centred_sticks_pay_nothing_before_the_end_and_report_the_landing_info(env_id):
     env = gym.make(env_id)
     obs, info = env.reset(seed=3)
-    assert env.observation_space.contains(obs) and obs.shape == (len(OBS_NAMES),)
+    assert obs.shape == (len(OBS_NAMES),)
     for _ in range(20):
         obs, reward, terminated, truncated, info = env.step(np.zeros(env.action_space.shape, np.float32))
-        assert np.all(np.isfinite(obs)) and env.observation_space.contains(obs)
         assert reward == 0.0 and not terminated and not truncated
     assert {"success", "r_rel", "touchdown_speed", "gust"} <= set(info)
-
-
-def _rollout(env, seed, n=60):
-    pilot = QuadrotorPilot(n_actions=env.action_space.shape[0])
-    obs, _ = env.reset(seed=seed)
-    trace = [obs]
-    for _ in range(n):
-        obs, r, term, trunc, _ = env.step(pilot.act(obs))
-        trace.append(obs)
-        if term or trunc:
-            break
-    return np.array(trace)
-
-
-def test_deterministic_for_a_seed_and_different_across_seeds():
-    a = _rollout(QuadrotorLandingEnv(), seed=11)
-    b = _rollout(QuadrotorLandingEnv(), seed=11)
-    c = _rollout(QuadrotorLandingEnv(), seed=12)
-    np.testing.assert_array_equal(a, b)
-    assert a.shape != c.shape or not np.array_equal(a, c)
 
 
 def test_start_is_random_xy_at_fixed_height_over_pad():
