@@ -119,6 +119,11 @@ class FailureLimiter:
                 q = self._fails[client] = deque()
             q.append(now)
 
+    def tracked(self) -> dict[str, int]:
+        """The failures kept per client address (at most ``limit`` count; ``max_clients`` addresses)."""
+        with self._lock:
+            return {client: len(q) for client, q in self._fails.items()}
+
     def _prune(self, client: str, now: float) -> deque[float] | None:
         q = self._fails.get(client)
         while q and q[0] <= now - self.window_s:

@@ -367,6 +367,11 @@ class SimLoop:
                 self.policy_latency_s = max(0.0, time.time() - committed)
                 self.latencies.append(self.policy_latency_s)
 
+    @property
+    def actor(self):
+        """The policy flying now (swapped between steps when a new version arrives)."""
+        return self._actor
+
     def policy_age_s(self) -> float | None:
         """How long the flying version has flown (None: none has arrived for this run)."""
         return None if self._policy_since is None else time.monotonic() - self._policy_since

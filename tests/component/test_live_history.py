@@ -91,7 +91,7 @@ def test_the_sim_flies_on_the_features_the_worker_rebuilds_from_the_store(store,
         want_act += [steps[j]["action"] for j in dst]
         # the proposal stored at each step is the actor's output on those features
         np.testing.assert_allclose(np.stack([s["agent_action"] for s in steps]),
-                                   np.stack([sim._actor.act(f) for f in feats]), atol=1e-6)
+                                   np.stack([sim.actor.act(f) for f in feats]), atol=1e-6)
         # past observations are this episode's: the first step is the fill rule's
         np.testing.assert_array_equal(feats[0], history.episode_features(steps[0]["obs"][None], np.zeros((0, 4)))[0])
     # D_H, built incrementally from the feed (chunks cut inside take-overs), is those pairs in order
@@ -143,13 +143,13 @@ def test_a_checkpoint_with_another_history_is_refused_and_the_old_policy_keeps_f
     assert "k=0" in st["policy_error"] and "k=1" in st["policy_error"]
     assert any("not flying checkpoint v2" in r.getMessage() for r in caplog.records)
     f = sim.features()
-    np.testing.assert_allclose(sim._actor.act(f), v1.act(f), atol=1e-6)  # still v1
+    np.testing.assert_allclose(sim.actor.act(f), v1.act(f), atol=1e-6)  # still v1
     assert sim._proposal(sim.episode.obs).tolist() == v1.act(f).tolist()
     # a later version of the run's k flies, and the error is cleared
     v3 = _publish(store, run, tmp_path, 3, k=1, shift=0.1)
     assert _tick_until(sim, lambda: sim.policy_version == 3)
     assert sim.state()["policy_error"] is None
-    np.testing.assert_allclose(sim._actor.act(sim.features()), v3.act(sim.features()), atol=1e-6)
+    np.testing.assert_allclose(sim.actor.act(sim.features()), v3.act(sim.features()), atol=1e-6)
     _publish(store, run, tmp_path, 4, k=2, shift=0.0)  # the newest has another k
     sim.stop()
     # flying the run again (a restarted server): the newest file is refused at start too

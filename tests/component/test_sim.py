@@ -156,7 +156,7 @@ def test_agent_explores_in_evaluation_and_rl_only(store):
         sim.tick()
     sim.command("reset")
     assert sim.writer.flush()
-    actor = sim._actor
+    actor = sim.actor
     by_mode = {e["mode"]: store.steps(e["id"]) for e in store.episodes(sim.run_id)}
     gap = {m: [np.abs(s["action"] - actor.act(s["obs"])).max() for s in steps] for m, steps in by_mode.items()}
     assert len(gap["rl"]) == 20 and np.mean(gap["rl"]) > 0.02  # sigma 0.1 on four axes
@@ -259,7 +259,7 @@ def test_a_published_checkpoint_changes_the_agents_proposal(store, tmp_path):
     sim = SimLoop(store, control, SimConfig(mode="autonomous", checkpoint_poll_s=0.02, history=0), loader=loader)
     sim.tick()
     obs = np.zeros(15, dtype=np.float32)
-    p0 = sim._actor.act(obs)
+    p0 = sim.actor.act(obs)
     bc = BC(15, 4, BCConfig.realtime(), seed=7)
     with torch.no_grad():
         for prm in bc.actor.parameters():
@@ -273,7 +273,7 @@ def test_a_published_checkpoint_changes_the_agents_proposal(store, tmp_path):
         sim.tick()
     sim.stop()
     assert sim.policy_version == 1 and loaded["path"] == str(path)
-    assert not np.allclose(sim._actor.act(obs), p0)
+    assert not np.allclose(sim.actor.act(obs), p0)
 
 
 def test_worker_round_trip_human_samples_to_the_agents_new_proposal(store, tmp_path):
@@ -283,7 +283,7 @@ def test_worker_round_trip_human_samples_to_the_agents_new_proposal(store, tmp_p
     sim, control = make_sim(store, mode="demonstration", checkpoint_poll_s=0.05)
     sim.tick()
     probe = sim.features().copy()  # the agent's input (the run's history features)
-    before = sim._actor.act(probe)
+    before = sim.actor.act(probe)
     sup = WorkerSupervisor(store.url, sim.run_id, tmp_path / "ckpt")
     sup.start()
     try:
@@ -302,7 +302,7 @@ def test_worker_round_trip_human_samples_to_the_agents_new_proposal(store, tmp_p
         sup.stop()
         sim.stop()
     assert sim.policy_version is not None, "no policy version reached the sim"
-    assert not np.allclose(sim._actor.act(probe), before)
+    assert not np.allclose(sim.actor.act(probe), before)
     # the latency is measured (printed here; `col bench serve` reports its median, not asserted)
     assert sim.policy_latency_s is not None
     print(f"\nsamples committed -> agent flying the new policy: {sim.policy_latency_s:.3f} s")

@@ -19,6 +19,7 @@ import urllib.error
 import urllib.request
 
 import pytest
+from fastapi import HTTPException
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 from websockets.exceptions import ConnectionClosed, InvalidStatus
@@ -320,10 +321,10 @@ def test_throttled_failures_are_not_counted_and_a_valid_token_always_passes():
     for token in ("bad", "bad", "bad", "good", "bad") + ("bad",) * 100:
         try:
             codes.append(auth.identify(token, "10.0.0.1").name)
-        except Exception as exc:
+        except HTTPException as exc:
             codes.append(exc.status_code)
     assert codes[:6] == [401, 401, 429, "tess", 429, 429] and set(codes[6:]) == {429}
-    assert len(auth.limiter._fails["10.0.0.1"]) == 2  # a flood of bad tokens adds no memory
+    assert auth.limiter.tracked()["10.0.0.1"] == 2  # a flood of bad tokens adds no memory
     assert auth.identify("good", "10.0.0.2").name == "tess" and auth.identify(None, "10.0.0.1") is None
 
 

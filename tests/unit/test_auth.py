@@ -22,7 +22,7 @@ def test_the_limiter_window_slides_and_addresses_are_separate():
     assert lim.retry_after("a", 60.5) == 0  # the first failure left the window
     lim.fail("b", 61.0)
     lim.fail("c", 62.0)  # over max_clients: the client whose last failure is oldest is forgotten
-    assert set(lim._fails) == {"b", "c"}
+    assert set(lim.tracked()) == {"b", "c"}
 
 
 def test_uvicorn_log_lines_lose_the_query_token():
