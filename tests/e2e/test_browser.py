@@ -12,7 +12,6 @@ import time
 import pytest
 
 from app.store import Store
-from app.serverproc import Server
 from tests.helpers import CHROMIUM, not_blank, wait_for
 
 FAKE_PAD = """
@@ -51,10 +50,8 @@ def choose_mode(page, mode):
 
 
 @pytest.fixture
-def server(tmp_path):
-    srv = Server(tmp_path, "--no-worker", "--no-gusts", "--new-run").start()
-    yield srv
-    srv.stop()
+def server(view_server):
+    return view_server  # the e2e tier's shared server with the 3D view (tests/e2e/conftest.py)
 
 
 def test_fly_a_demonstration_and_an_intervention_from_the_browser(server, tmp_path):
@@ -73,10 +70,10 @@ def test_fly_a_demonstration_and_an_intervention_from_the_browser(server, tmp_pa
             # the 3D view renders: wait for viser's canvas in the iframe, then look at it
             frame = page.frame_locator("#view")
             frame.locator("canvas").first.wait_for(timeout=60_000)
-            time.sleep(3)
-            shot = page.locator("#view").screenshot()
-            (tmp_path / "view.png").write_bytes(shot)
-            assert not_blank(shot) > 5.0, "the 3D view looks blank"
+            shots = []  # until it has drawn the scene (a busy machine takes longer)
+            wait_for(lambda: shots.append(page.locator("#view").screenshot()) or not_blank(shots[-1]) > 5.0,
+                     30, "the 3D view to draw (it looks blank)")
+            (tmp_path / "view.png").write_bytes(shots[-1])
             page.wait_for_function("document.getElementById('input-status').innerText.toLowerCase()"
                                    ".includes('gamepad')", timeout=10_000)
 
@@ -85,8 +82,8 @@ def test_fly_a_demonstration_and_an_intervention_from_the_browser(server, tmp_pa
             run_id = server.get("/api/state")["run_id"]
             server.post("/api/sim/reset")
             set_pad(page, throttle=-1.0)
-            st = wait_for(lambda: (lambda s: s if s["controller"] == "human" else None)(server.get("/api/state")),
-                          10, "the human to have control")
+            wait_for(lambda: (lambda s: s if s["controller"] == "human" else None)(server.get("/api/state")),
+                     10, "the human to have control")
             # the HUD shows it from the next state message on (10 a second, later on a loaded machine)
             page.wait_for_function("document.getElementById('hud-controller').innerText.toUpperCase()"
                                    ".includes('YOU')", timeout=10_000)

@@ -3,15 +3,12 @@ the sim paused and an error shown, the HUD does not scroll and every control is 
 
 import pytest
 
-from app.serverproc import Server
 from tests.helpers import CHROMIUM, CHROMIUM_ARGS
 
 
 @pytest.fixture
-def server(tmp_path):
-    srv = Server(tmp_path, "--no-worker", "--no-viewer", "--no-gusts", "--new-run").start()
-    yield srv
-    srv.stop()
+def server(page_server):
+    return page_server  # the e2e tier's shared page server (tests/e2e/conftest.py)
 
 
 MEASURE = """() => {

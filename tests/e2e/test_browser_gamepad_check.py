@@ -3,15 +3,12 @@ connected, then its raw axes, the dead-zone's effect, the mapped action and the 
 
 import pytest
 
-from app.serverproc import Server
 from tests.helpers import CHROMIUM, CHROMIUM_ARGS, fake_pad_script
 
 
 @pytest.fixture
-def server(tmp_path):
-    srv = Server(tmp_path, "--no-worker", "--no-viewer", "--no-gusts", "--new-run").start()
-    yield srv
-    srv.stop()
+def server(page_server):
+    return page_server  # the e2e tier's shared page server (tests/e2e/conftest.py)
 
 
 def test_the_gamepad_check_shows_axes_dead_zone_action_and_latency(server):

@@ -7,15 +7,12 @@ import time
 
 import pytest
 
-from app.serverproc import Server
 from tests.helpers import CHROMIUM, CHROMIUM_ARGS, fake_pad_script, wait_for
 
 
 @pytest.fixture
-def server(tmp_path):
-    srv = Server(tmp_path, "--no-worker", "--no-viewer", "--no-gusts", "--new-run").start()
-    yield srv
-    srv.stop()
+def server(page_server):
+    return page_server  # the e2e tier's shared page server (tests/e2e/conftest.py)
 
 
 @pytest.fixture

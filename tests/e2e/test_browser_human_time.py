@@ -4,7 +4,6 @@ some recorded episodes its axes are "human minutes" and "success", its points ar
 
 import pytest
 
-from app.serverproc import Server
 from app.store import Store
 
 #: (mode, steps, human steps, outcome): at 10.5 Hz, 42 steps = 4 s, 21 steps = 2 s.
@@ -17,10 +16,8 @@ CURVE = [(4 / 60, 0.0), (6 / 60, 0.5), (12 / 60, 2 / 3), (12 / 60, 0.75), (12 / 
 
 
 @pytest.fixture
-def server(tmp_path):
-    srv = Server(tmp_path, "--no-viewer", "--no-worker", "--no-gusts", "--new-run").start()
-    yield srv
-    srv.stop()
+def server(page_server):
+    return page_server  # the e2e tier's shared page server (tests/e2e/conftest.py)
 
 
 def test_dashboard_plots_success_against_human_minutes(server, browser):

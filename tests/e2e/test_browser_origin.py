@@ -157,23 +157,20 @@ def test_the_pages_work_under_their_content_security_policy(tmp_path, browser):
         srv.stop()
 
 
-def test_the_docs_page_renders_from_our_own_files_under_its_policy(tmp_path, browser):
+def test_the_docs_page_renders_from_our_own_files_under_its_policy(page_server, browser):
     """Issue 15, finding 11: ``/docs`` (Swagger UI) loads its script and style from the server
     (``frontend_assets/vendor/swagger-ui/``), never a CDN, and works under its policy."""
-    srv = Server(tmp_path, "--no-viewer", "--no-worker", "--no-gusts").start()
-    try:
-        page = browser.new_page(viewport={"width": 1100, "height": 700})
-        page.add_init_script(CSP_WATCH)
-        requested, refused, errors = [], [], []
-        page.on("request", lambda r: requested.append(r.url))
-        page.on("console", lambda m: refused.append(m.text) if "Content Security Policy" in m.text else None)
-        page.on("pageerror", lambda e: errors.append(str(e)))
-        assert page.goto(srv.url + "/docs").status == 200
-        n = wait_js(page, "document.querySelectorAll('.opblock').length >= 25 && "
-                          "document.querySelectorAll('.opblock').length")  # fmt: skip
-        foreign = [u for u in requested if not u.startswith(srv.url + "/") and not u.startswith("data:")]
-        violations = page.evaluate("window.__csp")
-        assert n >= 25 and foreign == [] and violations == [] and refused == [] and errors == [], (
-            n, foreign, violations, refused, errors)
-    finally:
-        srv.stop()
+    srv = page_server
+    page = browser.new_page(viewport={"width": 1100, "height": 700})
+    page.add_init_script(CSP_WATCH)
+    requested, refused, errors = [], [], []
+    page.on("request", lambda r: requested.append(r.url))
+    page.on("console", lambda m: refused.append(m.text) if "Content Security Policy" in m.text else None)
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    assert page.goto(srv.url + "/docs").status == 200
+    n = wait_js(page, "document.querySelectorAll('.opblock').length >= 25 && "
+                      "document.querySelectorAll('.opblock').length")  # fmt: skip
+    foreign = [u for u in requested if not u.startswith(srv.url + "/") and not u.startswith("data:")]
+    violations = page.evaluate("window.__csp")
+    assert n >= 25 and foreign == [] and violations == [] and refused == [] and errors == [], (
+        n, foreign, violations, refused, errors)
