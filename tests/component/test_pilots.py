@@ -31,18 +31,22 @@ def rates():
     }
 
 
+@pytest.mark.slow
 def test_scripted_pilot_lands_through_gusts(rates):
     assert rates["pilot_gusts"] >= 0.95
 
 
+@pytest.mark.slow
 def test_scripted_pilot_lands_in_calm_air(rates):
     assert rates["pilot_calm"] >= 0.99
 
 
+@pytest.mark.slow
 def test_random_policy_almost_never_lands(rates):
     assert rates["random"] <= 0.05
 
 
+@pytest.mark.slow
 def test_simulated_human_is_worse_than_the_pilot_and_far_better_than_random(rates):
     assert rates["human"] < rates["pilot_gusts"]
     assert rates["human"] >= rates["random"] + 0.4

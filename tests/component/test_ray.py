@@ -87,6 +87,7 @@ def ray_head():
         subprocess.run(["rm", "-rf", tmp], check=False)
 
 
+@pytest.mark.slow
 def test_parallel_gives_results_in_job_order_inline_and_on_ray(ray_head):
     jobs = [[1.0, 2.0, 4.0], [3.0], [5.0, 7.0]]
     seen = []
@@ -100,6 +101,7 @@ def test_parallel_gives_results_in_job_order_inline_and_on_ray(ray_head):
     assert not ray.is_initialized()  # the executor let go of the cluster
 
 
+@pytest.mark.slow
 def test_protocol_on_ray_gives_the_process_pools_numbers(ray_head):
     kw = dict(participants=2, episode_counts=(1,), conditions=("demo", "col"), eval_episodes=2, bc=FAST_BC)
     pool = run_protocol(workers=2, **kw)
@@ -107,6 +109,7 @@ def test_protocol_on_ray_gives_the_process_pools_numbers(ray_head):
     assert all(r.samples_mean > 0 for r in pool)
 
 
+@pytest.mark.slow
 def test_learn_bench_on_a_local_ray_gives_the_process_pools_numbers():
     cfg = learn.LearnBenchConfig(env_steps=150, pretrain_steps=30, seeds=2, eval_every=50, eval_episodes=1,
                                  final_eval_episodes=2, workers=2, demos=2)
@@ -142,6 +145,7 @@ TINY = ["run.demos=2", "train.env_steps=200", "train.eval_every=50", "train.lear
         "algo.buffer_size=5000", "algo.batch_size=choice:32,64", "algo.actor_lr=loguniform:1e-4:1e-2"]
 
 
+@pytest.mark.slow
 def test_a_four_trial_sweep_finishes_and_reports_its_best_config(ray_head, tmp_path, capsys):
     argv = [x for p in TINY for x in ("--param", p)]
     argv += ["--samples", "4", "--ray", ray_head["address"], "--out", str(tmp_path)]

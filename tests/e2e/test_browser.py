@@ -54,6 +54,7 @@ def server(view_server):
     return view_server  # the e2e tier's shared server with the 3D view (tests/e2e/conftest.py)
 
 
+@pytest.mark.slow
 def test_fly_a_demonstration_and_an_intervention_from_the_browser(server, tmp_path):
     from playwright.sync_api import sync_playwright
 

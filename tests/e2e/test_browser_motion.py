@@ -7,9 +7,12 @@ from __future__ import annotations
 
 import time
 
+import pytest
+
 from app.bench_motion import MOTION_HOOK, clock_offset, motion_trial, view_frame
 
 
+@pytest.mark.slow
 def test_a_key_press_on_a_waiting_demonstration_moves_the_drone_in_the_view_and_each_stage_is_stamped(
         view_server, browser):
     srv = view_server  # the e2e tier's shared server with the 3D view, a new run in Demonstration

@@ -7,6 +7,7 @@ counts a client once its page reported its camera over the websocket, and viser 
 
 from __future__ import annotations
 
+import pytest
 
 from app.serverproc import Server
 from app.store import Store, default_url
@@ -38,6 +39,7 @@ def wait_view_connected(srv: Server, timeout: float = 60.0) -> int:
     return wait_for(lambda: view_clients(srv) >= 1, timeout, "the 3D view to connect through /view/")
 
 
+@pytest.mark.slow
 def test_the_3d_view_connects_through_the_proxy_and_comes_back_after_a_restart(tmp_path, browser):
     srv = Server(tmp_path, "--no-worker", "--no-gusts", "--new-run").start()  # loopback, sign-in off
     try:
@@ -59,6 +61,7 @@ def test_the_3d_view_connects_through_the_proxy_and_comes_back_after_a_restart(t
         srv.stop()
 
 
+@pytest.mark.slow
 def test_the_trainer_page_over_tls_is_a_secure_context_that_flies_and_shows_the_view(tmp_path, browser):
     cert, key = self_signed(tmp_path / "tls")
     with Store(default_url(tmp_path)) as store:

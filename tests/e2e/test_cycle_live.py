@@ -17,6 +17,7 @@ from col_core.learn.checkpoint import history_of
 pytestmark = pytest.mark.timeout(420)
 
 
+@pytest.mark.slow
 def test_a_live_cycle_with_simulated_people(tmp_path):
     cfg = LiveCycleConfig(demo_episodes=1, intervention_episodes=1, evaluation_episodes=2, rl_episodes=1,
                           participants=1, pace=5.0, eval_episodes=3, worker_args="--ac-pretrain-steps 50",

@@ -23,6 +23,7 @@ from tests.helpers import minari_in_fresh_process
 pytestmark = pytest.mark.timeout(480)
 
 
+@pytest.mark.slow
 def test_what_people_record_through_a_server_exports_and_comes_back_bit_for_bit(tmp_path, monkeypatch):
     cfg = LiveCycleConfig(demo_episodes=1, intervention_episodes=1, evaluation_episodes=2, rl_episodes=1,
                           participants=1, pace=5.0, eval_episodes=3, worker_args="--ac-pretrain-steps 50",

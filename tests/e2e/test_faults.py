@@ -25,6 +25,7 @@ def pump_input(url: str, seconds: float, takeover=False):
             time.sleep(1 / 30)
 
 
+@pytest.mark.slow
 def test_kill_9_of_the_server_loses_no_committed_step(tmp_path):
     srv = Server(tmp_path, "--no-viewer", "--no-worker", "--no-gusts").start()
     try:
@@ -53,6 +54,7 @@ def test_kill_9_of_the_server_loses_no_committed_step(tmp_path):
         srv2.stop()
 
 
+@pytest.mark.slow
 def test_kill_9_of_the_worker_restarts_it_and_the_sim_never_stalls(tmp_path):
     srv = Server(tmp_path, "--no-viewer", "--no-gusts").start()
     try:
