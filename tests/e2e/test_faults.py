@@ -87,7 +87,7 @@ def test_malformed_frames_on_a_real_server_are_refused_and_the_sim_keeps_steppin
             for bad in ("not json", '{"type": "input", "axes": [NaN, 0, 0, 0]}',
                         '{"type": "input", "axes": [0, 0, 0], "takeover": 1}', b"\xff\x00binary"):
                 ws.send(bad)
-                while (m := json.loads(ws.recv(timeout=5)))["type"] != "error":
+                while json.loads(ws.recv(timeout=5))["type"] != "error":
                     pass
         # 1 MB: uvicorn's frame limit (MAX_MESSAGE_BYTES) closes the connection before we parse it
         with connect(ws_url, max_size=None) as ws:
