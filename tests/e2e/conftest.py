@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from app.serverproc import Server
+from app.bench.serverproc import Server
 from tests.helpers import CHROMIUM, CHROMIUM_ARGS
 
 
@@ -33,11 +33,13 @@ def _as_new(srv):
     """The shared server as a fresh ``--new-run`` one is: a new run, Demonstration, manual
     switching, stepping (what an earlier test changed is undone; its runs stay in the store);
     paused again after the test."""
+    old = srv.get("/api/state")["run_id"]
     srv.post("/api/sim/mode", {"mode": "demonstration"})
     srv.post("/api/sim/switching", {"kind": "manual"})
     srv.post("/api/sim/new-run")
     srv.post("/api/sim/resume")
-    st = srv.get("/api/state")
+    # as at a fresh server's start: the new run's first demonstration has begun and waits
+    st = srv.wait(lambda s: s["run_id"] != old and s["waiting_for_person"], 30)
     assert (st["mode"], st["switching"], st["paused"]) == ("demonstration", "manual", False), st
     yield srv
     srv.post("/api/sim/pause")

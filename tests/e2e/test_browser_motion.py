@@ -1,4 +1,4 @@
-"""The key-to-motion measurement of ``col bench browser`` (``app/bench_motion.py``) sees what it
+"""The key-to-motion measurement of ``col bench browser`` (``app/bench/motion.py``) sees what it
 says it sees, in Debian's chromium: the hook in the 3D view's frame gets the drone's pose message
 only after a key press on a waiting demonstration, the pose is a moved one, and the stage stamps
 of the server, the proxy and the view come in the order the data flows."""
@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from app.bench_motion import MOTION_HOOK, clock_offset, motion_trial, view_frame
+from app.bench.motion import MOTION_HOOK, clock_offset, motion_trial, view_frame
 
 
 @pytest.mark.slow

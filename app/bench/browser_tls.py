@@ -29,8 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from app.bench_motion import MOTION_HOOK, measure_motion
-from app.serverproc import Server, poll_until
+from app.bench.motion import MOTION_HOOK, measure_motion
+from app.bench.serverproc import Server, poll_until
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-quic",
@@ -138,7 +138,7 @@ def run_variant(name: str, loads: int, tries: int, out_dir: Path, motions: int =
     data = out_dir / name
     data.mkdir(parents=True)
     with Store(default_url(data)) as store:
-        token = store.create_user("bench", "trainer")[1]
+        token = store.create_user(name="bench", role="trainer")[1]
     pair = self_signed(data / "tls") if tls else None
     srv = Server(data, "--auth", auth, "--no-worker", "--no-gusts", "--new-run", "--mode", "intervention",
                  token=token, tls=pair).start(timeout=180)  # fmt: skip
@@ -150,7 +150,7 @@ def run_variant(name: str, loads: int, tries: int, out_dir: Path, motions: int =
             ctx.add_cookies([{"name": "col_token", "value": token, "url": srv.url}])
             ctx.add_init_script(PROBE)
             if motions:
-                ctx.add_init_script(MOTION_HOOK)  # in the page and in the view's frame (bench_motion.py)
+                ctx.add_init_script(MOTION_HOOK)  # in the page and in the view's frame (motion.py)
             page = None
             for _ in range(loads):
                 if page is not None:
