@@ -13,10 +13,30 @@ from col_core.cli import Opt, flat, parse
 from col_core.cycle import FULL_PROGRESSION, FullCycleConfig, run_full_cycles
 
 
+#: How a stage of size 0 (``--intervention-episodes 0``, ...) shows: it was not run, so it has no
+#: success rate (``FullCycleResult.success()`` leaves it out).
+ABSENT = "–"
+
+
+def _gain(success: dict) -> float | None:
+    """RL's gain over the interventions, None when either stage was not run."""
+    if "rl" in success and "intervention" in success:
+        return success["rl"] - success["intervention"]
+    return None
+
+
 def report(rows: list[dict], command: str, gusts: bool, history: int, eval_episodes: int, wall_s: float) -> str:
+    """The bench's table: success % after each stage per participant, then mean ± s.e. over the
+    participants; a stage that was not run (0 episodes) shows as ``ABSENT``."""
     stages = tuple(m.value for m in FULL_PROGRESSION)
 
+    def pct(x: float | None, fmt: str, width: int) -> str:
+        return f"{ABSENT:>{width}}" if x is None else format(100 * x, fmt)
+
     def ms(values) -> str:
+        values = [x for x in values if x is not None]
+        if not values:
+            return ABSENT
         m, se = mean_se([100 * x for x in values])
         return f"{m:5.1f} +- {se:4.1f}"
 
@@ -26,10 +46,10 @@ def report(rows: list[dict], command: str, gusts: bool, history: int, eval_episo
              "  participant  " + "  ".join(f"{s:>13}" for s in stages) + "  rl - intervention"]
     for r in rows:
         s = r["success"]
-        lines.append(f"  {r['participant']:>11}  " + "  ".join(f"{100 * s[k]:13.1f}" for k in stages)
-                     + f"  {100 * (s['rl'] - s['intervention']):+17.1f}")
-    lines.append("  mean +- s.e. " + "  ".join(f"{ms([r['success'][k] for r in rows]):>13}" for k in stages)
-                 + f"  {ms([r['success']['rl'] - r['success']['intervention'] for r in rows]):>17}")
+        lines.append(f"  {r['participant']:>11}  " + "  ".join(pct(s.get(k), "13.1f", 13) for k in stages)
+                     + "  " + pct(_gain(s), "+17.1f", 17))
+    lines.append("  mean +- s.e. " + "  ".join(f"{ms([r['success'].get(k) for r in rows]):>13}" for k in stages)
+                 + f"  {ms([_gain(r['success']) for r in rows]):>17}")
     return "\n".join(lines)
 
 

@@ -348,7 +348,8 @@ def full_cycle_summary(result: FullCycleResult) -> dict:
             "baseline": result.baseline, "human_samples": result.session.human_samples,
             "live_labels": result.label_stats["live_labels"], "good_rate": result.label_stats["good_rate"],
             "pretrain_advantage": result.pretrain_advantage,
-            "human_advantage": {s.stage: s.human_advantage for s in result.stages[2:]},
+            "human_advantage": {s.stage: s.human_advantage for s in result.stages  # the actor-critic's stages
+                                if s.stage in (Modality.EVALUATION.value, Modality.RL.value)},
             "updates": result.stages[-1].updates, "wall_s": result.stages[-1].wall_s}
 
 

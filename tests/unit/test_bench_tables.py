@@ -52,3 +52,24 @@ def test_runs_human_curves_count_watching_only_when_supervised():
     assert [g["method"] for g in got] == ["rlif (clean)"]  # td3 has no human data
     assert got[0]["curves"] == [[(1.0, 0.2), (2.0, 0.6)], [(1.0, 0.2), (2.0, pytest.approx(0.7))]]
     assert got[0]["spent"] == [2.0, 2.0] and got[0]["final"] == [0.5, 0.5]
+
+
+def test_cycle_report_shows_stages_of_size_zero_as_absent():
+    # col bench cycle --intervention-episodes 0: FullCycleResult.success() has no "intervention"
+    from col_core.bench import cycle
+
+    rows = [{"participant": 0, "success": {"demonstration": 0.2, "evaluation": 0.5, "rl": 0.6}},
+            {"participant": 1, "success": {"demonstration": 0.4, "intervention": 0.3, "evaluation": 0.5, "rl": 0.9}}]
+    text = cycle.report(rows, "col bench cycle --intervention-episodes 0", False, 2, 10, 1.0)
+    lines = text.splitlines()
+    p0 = next(line for line in lines if line.strip().startswith("0 "))
+    assert p0.split() == ["0", "20.0", cycle.ABSENT, "50.0", "60.0", cycle.ABSENT]
+    p1 = next(line for line in lines if line.strip().startswith("1 "))
+    assert p1.split() == ["1", "40.0", "30.0", "50.0", "90.0", "+60.0"]
+    mean = next(line for line in lines if line.startswith("  mean"))
+    # the intervention column and the gain average the one participant that has them
+    assert mean.split()[3:] == ["30.0", "+-", "10.0", "30.0", "+-", "0.0", "50.0", "+-", "0.0", "75.0", "+-", "15.0",
+                                "60.0", "+-", "0.0"]
+    rows = [{"participant": 0, "success": {"demonstration": 0.2}}]  # every later stage at 0
+    mean = cycle.report(rows, "col bench cycle", False, 2, 10, 1.0).splitlines()[-1]
+    assert mean.split()[3:] == ["20.0", "+-", "0.0"] + [cycle.ABSENT] * 4
