@@ -66,8 +66,24 @@ class Opt:
                 typ = tuple[choice, ...]
             else:
                 typ = choice | None if _optional(typ) else choice
-        arg = tyro.conf.arg(name=self.name, aliases=self.aliases or None, metavar=self.metavar, help=self.help)
+        own = any(getattr(m, "metavar", None) for m in markers)  # the field's own tyro.conf.arg(metavar=)
+        metavar = self.metavar or (None if own else _optional_metavar(typ))
+        arg = tyro.conf.arg(name=self.name, aliases=self.aliases or None, metavar=metavar, help=self.help)
         return Annotated[(typ, *markers, arg)]
+
+
+def _optional_metavar(typ: Any) -> str | None:
+    """The metavar of an optional field ``X | None`` as that of ``X``: tyro would show ``None``
+    among the choices (``{None,none,mean_abs}``, ``{None}|INT``). Typing ``None`` still parses to
+    None; the help's ``(default: None)`` says that it is the default."""
+    if not _optional(typ):
+        return None
+    inner = [a for a in typ.__args__ if a is not type(None)]
+    if len(inner) != 1:
+        return None
+    if get_origin(inner[0]) is Literal:
+        return "{" + ",".join(str(c) for c in inner[0].__args__) + "}"
+    return {int: "INT", float: "FLOAT", str: "STR"}.get(inner[0])
 
 
 Shown = Mapping[type, Mapping[str, Opt]]
@@ -98,9 +114,9 @@ def registry(shown: Shown) -> ConstructorRegistry:
 
     @reg.struct_rule
     def _narrowed(info) -> StructConstructorSpec | None:
-        opts = shown.get(info.type)
-        if opts is None:
+        if not dataclasses.is_dataclass(info.type):
             return None
+        opts = shown.get(info.type) or every(info.type)  # a class not named: every field
         spec = dataclass_rule(info)
         names = {f.name for f in spec.fields}
         if unknown := set(opts) - names:

@@ -143,3 +143,16 @@ def test_help_prints_and_exits_0(argv, capsys):
         main(argv)
     assert exc.value.code == 0
     assert "usage: col" in capsys.readouterr().out
+
+
+def test_help_of_optional_fields_shows_clean_choices(capsys):
+    # a field typed ``Literal[...] | None`` or ``int | None``: tyro would list ``None`` among the choices
+    with pytest.raises(SystemExit):
+        train_options(["--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "--q-scale {none,mean_abs}" in out and "--noise {ou,gaussian,none}" in out
+    assert "--pretrain-steps INT" in out and "--name STR" in out and "{None" not in out
+    assert "--ensemble N" in out  # a metavar of the field's own is kept
+    # the values parse as before: a choice, and None (the default) spelled out
+    assert train_options(["--q-scale", "mean_abs"]).config().algo_overrides == {"q_scale": "mean_abs"}
+    assert train_options(["--q-scale", "None"]).config().algo_overrides == {}
