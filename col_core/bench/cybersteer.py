@@ -17,16 +17,17 @@ rewards of an episode).
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
+from typing import Annotated
 
 import numpy as np
 import torch
 
 from col_core.bench.runner import mean_se
+from col_core.cli import Opt, flat, parse
 from col_core.envs.quadrotor.avoidance import QuadrotorAvoidanceEnv
 from col_core.evaluate import evaluate
 from col_core.learn.cybersteer import (
@@ -52,17 +53,23 @@ class CyberSteerBenchConfig:
     """Budget of the benchmark (the defaults are the budget the docs report)."""
 
     seeds: tuple[int, ...] = (0, 1)
+    """Seeds of the runs (each: its own data, networks and courses)."""
     methods: tuple[str, ...] = METHODS
+    """DDPG with the hand-made reward, with CyberSteer #1 and with CyberSteer #2."""
     env_steps: int = 3000
     """DDPG environment steps per run (~15 courses; what two shared CPU cores allowed here)."""
     learning_starts: int = 300
+    """Environment steps of random actions before DDPG's first update."""
     demo_episodes: int = 10
     """Demonstrations by the simulated human (~2,000 steps; the seed had ~12,000)."""
     random_episodes: int = 5
     """Courses of random roll commands with the human supervising (D_NH)."""
     eval_episodes: int = 20
+    """Courses of the final evaluation (with ``--env-only``: of the references, from seed 0)."""
     eval_seed: int = 10_000
+    """The final evaluation's courses are seeds eval_seed, eval_seed + 1, ..."""
     interventions: bool = True
+    """The simulated human supervises DDPG's runs and takes over (``--no-interventions``: never)."""
     hidden: tuple[int, ...] = (256, 256)
     """DDPG's hidden layers (the seed's DDPG: 400-300; smaller to fit the CPU budget)."""
     module: CyberSteerConfig = field(default_factory=lambda: CyberSteerConfig(fit_steps=600))
@@ -214,23 +221,30 @@ def report(result: dict, command: str) -> str:
     return "\n".join(lines)
 
 
-def _parser() -> argparse.ArgumentParser:
-    d = CyberSteerBenchConfig()
-    p = argparse.ArgumentParser(prog="col bench cybersteer", description=__doc__.splitlines()[0])
-    p.add_argument("--seeds", type=int, nargs="+", default=list(d.seeds))
-    p.add_argument("--methods", nargs="+", choices=METHODS, default=list(d.methods))
-    p.add_argument("--env-steps", type=int, default=d.env_steps)
-    p.add_argument("--learning-starts", type=int, default=d.learning_starts)
-    p.add_argument("--demo-episodes", type=int, default=d.demo_episodes)
-    p.add_argument("--random-episodes", type=int, default=d.random_episodes)
-    p.add_argument("--eval-episodes", type=int, default=d.eval_episodes)
-    p.add_argument("--fit-steps", type=int, default=d.module.fit_steps)
-    p.add_argument("--no-interventions", action="store_true")
-    p.add_argument("--json", help="also write the raw result here")
-    p.add_argument("--verbose", action="store_true", help="print training log rows")
-    p.add_argument("--env-only", action="store_true",
-                   help="only the env's steps per second and the references over --eval-episodes courses from seed 0")
-    return p
+@dataclass(frozen=True)
+class CyberSteerBench:
+    """CyberSteer #1 / #2 vs DDPG on the avoidance task."""
+
+    bench: Annotated[CyberSteerBenchConfig, flat] = CyberSteerBenchConfig()
+    json: str | None = None
+    """Also write the raw result here."""
+    verbose: bool = False
+    """Print training log rows."""
+    env_only: bool = False
+    """Only the env's steps per second and the references over --eval-episodes courses from seed 0."""
+
+
+#: The options of ``col bench cybersteer`` among the config's fields (``--fit-steps``: the module's).
+SHOWN = {CyberSteerBenchConfig: {"seeds": Opt(), "methods": Opt(choices=METHODS), "env_steps": Opt(),
+                                 "learning_starts": Opt(), "demo_episodes": Opt(), "random_episodes": Opt(),
+                                 "eval_episodes": Opt(), "interventions": Opt(), "module": Opt(name="")},
+         CyberSteerConfig: {"fit_steps": Opt()},
+         CyberSteerBench: {"json": Opt(metavar="FILE"), "verbose": Opt(), "env_only": Opt(), "bench": Opt()}}
+
+
+def options(argv: list[str] | None = None) -> CyberSteerBench:
+    """``col bench cybersteer``'s command line, parsed (``--help``: the options; exit 2 on a bad one)."""
+    return parse(CyberSteerBench, argv, prog="col bench cybersteer", description=__doc__.splitlines()[0], shown=SHOWN)
 
 
 def _env_only(episodes: int) -> int:
@@ -247,16 +261,11 @@ def _env_only(episodes: int) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    args = options(argv)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     if args.env_only:
-        return _env_only(args.eval_episodes)
-    config = CyberSteerBenchConfig(
-        seeds=tuple(args.seeds), methods=tuple(args.methods), env_steps=args.env_steps,
-        learning_starts=args.learning_starts, demo_episodes=args.demo_episodes,
-        random_episodes=args.random_episodes, eval_episodes=args.eval_episodes,
-        interventions=not args.no_interventions,
-        module=replace(CyberSteerBenchConfig().module, fit_steps=args.fit_steps))
+        return _env_only(args.bench.eval_episodes)
+    config = args.bench
     wanted = {"run_done"} | ({"final", "training", "reward_update"} if args.verbose else set())
     log = lambda row: print(row, flush=True) if row.get("phase") in wanted else None  # noqa: E731
     result = run(config, log)

@@ -16,7 +16,6 @@ medians over rounds and the median of the per-round ratios are reported.
 
 from __future__ import annotations
 
-import argparse
 import os
 import statistics
 import time
@@ -37,6 +36,7 @@ class EnvBenchConfig:
     rounds: int = 5
     """Alternating rounds of ours and bare."""
     seed: int = 0
+    """Seed of the stick's motion and of the episodes."""
 
     def __post_init__(self) -> None:
         if self.steps < 10 or self.rounds < 1:
@@ -136,15 +136,19 @@ def report(result: dict[str, float], command: str) -> str:
     return "\n".join(lines)
 
 
+def options(argv: list[str] | None = None) -> EnvBenchConfig:
+    """``col bench env``'s command line, parsed (``--help``: the options; exit 2 on a bad one)."""
+    from col_core.cli import parse
+
+    return parse(EnvBenchConfig, argv, prog="col bench env", description="simulation speed of the quadrotor task")
+
+
 def main(argv: list[str] | None = None) -> int:
     import torch
 
     from col_core.bench.runner import command_line
 
-    p = argparse.ArgumentParser(prog="col bench env", description="simulation speed of the quadrotor task")
-    p.add_argument("--steps", type=int, default=EnvBenchConfig.steps, help="control steps per round")
-    p.add_argument("--rounds", type=int, default=EnvBenchConfig.rounds)
-    a = p.parse_args(argv)
+    config = options(argv)
     torch.set_num_threads(1)
-    print(report(run(EnvBenchConfig(steps=a.steps, rounds=a.rounds)), command_line("env", argv)))
+    print(report(run(config), command_line("env", argv)))
     return 0

@@ -14,14 +14,40 @@ the learned model and on the physics plant.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
+from dataclasses import dataclass
+from typing import Annotated
+
+from col_core.cli import flat, parse
 
 
-def run_one(args) -> dict:
+@dataclass(frozen=True)
+class MorphingBenchConfig:
+    """The bench's budget: data, model fit and (optionally) DDPG on the learned model."""
+
+    seeds: int = 2
+    """Seeds 0 .. N-1, each with its own data, model and DDPG."""
+    train_episodes: int = 20
+    """200-step episodes of plant data under held random voltages that the model is fitted on."""
+    test_episodes: int = 5
+    """Held-out 200-step episodes (other seeds) the errors are measured on."""
+    fit_steps: int = 1000
+    """Adam steps of the model fit."""
+    ddpg_episodes: int = 0
+    """Then DDPG on the learned model for this many 200-step episodes (0: none; the seed: 900, 1500)."""
+
+    def __post_init__(self) -> None:
+        if min(self.seeds, self.train_episodes, self.test_episodes, self.fit_steps) < 1:
+            raise ValueError("budgets must be >= 1")
+        if self.ddpg_episodes < 0:
+            raise ValueError("--ddpg-episodes must be >= 0")
+
+
+def run_one(seed: int, config: MorphingBenchConfig) -> dict:
     """One seed: data, fit, errors on the held-out episodes."""
-    seed, train_episodes, test_episodes, fit_steps, ddpg_episodes = args
+    train_episodes, test_episodes, fit_steps, ddpg_episodes = (
+        config.train_episodes, config.test_episodes, config.fit_steps, config.ddpg_episodes)
     import torch
 
     from col_core.learn.wing_model import WingModel, fit, one_step_error, persistence_error, plant_data, rollout_error
@@ -72,26 +98,30 @@ def render(results: list[dict], command: str, a) -> str:
     return "\n".join(lines)
 
 
+@dataclass(frozen=True)
+class MorphingBench:
+    """The learned wing model's errors on held-out plant data (and DDPG on it)."""
+
+    bench: Annotated[MorphingBenchConfig, flat] = MorphingBenchConfig()
+    save: bool = True
+    """Write the results as JSON under data/bench (``--no-save``: print only)."""
+
+
+def options(argv: list[str] | None = None) -> MorphingBench:
+    """``col bench morphing``'s command line, parsed (``--help``: the options; exit 2 on a bad one)."""
+    return parse(MorphingBench, argv, prog="col bench morphing", description=__doc__.splitlines()[0])
+
+
 def main(argv: list[str] | None = None) -> int:
     from col_core.bench.learn import save
     from col_core.bench.runner import command_line
 
-    p = argparse.ArgumentParser(prog="col bench morphing", description=__doc__.splitlines()[0])
-    p.add_argument("--seeds", type=int, default=2)
-    p.add_argument("--train-episodes", type=int, default=20)
-    p.add_argument("--test-episodes", type=int, default=5)
-    p.add_argument("--fit-steps", type=int, default=1000)
-    p.add_argument("--ddpg-episodes", type=int, default=0,
-                   help="then DDPG on the learned model for this many 200-step episodes (0: none; the seed: 900, 1500)")
-    p.add_argument("--no-save", action="store_true")
-    a = p.parse_args(argv)
-    if min(a.seeds, a.train_episodes, a.test_episodes, a.fit_steps) < 1:
-        p.error("budgets must be >= 1")
+    a = options(argv)
     t0 = time.perf_counter()
-    results = [run_one((s, a.train_episodes, a.test_episodes, a.fit_steps, a.ddpg_episodes)) for s in range(a.seeds)]
-    print(render(results, command_line("morphing", argv), a))
+    results = [run_one(s, a.bench) for s in range(a.bench.seeds)]
+    print(render(results, command_line("morphing", argv), a.bench))
     print(f"  ({time.perf_counter() - t0:.0f} s)")
-    if not a.no_save:
+    if a.save:
         print(f"  saved {save(results, 'morphing')}")
     return 0
 

@@ -19,13 +19,16 @@ Every run is one process with one torch thread; ``--workers`` > 1 uses a spawn p
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Annotated
 
 import numpy as np
+import tyro
+
+from col_core.cli import Opt, every, flat, parse
 
 TABLES = ("dapg", "ppo-quad", "gcl", "gail")
 QUAD_IDS = {2: "col/QuadrotorLanding2Action-v0", 3: "col/QuadrotorLanding3Action-v0", 4: "col/QuadrotorLanding-v0"}
@@ -36,6 +39,9 @@ SEED = {
     "gail": "beats TRPO (iters)", "trpo": "slower than GAIL",
 }
 EVAL_SEED = 10_000  # TrainConfig.eval_seed: the same start states as col bench learn
+#: Env steps per run of each table unless ``--env-steps`` says otherwise (gcl: where PPO on the
+#: true reward solves Pendulum).
+TABLE_STEPS = {"dapg": 30_000, "ppo-quad": 100_000, "gcl": 100_000, "gail": 30_000}
 
 
 @dataclass(frozen=True)
@@ -43,15 +49,21 @@ class OnPolicyBenchConfig:
     """Budget of one table (env steps per run; evaluations of the deterministic policy)."""
 
     env_steps: int = 30_000
+    """Env steps per run (the bench: ``TABLE_STEPS`` of its table, or ``--env-steps``)."""
     seeds: int = 2
+    """Seeds 0 .. N-1 of each method."""
     evals: int = 3
     """Evaluations during training (every env_steps / evals steps)."""
     eval_episodes: int = 10
+    """Episodes of each evaluation during training."""
     final_eval_episodes: int = 100
+    """Episodes of the final evaluation (the return reported)."""
     workers: int = 1
+    """Processes the runs go to (> 1: a spawn pool)."""
     demos: int | None = None
     """Demonstrations (default per table: dapg 20, gail 25)."""
     actions: tuple[int, ...] = (2, 3, 4)
+    """ppo-quad: which action variants."""
     gail_envs: tuple[str, ...] = ("lunar", "quad")
     """gail: which tasks (Lunar, the 4-action quadrotor)."""
     gusts: bool = False
@@ -59,11 +71,12 @@ class OnPolicyBenchConfig:
     calm: bool = False
     """gail: the quadrotor in calm air (the seed's IRL study, like its PPO study, predates the
     gust model); demonstrations, training and evaluation alike."""
-    """ppo-quad: which action variants."""
 
     def __post_init__(self) -> None:
         if min(self.env_steps, self.seeds, self.evals, self.eval_episodes, self.final_eval_episodes, self.workers) < 1:
             raise ValueError("budgets must be >= 1")
+        if not self.actions or not self.gail_envs:
+            raise ValueError("--actions and --gail-envs need at least one value each")
 
 
 def _setup() -> None:
@@ -274,36 +287,45 @@ def render(name: str, results: list[dict], command: str, cfg: OnPolicyBenchConfi
                  success=name == "ppo-quad", reference=SEED)
 
 
+@dataclass(frozen=True)
+class OnPolicyBench:
+    """The seed's on-policy and inverse-RL comparisons, one table per run."""
+
+    table: Annotated[str, tyro.conf.Positional]
+    """The table: dapg, ppo-quad, gcl or gail."""
+    bench: Annotated[OnPolicyBenchConfig, flat] = OnPolicyBenchConfig()
+    env_steps: int | None = None
+    """Env steps per run (default per table: dapg 30000, ppo-quad 100000, gcl 100000, gail 30000)."""
+    save: bool = True
+    """Write the results as JSON under data/bench (``--no-save``: print only)."""
+
+    def __post_init__(self) -> None:
+        if self.env_steps is not None and self.env_steps < 1:
+            raise ValueError("--env-steps must be >= 1")
+
+    def config(self) -> OnPolicyBenchConfig:
+        """The table's budget: the options, with its env steps."""
+        return replace(self.bench, env_steps=self.env_steps or TABLE_STEPS[self.table])
+
+
+def options(argv: list[str] | None = None) -> OnPolicyBench:
+    """``col bench onpolicy``'s command line, parsed (``--help``: the options; exit 2 on a bad one)."""
+    shown = {OnPolicyBench: every(OnPolicyBench, table=Opt(choices=TABLES)),
+             OnPolicyBenchConfig: every(OnPolicyBenchConfig, final_eval_episodes=Opt(name="final-episodes"),
+                                        actions=Opt(choices=tuple(QUAD_IDS)), gail_envs=Opt(choices=("lunar", "quad")))}
+    shown[OnPolicyBenchConfig].pop("env_steps")  # OnPolicyBench's: its default is the table's
+    return parse(OnPolicyBench, argv, prog="col bench onpolicy", description=__doc__.splitlines()[0], shown=shown)
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m col_core.bench.onpolicy", description=__doc__.splitlines()[0])
-    p.add_argument("table", choices=TABLES)
-    d = OnPolicyBenchConfig()
-    p.add_argument("--env-steps", type=int, default=None, help="env steps per run (default per table)")
-    p.add_argument("--seeds", type=int, default=d.seeds)
-    p.add_argument("--evals", type=int, default=d.evals)
-    p.add_argument("--eval-episodes", type=int, default=d.eval_episodes)
-    p.add_argument("--final-episodes", type=int, default=d.final_eval_episodes)
-    p.add_argument("--workers", type=int, default=d.workers)
-    p.add_argument("--demos", type=int, default=None, help="demonstrations (dapg: 20, gail: 25)")
-    p.add_argument("--actions", type=int, nargs="+", choices=(2, 3, 4), default=[2, 3, 4],
-                   help="ppo-quad: action variants")
-    p.add_argument("--gail-envs", nargs="+", choices=("lunar", "quad"), default=list(d.gail_envs),
-                   help="gail: which tasks")
-    p.add_argument("--calm", action="store_true", help="gail: the quadrotor in calm air")
-    p.add_argument("--gusts", action="store_true", help="ppo-quad: the gusty task")
-    p.add_argument("--no-save", action="store_true")
-    a = p.parse_args(argv)
-    steps = a.env_steps or {"dapg": 30_000, "ppo-quad": 100_000, "gcl": 100_000, "gail": 30_000}[a.table]
-    cfg = OnPolicyBenchConfig(env_steps=steps, seeds=a.seeds, evals=a.evals, eval_episodes=a.eval_episodes,
-                              final_eval_episodes=a.final_episodes, workers=a.workers, demos=a.demos,
-                              actions=tuple(a.actions), gail_envs=tuple(a.gail_envs), calm=a.calm,
-                              gusts=a.gusts)
+    a = options(argv)
+    cfg = a.config()
     command = "python -m col_core.bench.onpolicy " + " ".join(argv if argv is not None else sys.argv[1:])
     t0 = time.perf_counter()
     results = run_table(a.table, cfg)
     print(render(a.table, results, command, cfg))
     print(f"  ({time.perf_counter() - t0:.0f} s)")
-    if not a.no_save:
+    if a.save:
         from col_core.bench.learn import save
 
         print(f"  saved {save(results, f'onpolicy-{a.table}')}")

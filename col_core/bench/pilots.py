@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import argparse
+from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
@@ -13,12 +13,27 @@ from col_core.evaluate import evaluate
 from col_core.pilots import LunarHeuristicPilot, QuadrotorPilot, lunar_human, quadrotor_human
 
 
+@dataclass(frozen=True)
+class PilotsBenchConfig:
+    """How many seeded episodes each pilot flies."""
+
+    episodes: int = 100
+    """Seeded episodes of each pilot on each task variant."""
+    seed: int = 0
+    """Seed of the first episode (episode i: seed + i) and of the simulated humans."""
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise ValueError("--episodes must be >= 1")
+
+
 def _random(n_actions: int, seed: int):
     rng = np.random.default_rng(seed)
     return lambda obs: rng.uniform(-1, 1, n_actions).astype(np.float32)
 
 
-def run(episodes: int = 100, seed: int = 0) -> list[tuple[str, str]]:
+def run(config: PilotsBenchConfig = PilotsBenchConfig()) -> list[tuple[str, str]]:
+    episodes, seed = config.episodes, config.seed
     rows = []
     for n in (4, 3, 2):
         for gusts in (True, False):
@@ -42,14 +57,15 @@ def report(rows, command: str) -> str:
     return "\n".join([f"col bench pilots  (command: {command})"] + [f"  {k:<{width}}  {v}" for k, v in rows])
 
 
+def options(argv: list[str] | None = None) -> PilotsBenchConfig:
+    """``col bench pilots``'s command line, parsed (``--help``: the options; exit 2 on a bad one)."""
+    from col_core.cli import parse
+
+    return parse(PilotsBenchConfig, argv, prog="col bench pilots", description=__doc__.splitlines()[0])
+
+
 def main(argv: list[str] | None = None) -> int:
     from col_core.bench.runner import command_line
 
-    p = argparse.ArgumentParser(prog="col bench pilots", description=__doc__.splitlines()[0])
-    p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--seed", type=int, default=0)
-    a = p.parse_args(argv)
-    if a.episodes < 1:
-        p.error("--episodes must be >= 1")
-    print(report(run(a.episodes, a.seed), command_line("pilots", argv)))
+    print(report(run(options(argv)), command_line("pilots", argv)))
     return 0

@@ -30,12 +30,13 @@ at each budget. One label = one answer (a good/bad label shows one clip; a prefe
 
 from __future__ import annotations
 
-import argparse
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from col_core.bench.runner import mean_se, parallel
+from col_core.cli import Opt, every, parse
 from col_core.envs.quadrotor import QuadrotorLandingEnv
 from col_core.envs.quadrotor.landing import ACT_DIM, OBS_DIM
 from col_core.learn.history import DEFAULT_HISTORY, History
@@ -52,6 +53,45 @@ from col_core.pilots.preference_teacher import TEACHERS, PreferenceTeacher, land
 
 METHODS = ("good-bad", "pref-random", "pref-uncertainty")
 NOISE_LEVELS = (0.0, 0.3, 0.6, 1.0)
+
+
+@dataclass(frozen=True)
+class PreferencesBenchConfig:
+    """The bench's budget (module docstring: what each step does)."""
+
+    seeds: int = 5
+    """Seeds 0 .. N-1, each with its own flights and clips."""
+    teachers: tuple[str, ...] = tuple(TEACHERS)
+    """The simulated teachers, each scored on the same clips."""
+    budgets: tuple[int, ...] = (25, 50, 100, 200, 400)
+    """Label counts at which each reward model is fitted from scratch and scored."""
+    episodes: int = 60
+    """Flights per seed (70 % training, 30 % held out)."""
+    clip_steps: int = 20
+    """Steps per clip (about 2 s)."""
+    test_pairs: int = 500
+    """Held-out pairs of clips each model is scored on."""
+    fit_steps: int = 300
+    """Adam updates of each fit."""
+    round: int = 25
+    """Pairs asked per round of the uncertainty queue."""
+    workers: int = 1
+    """Processes the seeds run in."""
+
+    def __post_init__(self) -> None:
+        if min(self.seeds, self.episodes - 1, self.clip_steps, self.test_pairs, self.fit_steps, self.round,
+               self.workers, *self.budgets) < 1:
+            raise ValueError("--seeds, --clip-steps, --test-pairs, --fit-steps, --round, --workers, budgets >= 1; "
+                             "--episodes >= 2")
+        if not self.budgets or not self.teachers:
+            raise ValueError("--budgets and --teachers need at least one value each")
+        if unknown := set(self.teachers) - set(TEACHERS):
+            raise ValueError(f"unknown teacher(s) {sorted(unknown)}; known: {', '.join(TEACHERS)}")
+
+    def args(self) -> dict:
+        """What ``run_seed`` needs of the budget."""
+        return {"episodes": self.episodes, "clip_steps": self.clip_steps, "test_pairs": self.test_pairs,
+                "fit_steps": self.fit_steps, "round": self.round, "budgets": list(self.budgets)}
 
 
 # ----------------------------------------------------------------------------- data
@@ -203,25 +243,18 @@ def report(runs: list[dict], budgets, command: str, wall_s: float) -> str:
     return "\n".join(lines)
 
 
+def options(argv: list[str] | None = None) -> PreferencesBenchConfig:
+    """``col bench preferences``'s command line, parsed (``--help``: the options; exit 2 on a bad one)."""
+    return parse(PreferencesBenchConfig, argv, prog="col bench preferences", description=__doc__.splitlines()[0],
+                 shown={PreferencesBenchConfig: every(PreferencesBenchConfig, teachers=Opt(choices=tuple(TEACHERS)))})
+
+
 def main(argv: list[str] | None = None) -> int:
     from col_core.bench.runner import command_line
 
-    p = argparse.ArgumentParser(prog="col bench preferences", description=__doc__.splitlines()[0])
-    p.add_argument("--seeds", type=int, default=5)
-    p.add_argument("--teachers", nargs="+", default=list(TEACHERS), choices=list(TEACHERS))
-    p.add_argument("--budgets", type=int, nargs="+", default=[25, 50, 100, 200, 400])
-    p.add_argument("--episodes", type=int, default=60, help="flights per seed (70 %% training, 30 %% held out)")
-    p.add_argument("--clip-steps", type=int, default=20, help="steps per clip (about 2 s)")
-    p.add_argument("--test-pairs", type=int, default=500)
-    p.add_argument("--fit-steps", type=int, default=300)
-    p.add_argument("--round", type=int, default=25, help="pairs asked per round of the uncertainty queue")
-    p.add_argument("--workers", type=int, default=1)
-    a = p.parse_args(argv)
-    if min(a.seeds, a.episodes - 1, a.clip_steps, a.test_pairs, a.fit_steps, a.round, a.workers, *a.budgets) < 1:
-        p.error("--seeds, --clip-steps, --test-pairs, --fit-steps, --round, --workers, budgets >= 1; --episodes >= 2")
-    args = {k: getattr(a, k) for k in ("episodes", "clip_steps", "test_pairs", "fit_steps", "round", "budgets")}
+    a = options(argv)
     t0 = time.perf_counter()
-    jobs = [{"seed": s, "teachers": a.teachers, "args": args} for s in range(a.seeds)]
+    jobs = [{"seed": s, "teachers": list(a.teachers), "args": a.args()} for s in range(a.seeds)]
     runs = [r for rows in parallel(run_seed, jobs, a.workers) for r in rows]
     print(report(runs, sorted(a.budgets), command_line("preferences", argv), time.perf_counter() - t0))
     return 0

@@ -26,12 +26,13 @@ Every figure is mean ± s.e. over participants.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
+from typing import Annotated
 
 import numpy as np
 import torch
 
+from col_core.cli import Opt, every, flat, parse
 from col_core.cycle.session import EVAL_SEED, SessionConfig, evaluate_model, load_policy, run_session
 from col_core.envs.quadrotor import ACT_DIM, QuadrotorLandingEnv
 from col_core.learn.bc import BCConfig
@@ -59,17 +60,42 @@ AUC_SEED = 500_000
 
 @dataclasses.dataclass(frozen=True)
 class Budget:
+    """One participant's budget (module docstring: what each part measures)."""
+
     demos: int = 2
+    """Demonstrations before the intervention episodes (and before the AUC episodes)."""
     interventions: int = 4
+    """Intervention episodes of each condition."""
     eval_episodes: int = 20
+    """Gusty episodes the final policy's success is measured on."""
     auc_episodes: int = 4
+    """Frozen-policy episodes the estimators' AUC is measured on (the classifier is fitted on the
+    first half, every AUC taken on the second)."""
     horizon: int = 10
+    """A step counts as "needs help" when the person takes over within this many steps."""
     rate: float = 0.05
+    """Target request rate in (0, 1): the share of agent steps on which the agent asks."""
     ensemble: int = 3
+    """Members of the BC ensemble (at least 2: their disagreement is an estimator)."""
     max_updates: int = 300
+    """At most this many minibatches per BC update."""
     critic_updates: int = 300
+    """Updates of the critic ensemble's fitted Q evaluation."""
     estimator: str = "auto"
-    """What the request rule reads (``policy_uncertainty``; "auto": the ensemble's disagreement)."""
+    """The uncertainty the request rule reads (``policy_uncertainty``; "auto": the ensemble's
+    disagreement; "classifier": "will need help" fitted on the person's unasked take-overs, from
+    the first)."""
+
+    def __post_init__(self) -> None:
+        if self.auc_episodes < 2:
+            raise ValueError("--auc-episodes must be >= 2 (the classifier is fitted on the first half)")
+        if min(self.demos, self.interventions, self.eval_episodes, self.horizon, self.max_updates,
+               self.critic_updates) < 1 or self.ensemble < 2:
+            raise ValueError("counts must be >= 1 and --ensemble >= 2")
+        if not 0.0 < self.rate < 1.0:
+            raise ValueError("--rate must be in (0, 1)")
+        if self.estimator not in REQUEST_ESTIMATORS:
+            raise ValueError(f"unknown estimator {self.estimator!r}; known: {', '.join(REQUEST_ESTIMATORS)}")
 
 
 def _session_config(b: Budget, participant: int, condition: str) -> SessionConfig:
@@ -219,34 +245,41 @@ def report(result: dict, b: Budget, command: str) -> str:
     return "\n".join(lines)
 
 
+@dataclasses.dataclass(frozen=True)
+class RequestsBench:
+    """The agent asks for help vs the person noticing, over simulated participants."""
+
+    budget: Annotated[Budget, flat] = Budget()
+    participants: int = 3
+    """Simulated participants (one seed each)."""
+    first_participant: int = 0
+    """Seed of the first participant (then +1 each)."""
+    conditions: tuple[str, ...] = CONDITIONS
+    """Who takes over when (module docstring)."""
+    auc_only: bool = False
+    """Only the AUC of the estimators (no conditions)."""
+
+    def __post_init__(self) -> None:
+        if self.participants < 1:
+            raise ValueError("--participants must be >= 1")
+        if not self.conditions:
+            raise ValueError("--conditions needs at least one condition")
+
+
+def options(argv: list[str] | None = None) -> RequestsBench:
+    """``col bench requests``'s command line, parsed (``--help``: the options; exit 2 on a bad one)."""
+    return parse(RequestsBench, argv, prog="col bench requests", description=__doc__.splitlines()[0],
+                 shown={Budget: every(Budget, eval_episodes=Opt(name="eval"),
+                                      estimator=Opt(choices=tuple(REQUEST_ESTIMATORS))),
+                        RequestsBench: every(RequestsBench, conditions=Opt(choices=CONDITIONS))})
+
+
 def main(argv: list[str] | None = None) -> int:
     from col_core.bench.runner import command_line
 
+    a = options(argv)
     torch.set_num_threads(1)
-    d = Budget()
-    p = argparse.ArgumentParser(prog="col bench requests", description=__doc__.splitlines()[0])
-    p.add_argument("--participants", type=int, default=3)
-    p.add_argument("--first-participant", type=int, default=0)
-    p.add_argument("--conditions", nargs="+", choices=CONDITIONS, default=list(CONDITIONS))
-    for name in ("demos", "interventions", "eval_episodes", "auc_episodes", "horizon", "ensemble", "max_updates",
-                 "critic_updates"):
-        flag = "--eval" if name == "eval_episodes" else "--" + name.replace("_", "-")
-        p.add_argument(flag, dest=name, type=int, default=getattr(d, name))
-    p.add_argument("--rate", type=float, default=d.rate, help="target request rate in (0, 1)")
-    p.add_argument("--estimator", choices=REQUEST_ESTIMATORS, default=d.estimator,
-                   help="the uncertainty the request rule reads (auto: the ensemble's disagreement; classifier: "
-                        "'will need help' fitted on the person's unasked take-overs, from the first)")
-    p.add_argument("--auc-only", action="store_true", help="only the AUC of the estimators (no conditions)")
-    a = p.parse_args(argv)
-    if a.auc_episodes < 2:
-        p.error("--auc-episodes must be >= 2 (the classifier is fitted on the first half)")
-    if a.participants < 1 or min(a.demos, a.interventions, a.eval_episodes, a.auc_episodes, a.horizon,
-                                 a.max_updates, a.critic_updates) < 1 or a.ensemble < 2:
-        p.error("counts must be >= 1 and --ensemble >= 2")
-    if not 0.0 < a.rate < 1.0:
-        p.error("--rate must be in (0, 1)")
-    b = Budget(a.demos, a.interventions, a.eval_episodes, a.auc_episodes, a.horizon, a.rate, a.ensemble,
-               a.max_updates, a.critic_updates, a.estimator)
+    b = a.budget
     people = list(range(a.first_participant, a.first_participant + a.participants))
     result = run(b, people, () if a.auc_only else tuple(a.conditions), log=lambda s: print(s, flush=True),
                  auc_only=a.auc_only)

@@ -61,7 +61,7 @@ def test_the_learned_env_steps_by_the_model_and_pays_the_wing_reward():
 
 
 def test_the_bench_runs_ddpg_on_the_learned_model_and_measures_it_on_the_plant():
-    from col_core.bench.morphing import run_one
+    from col_core.bench.morphing import MorphingBenchConfig, run_one
 
-    row = run_one((0, 2, 1, 100, 1))
+    row = run_one(0, MorphingBenchConfig(train_episodes=2, test_episodes=1, fit_steps=100, ddpg_episodes=1))
     assert row["ddpg_episodes"] == 1 and 0 <= row["error_plant_deg"] <= 10 and 0 <= row["error_learned_deg"] <= 10

@@ -9,6 +9,7 @@ import dataclasses
 import pytest
 
 from app.actor_critic import ActorCriticSettings
+from app.cli import BENCHES
 from app.train import train_options
 from app.worker.__main__ import options as worker_options
 from app.worker.trainer import WorkerConfig
@@ -134,8 +135,92 @@ def test_the_supervisors_worker_command_line_parses():
     assert ac.col == dataclasses.replace(ActorCriticSettings().col, pretrain_steps=50)  # the rest: the cycle's
 
 
-@pytest.mark.parametrize("argv", [["--help"], ["bench", "--help"], ["bench", "cycle", "--help"],
-                                  ["bench", "pendulum", "--help"], ["train", "--help"]])
+def test_more_bench_defaults_are_the_configs():
+    from col_core.bench import cybersteer, env_speed, morphing, onpolicy, pilots, preferences, requests, selection
+    from col_core.learn.selection import SequentialTest
+
+    assert env_speed.options([]) == env_speed.EnvBenchConfig()
+    assert pilots.options([]) == pilots.PilotsBenchConfig()
+    assert selection.options([]).sequential == SequentialTest()  # --max-episodes: the live worker's 20
+    assert morphing.options([]) == morphing.MorphingBench()
+    assert preferences.options([]) == preferences.PreferencesBenchConfig()
+    assert requests.options([]).budget == requests.Budget() and requests.options([]).conditions == requests.CONDITIONS
+    c = cybersteer.options([])
+    assert c.bench == cybersteer.CyberSteerBenchConfig() and c.bench.module.fit_steps == 600  # the bench's, not 1500
+    for table, steps in onpolicy.TABLE_STEPS.items():  # --env-steps: the table's own by default
+        a = onpolicy.options([table])
+        assert a.config() == onpolicy.replace(onpolicy.OnPolicyBenchConfig(), env_steps=steps)
+
+
+@pytest.mark.parametrize("module, argv, message", [
+    ("env_speed", ["--steps", "5"], "steps >= 10"),
+    ("pilots", ["--episodes", "0"], "--episodes"),
+    ("selection", ["--max-episodes", "3"], "max_episodes >= block"),  # SequentialTest's own check
+    ("selection", ["--trials", "0"], "--trials"),
+    ("morphing", ["--seeds", "0"], "budgets must be >= 1"),
+    ("preferences", ["--teachers", "bob"], "bob"),
+    ("preferences", ["--episodes", "1"], "--episodes >= 2"),
+    ("requests", ["--rate", "1.5"], "--rate"),
+    ("requests", ["--auc-episodes", "1"], "--auc-episodes"),
+    ("requests", ["--estimator", "vibes"], "vibes"),
+    ("requests", ["--conditions", "nobody"], "nobody"),
+    ("cybersteer", ["--methods", "nonsense"], "nonsense"),
+    ("cybersteer", ["--eval-episodes", "1"], "eval_episodes >= 2"),
+    ("onpolicy", [], "table"),
+    ("onpolicy", ["ppo-quad", "--actions", "5"], "--actions"),
+    ("onpolicy", ["gcl", "--env-steps", "0"], "--env-steps"),
+])
+def test_a_bad_bench_value_exits_2_with_a_message(module, argv, message, capsys):
+    import importlib
+
+    with pytest.raises(SystemExit) as exc:
+        importlib.import_module(f"col_core.bench.{module}").options(argv)
+    assert exc.value.code == 2
+    out = capsys.readouterr()
+    assert message in " ".join((out.err + out.out).split())
+
+
+def test_documented_lines_of_the_other_benches_parse_to_their_configs():
+    from col_core.bench import cybersteer, env_speed, morphing, onpolicy, pilots, preferences, requests, selection
+
+    # README.md
+    assert env_speed.options("--steps 500 --rounds 2".split()) == env_speed.EnvBenchConfig(steps=500, rounds=2)
+    assert pilots.options("--episodes 20".split()).episodes == 20
+    a = onpolicy.options("dapg --seeds 3 --env-steps 5000".split())
+    assert (a.table, a.bench.seeds, a.config().env_steps) == ("dapg", 3, 5000)
+    assert cybersteer.options(["--env-only"]).env_only
+    # docs/case_studies.md
+    m = morphing.options("--seeds 2 --train-episodes 20 --test-episodes 5 --fit-steps 1000 --ddpg-episodes 15".split())
+    assert m.bench == morphing.MorphingBenchConfig(ddpg_episodes=15) and m.save
+    # docs/cybersteer.md
+    c = cybersteer.options("--json data/logs/cybersteer-s2.json --verbose --seeds 2".split())
+    assert (c.json, c.verbose, c.bench.seeds) == ("data/logs/cybersteer-s2.json", True, (2,))
+    c = cybersteer.options("--env-only --eval-episodes 50".split())
+    assert c.env_only and c.bench.eval_episodes == 50
+    assert not cybersteer.options(["--no-interventions"]).bench.interventions
+    # docs/onpolicy_irl.md
+    a = onpolicy.options("ppo-quad --actions 2 3 4 --seeds 2 --env-steps 100000 --workers 1".split())
+    assert (a.bench.actions, a.bench.seeds, a.config().env_steps, a.bench.workers) == ((2, 3, 4), 2, 100_000, 1)
+    a = onpolicy.options("gail --gail-envs quad --calm --seeds 2 --env-steps 200000 --workers 2".split())
+    assert (a.bench.gail_envs, a.bench.calm, a.config().env_steps, a.bench.workers) == (("quad",), True, 200_000, 2)
+    a = onpolicy.options("gcl --seeds 2 --env-steps 100000 --workers 1".split())
+    assert a.config() == onpolicy.OnPolicyBenchConfig(env_steps=100_000, seeds=2)
+    a = onpolicy.options("ppo-quad --env-steps 128 --final-episodes 1 --demos 3 --gusts --no-save".split())
+    assert (a.bench.final_eval_episodes, a.bench.demos, a.bench.gusts, a.save) == (1, 3, True, False)
+    # docs/learning.md
+    r = requests.options("--auc-only --participants 6 --demos 2 --auc-episodes 6".split())
+    assert (r.auc_only, r.participants, r.budget.demos, r.budget.auc_episodes) == (True, 6, 2, 6)
+    r = requests.options("--participants 3 --demos 2 --interventions 4 --eval 20".split())
+    assert r.budget == requests.Budget(demos=2, interventions=4, eval_episodes=20) and not r.auc_only
+    p = preferences.options("--seeds 5 --workers 1".split())
+    assert p == preferences.PreferencesBenchConfig(seeds=5, workers=1)
+    p = preferences.options("--teachers oracle noisy --budgets 25 50 --round 5".split())
+    assert (p.teachers, p.budgets, p.round) == (("oracle", "noisy"), (25, 50), 5)
+    assert selection.options("--trials 10 --max-episodes 30 --seed 1".split()).sequential.max_episodes == 30
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["bench", "--help"], ["train", "--help"]]
+                         + [["bench", name, "--help"] for name in BENCHES])  # every bench, generated or not
 def test_help_prints_and_exits_0(argv, capsys):
     from app.cli import main
 
