@@ -26,6 +26,7 @@ A bad value exits with code 2 and a message, a config's own ``__post_init__`` ch
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import sys
 from collections.abc import Mapping, Sequence
 from typing import Annotated, Any, Literal, TypeVar, get_origin
@@ -135,12 +136,30 @@ def parse(cls: type[T], argv: Sequence[str] | None, *, prog: str, description: s
 
     Exits with code 2 and ``prog: error: ...`` on a bad value, a missing required option or a
     ``ValueError`` of a config's ``__post_init__``."""
-    args = sys.argv[1:] if argv is None else list(argv)
+    args = _dash_values(sys.argv[1:] if argv is None else list(argv))
+    # ``cls`` as the one flat field of a root: tyro boxes a ValueError of the root class itself
+    # (wrapping its lines), while one of a nested class reaches the handler below, as every
+    # config's does then.
+    spec = dataclasses.field() if default is None else dataclasses.field(default_factory=lambda: default)
+    root = dataclasses.make_dataclass("Command", [("command", Annotated[cls, flat], spec)], frozen=True)
     try:
-        return tyro.cli(cls, args=args, prog=prog, description=description, default=default,
-                        registry=registry(shown or {}))
+        return tyro.cli(root, args=args, prog=prog, description=description or inspect.getdoc(cls),
+                        registry=registry(shown or {})).command
     except ValueError as e:  # a config's own validation, after tyro has parsed the values
         error(prog, str(e))
+
+
+def _dash_values(args: list[str]) -> list[str]:
+    """``--flag '--a 1'`` as ``--flag=--a 1``: argparse takes a word that starts with a dash and
+    holds a space for a value (``--worker-args "--select-block 0"``), tyro's parser for an unknown
+    option."""
+    out: list[str] = []
+    for arg in args:
+        if out and arg.startswith("-") and " " in arg and out[-1].startswith("--") and "=" not in out[-1]:
+            out[-1] = f"{out[-1]}={arg}"
+        else:
+            out.append(arg)
+    return out
 
 
 def error(prog: str, message: str) -> None:

@@ -24,7 +24,6 @@ overruns are reported from ``/api/stats``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import queue
@@ -37,12 +36,14 @@ import time
 import urllib.error
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 
 from app.worker.status import Heartbeat, WorkerStatus
 from col_core.bench import human_time
 from col_core.bench.runner import mean_se
+from col_core.cli import Opt, every, flat, parse
 from col_core.cycle.modality import FULL_PROGRESSION
 from col_core.envs.quadrotor.landing import CONTROL_HZ
 from col_core.learn.history import DEFAULT_HISTORY
@@ -52,22 +53,48 @@ STAGES = tuple(m.value for m in FULL_PROGRESSION)
 
 @dataclass(frozen=True)
 class LiveCycleConfig:
+    """One live cycle per participant: the stages' sizes (the server's budget switching) and the server's settings."""
+
     demo_episodes: int = 2
+    """Stage 1: episodes the simulated human demonstrates."""
     intervention_episodes: int = 2
+    """Stage 2: episodes the agent flies with the simulated human ready to take over."""
     evaluation_episodes: int = 10
+    """Stage 3: episodes the simulated evaluator labels good / bad."""
     rl_episodes: int = 20
+    """Stage 4: episodes the agent flies alone, rewarded by R_H."""
     participants: int = 3
+    """Simulated participants, one server each, one after the other."""
     pace: float = 5.0
     """Sim speed-up (the worker trains in wall time, so more pace = less learning per step)."""
     gusts: bool = False
-    """Calm air, as the offline cycle's default and the seed's demonstrations study."""
+    """Gusts in the server's sim and the evaluation (default calm air, as the offline cycle's
+    default and the seed's demonstrations study)."""
     eval_episodes: int = 100
+    """Seeded landings each kept policy is evaluated on after the run (``EVAL_SEED``)."""
     worker_args: str = ""
-    """Extra arguments of the training worker (tests shorten its critic pre-training)."""
+    """Extra arguments of each server's training worker, e.g. "--select-block 0" (no version
+    selection); tests shorten its critic pre-training."""
     timeout_s: float = 1800.0
+    """A participant's cycle fails after this many seconds."""
     history: int = DEFAULT_HISTORY
-    """Observation history k of the server's run (``col serve --history``); the people see the bare
-    observation, the policies the features."""
+    """Observation history k of the server's run (``col serve --history``; 0: memoryless); the
+    people see the bare observation, the policies the features."""
+
+    def __post_init__(self) -> None:
+        if min(self.participants, self.demo_episodes, self.intervention_episodes, self.evaluation_episodes,
+               self.rl_episodes, self.eval_episodes) < 1:
+            raise ValueError("every stage needs at least one episode, and at least one participant")
+        if not 0 < self.pace <= 100:  # col serve's --pace
+            raise ValueError("--pace must be in (0, 100]")
+        if self.history < 0:
+            raise ValueError("--history must be >= 0")
+        if not self.timeout_s > 0:
+            raise ValueError("timeout_s must be > 0")
+        try:
+            shlex.split(self.worker_args)
+        except ValueError as e:
+            raise ValueError(f"--worker-args: {e}") from None
 
     def budget(self) -> dict[str, int]:
         return {"demonstration": self.demo_episodes, "intervention": self.intervention_episodes,
@@ -368,32 +395,38 @@ def human_row(results: list[ParticipantResult]) -> dict:
             "final": [c[-1][1] for c in curves if c]}
 
 
+@dataclass(frozen=True)
+class LiveCycleBench:
+    """The whole cycle through a real server, flown by simulated people."""
+
+    cycle: Annotated[LiveCycleConfig, flat] = LiveCycleConfig()
+    first_participant: int = 0
+    """Participants are numbered from this one (more of them without redoing the first)."""
+    work_dir: str | None = None
+    """Where the servers' data goes (default: a temporary folder)."""
+
+    def __post_init__(self) -> None:
+        if self.first_participant < 0:
+            raise ValueError("--first-participant must be >= 0")
+
+
+#: ``col bench cycle-live``'s flags: the stage sizes keep their short spellings.
+SHOWN = {LiveCycleConfig: every(LiveCycleConfig, demo_episodes=Opt(name="demos"),
+                                intervention_episodes=Opt(name="interventions"),
+                                evaluation_episodes=Opt(name="evaluations"), rl_episodes=Opt(name="rl"),
+                                history=Opt(metavar="K"), worker_args=Opt(metavar="ARGS"))}
+SHOWN[LiveCycleConfig].pop("timeout_s")
+SHOWN[LiveCycleBench] = every(LiveCycleBench, work_dir=Opt(metavar="DIR"))
+
+
+def options(argv: list[str] | None = None) -> LiveCycleBench:
+    """``col bench cycle-live``'s command line, parsed (``--help``: the options; exit 2 on a bad one)."""
+    return parse(LiveCycleBench, argv, prog="col bench cycle-live", description=__doc__.split("\n")[0], shown=SHOWN)
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="col bench cycle-live", description=__doc__.split("\n")[0])
-    p.add_argument("--participants", type=int, default=3)
-    p.add_argument("--first-participant", type=int, default=0,
-                   help="participants are numbered from this one (more of them without redoing the first)")
-    p.add_argument("--demos", type=int, default=2)
-    p.add_argument("--interventions", type=int, default=2)
-    p.add_argument("--evaluations", type=int, default=10)
-    p.add_argument("--rl", type=int, default=20)
-    p.add_argument("--pace", type=float, default=5.0)
-    p.add_argument("--gusts", action="store_true")
-    p.add_argument("--eval-episodes", type=int, default=100)
-    p.add_argument("--worker-args", default="",
-                   help="extra arguments of each server's training worker, e.g. \"--select-block 0\" (no version selection)")
-    p.add_argument("--work-dir", default=None, help="where the servers' data goes (default: a temporary folder)")
-    p.add_argument("--history", type=int, default=DEFAULT_HISTORY, metavar="K",
-                   help=f"observation history of the policies (col serve --history; default {DEFAULT_HISTORY}, 0: memoryless)")
-    a = p.parse_args(argv)
-    if a.first_participant < 0:
-        p.error("--first-participant must be >= 0")
-    if min(a.participants, a.demos, a.eval_episodes) < 1 or min(a.interventions, a.evaluations, a.rl) < 1:
-        p.error("every stage needs at least one episode, and at least one participant")
-    if a.history < 0:
-        p.error("--history must be >= 0")
-    cfg = LiveCycleConfig(a.demos, a.interventions, a.evaluations, a.rl, a.participants, a.pace, a.gusts,
-                          a.eval_episodes, a.worker_args, history=a.history)
+    a = options(argv)
+    cfg = a.cycle
     command = "col bench cycle-live " + shlex.join(argv if argv is not None else sys.argv[1:])
     t0 = time.perf_counter()
     tmp = None if a.work_dir else tempfile.TemporaryDirectory(prefix="col-cycle-")
@@ -411,4 +444,3 @@ def main(argv: list[str] | None = None) -> int:
         if tmp is not None:
             tmp.cleanup()
     return 0
-

@@ -241,3 +241,39 @@ def test_help_of_optional_fields_shows_clean_choices(capsys):
     # the values parse as before: a choice, and None (the default) spelled out
     assert train_options(["--q-scale", "mean_abs"]).config().algo_overrides == {"q_scale": "mean_abs"}
     assert train_options(["--q-scale", "None"]).config().algo_overrides == {}
+
+
+def test_cycle_live_command_lines_keep_their_spellings():
+    from app.bench.cycle_live import LiveCycleConfig, options
+
+    assert options([]).cycle == LiveCycleConfig() and options([]).first_participant == 0
+    # README.md and docs/learning.md
+    a = options("--participants 2 --demos 3 --interventions 4 --evaluations 5 --rl 6 --pace 8".split())
+    assert a.cycle == LiveCycleConfig(demo_episodes=3, intervention_episodes=4, evaluation_episodes=5, rl_episodes=6,
+                                      participants=2, pace=8.0)
+    a = options("--participants 6 --rl 40 --gusts --first-participant 3".split())
+    assert (a.cycle.participants, a.cycle.rl_episodes, a.cycle.gusts, a.first_participant) == (6, 40, True, 3)
+    # a value that starts with a dash, as argparse read it (docs/learning.md: version selection off)
+    assert options(["--worker-args", "--select-block 0"]).cycle.worker_args == "--select-block 0"
+    a = options(["--participants", "3", "--rl", "40", "--gusts", "--worker-args", "--ac-updates-per-step 4"])
+    assert (a.cycle.worker_args, a.cycle.gusts) == ("--ac-updates-per-step 4", True)
+    a = options("--eval-episodes 10 --history 0 --work-dir data/live".split())
+    assert (a.cycle.eval_episodes, a.cycle.history, a.work_dir) == (10, 0, "data/live")
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--rl", "0"], "every stage needs at least one episode"),
+    (["--pace", "0"], "--pace"),
+    (["--history", "-1"], "--history"),
+    (["--first-participant", "-1"], "--first-participant"),
+    (["--worker-args", "'"], "--worker-args"),
+    (["--timeout-s", "5"], "--timeout-s"),  # not an option of the command line
+])
+def test_a_bad_cycle_live_value_exits_2_with_a_message(argv, message, capsys):
+    from app.bench.cycle_live import options
+
+    with pytest.raises(SystemExit) as exc:
+        options(argv)
+    assert exc.value.code == 2
+    out = capsys.readouterr()
+    assert message in " ".join((out.err + out.out).split())
