@@ -5,7 +5,8 @@ the web-app issue on, into ``app``), while ``col_core`` imports nothing of ``app
 
 Subcommands:
     col serve       the trainer web app (FastAPI on 127.0.0.1:8000, viser view, store, worker);
-                    sign-in is on whenever the host is not loopback
+                    sign-in is on whenever the host is not loopback (app/serve.py, its options
+                    generated from ServeConfig)
     col users       who may sign in: add (prints the token once), list, revoke, revoke-token
     col fly         fly the quadrotor task with the scripted pilot (or the simulated human) and
                     print each episode's outcome; the main job until the web app exists
@@ -24,7 +25,6 @@ Subcommands:
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
 
 
@@ -105,91 +105,6 @@ BENCHES = {
 }
 
 
-def _rate(text: str) -> float:
-    """``--request-rate``: a number strictly between 0 and 1."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not 0.0 < value < 1.0:
-        raise argparse.ArgumentTypeError(f"must be in (0, 1), got {text}")
-    return value
-
-
-def _budget(values) -> tuple[int, int, int] | None:
-    if values is None:
-        return None
-    if min(values) < 0:
-        raise ValueError("--budget episode counts must be >= 0")
-    return tuple(values)
-
-
-def _serve(args: argparse.Namespace) -> int:
-    import logging
-    from pathlib import Path
-
-    from app.auth import resolve_mode
-    from app.security import allowed_hosts
-
-    if not 0 < args.port < 65536 or not 0 < args.viser_port < 65536:
-        raise ValueError("ports must be in 1..65535")
-    if not 0 < args.pace <= 100:
-        raise ValueError("--pace must be in (0, 100]")
-    auth = resolve_mode(args.auth, args.host)  # refuses auth off on a non-loopback host, before any import
-    allowed_hosts(args.host, args.allowed_host)  # refuses a malformed --allowed-host
-    tls = _tls_files(args.tls_cert, args.tls_key)
-
-    import torch
-    import uvicorn
-
-    from app.control import MAX_MESSAGE_BYTES
-    from app.main import Settings, create_app
-
-    torch.set_num_threads(1)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    if args.delay_compensation is not None:
-        from col_core.learn.delay import reaction_steps
-
-        try:
-            reaction_steps(args.delay_compensation, 1.0)
-        except ValueError as e:
-            raise SystemExit(f"--delay-compensation: {e}") from None
-    settings = Settings(db=args.db or "", data_dir=Path(args.data_dir), host=args.host,
-                        allowed_hosts=tuple(args.allowed_host), viser_port=args.viser_port,
-                        viewer=not args.no_viewer, worker=not args.no_worker,
-                        new_run=args.new_run, run_name=args.run_name, gusts=not args.no_gusts,
-                        history=args.history, seed=args.seed, mode=args.mode, switching=args.switching, pace=args.pace, auth=auth,
-                        request_rate=args.request_rate,
-                        budget=_budget(args.budget), worker_args=tuple(shlex.split(args.worker_args)) + (
-                            () if args.delay_compensation is None
-                            else ("--delay-compensation", repr(float(args.delay_compensation)))))
-    from sqlalchemy.engine import make_url
-
-    store = make_url(settings.db_url()).render_as_string(hide_password=True)
-    scheme = "https" if tls else "http"
-    print(f"col trainer on {scheme}://{args.host}:{args.port}/  (store: {store}, sign-in {auth})", flush=True)
-    # No access log: its lines carry query strings, and the websocket may pass ?token=. A frame over
-    # the message limit closes the connection (1009) before it is ever buffered whole.
-    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="warning", access_log=False,
-                ws_max_size=MAX_MESSAGE_BYTES, ws_ping_interval=20,
-                ssl_certfile=tls[0] if tls else None, ssl_keyfile=tls[1] if tls else None)
-    return 0
-
-
-def _tls_files(cert: str | None, key: str | None) -> tuple[str, str] | None:
-    """``--tls-cert`` and ``--tls-key``: both or neither, each an existing file."""
-    from pathlib import Path
-
-    if cert is None and key is None:
-        return None
-    if cert is None or key is None:
-        raise ValueError("--tls-cert and --tls-key go together")
-    for flag, f in (("--tls-cert", cert), ("--tls-key", key)):
-        if not Path(f).is_file():
-            raise ValueError(f"{flag}: no file {f}")
-    return cert, key
-
-
 def _tls_selfsigned(args: argparse.Namespace) -> int:
     from app.tls import DEFAULT_NAMES, self_signed
 
@@ -239,52 +154,10 @@ def _users_table(users: list[dict]) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from col_core import vocab
-    from col_core.learn.history import DEFAULT_HISTORY
-
     parser = argparse.ArgumentParser(prog="col", description="Cycle-of-Learning trainer")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    srv = sub.add_parser("serve", help="the trainer web app")
-    srv.add_argument("--host", default="127.0.0.1", help="bind address (default: loopback only)")
-    srv.add_argument("--port", type=int, default=8000)
-    srv.add_argument("--allowed-host", action="append", default=[], metavar="NAME[:PORT]",
-                     help="another name the Host header may carry (a reverse proxy's, a LAN name); "
-                          "repeatable. The bound names always are (loopback: 127.0.0.1, localhost, [::1])")
-    srv.add_argument("--viser-port", type=int, default=8080, help="the 3D view's own port, on 127.0.0.1 only (moves up if taken); "
-                          "browsers reach it through this server at /view/")
-    srv.add_argument("--db", default=None, help="SQLAlchemy URL (default: SQLite file data/col.db)")
-    srv.add_argument("--data-dir", default="data", help="where the store, checkpoints and logs go")
-    srv.add_argument("--new-run", action="store_true", help="start a new run instead of resuming the latest")
-    srv.add_argument("--run-name", default=None)
-    srv.add_argument("--mode", choices=vocab.values(vocab.Modality), default=vocab.Modality.DEMONSTRATION.value)
-    srv.add_argument("--switching", choices=vocab.values(vocab.Switching), default=vocab.Switching.MANUAL.value,
-                     help="who moves the run through demonstration -> intervention -> evaluation -> RL "
-                          "(advantage: the worker trains a critic beside BC from the start)")
-    srv.add_argument("--budget", type=int, nargs=3, metavar=("DEMOS", "INTERVENTIONS", "EVALUATIONS"), default=None,
-                     help="episodes per stage for --switching budget (default 4 4 10); RL follows")
-    srv.add_argument("--request-rate", type=_rate, default=0.05, metavar="RATE",
-                     help="requested-intervention mode: target share of agent steps on which the agent asks "
-                          "for help, in (0, 1) (the page changes it live)")
-    srv.add_argument("--no-gusts", action="store_true", help="calm air")
-    srv.add_argument("--history", type=int, default=DEFAULT_HISTORY, metavar="K",
-                     help=f"observation history of a new run's policies: the last K observations and "
-                          f"actions besides the current one (default {DEFAULT_HISTORY}; 0: memoryless)")
-    srv.add_argument("--delay-compensation", type=float, default=None, metavar="S",
-                     help="the worker's BC imitates the trainer's action S seconds after each observation "
-                          "(their reaction delay plus the video's; default 0.3; 0: the seed's pairs)")
-    srv.add_argument("--seed", type=int, default=0)
-    srv.add_argument("--no-worker", action="store_true", help="do not start the training worker")
-    srv.add_argument("--no-viewer", action="store_true", help="do not start the 3D view")
-    srv.add_argument("--auth", choices=("on", "off", "auto"), default="auto",
-                     help="sign-in with tokens (default auto: on unless --host is loopback; off is refused "
-                          "on a non-loopback host)")  # fmt: skip
-    srv.add_argument("--tls-cert", default=None, metavar="FILE",
-                     help="serve https and wss with this PEM certificate (with --tls-key; `col tls-selfsigned`)")
-    srv.add_argument("--tls-key", default=None, metavar="FILE", help="the certificate's PEM private key")
-    srv.add_argument("--pace", type=float, default=1.0, help=argparse.SUPPRESS)  # benchmarks: x real time
-    srv.add_argument("--worker-args", default="", help=argparse.SUPPRESS)  # tests: e.g. "--ac-pretrain-steps 50"
-    srv.set_defaults(func=_serve)
+    sub.add_parser("serve", help="the trainer web app (--help: its options)")
 
     tls = sub.add_parser("tls-selfsigned", help="write a self-signed cert.pem and key.pem for col serve --tls-*")
     tls.add_argument("dir", help="directory to write them into (created; an existing pair is not overwritten)")
@@ -353,6 +226,10 @@ def main(argv: list[str] | None = None) -> int:
         from col_core.learn import sweep
 
         return int(sweep.main(argv[1:]) or 0)
+    if argv[:1] == ["serve"]:  # generated from ServeConfig (app/serve.py)
+        from app import serve
+
+        return int(serve.main(argv[1:]) or 0)
     if argv[:1] == ["train"]:  # generated from RunConfig and TrainConfig (col_core/cli.py)
         from app import train
 

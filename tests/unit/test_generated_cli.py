@@ -277,3 +277,66 @@ def test_a_bad_cycle_live_value_exits_2_with_a_message(argv, message, capsys):
     assert exc.value.code == 2
     out = capsys.readouterr()
     assert message in " ".join((out.err + out.out).split())
+
+
+def test_serve_defaults_are_the_servers_settings():
+    from pathlib import Path
+
+    from app.serve import options
+    from app.settings import Settings
+
+    # the one difference: --data-dir is relative to the working directory, as before
+    assert options([]).settings() == Settings(data_dir=Path("data"))
+    assert options([]).port == 8000 and options([]).tls() is None
+
+
+def test_documented_serve_command_lines_parse_to_their_settings(tmp_path):
+    from app.serve import options
+
+    # README.md
+    a = options("--host 0.0.0.0 --port 9000 --db sqlite:///x.db --viser-port 9090 --new-run --mode evaluation "
+                "--switching budget --budget 4 4 10".split())
+    s = a.settings()
+    assert (s.host, a.port, s.db, s.viser_port, s.new_run, s.mode, s.switching, s.budget, s.auth) == (
+        "0.0.0.0", 9000, "sqlite:///x.db", 9090, True, "evaluation", "budget", (4, 4, 10), "on")
+    # docs: --history, --mode requested-intervention --request-rate, --worker-args, repeated --allowed-host
+    s = options("--history 0 --mode requested-intervention --request-rate 0.1".split()).settings()
+    assert (s.history, s.mode, s.request_rate) == (0, "requested-intervention", 0.1)
+    s = options(["--worker-args", "--reward-source preferences", "--delay-compensation", "0.2"]).settings()
+    assert s.worker_args == ("--reward-source", "preferences", "--delay-compensation", "0.2")
+    s = options("--allowed-host col.lan --allowed-host col.example.org:443".split()).settings()
+    assert s.allowed_hosts == ("col.lan", "col.example.org:443")
+    cert, key = tmp_path / "cert.pem", tmp_path / "key.pem"
+    cert.write_text("c"), key.write_text("k")
+    assert options(["--tls-cert", str(cert), "--tls-key", str(key)]).tls() == (str(cert), str(key))
+    # the servers the tests and benches start (app/bench/serverproc.py, app/bench/cycle_live.py)
+    s = options("--port 8123 --viser-port 8124 --data-dir d --auth on --no-viewer --no-worker --no-gusts "
+                "--new-run --mode autonomous --pace 5 --seed 3 --run-name r".split()).settings()
+    assert (s.auth, s.viewer, s.worker, s.gusts, s.new_run, s.mode, s.pace, s.seed, s.run_name, str(s.data_dir)) == (
+        "on", False, False, False, True, "autonomous", 5.0, 3, "r", "d")
+    s = options(["--switching", "budget", "--budget", "1", "1", "2", "--history", "1",
+                 "--worker-args", "--ac-pretrain-steps 50"]).settings()
+    assert (s.budget, s.worker_args) == ((1, 1, 2), ("--ac-pretrain-steps", "50"))
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--port", "0"], "ports must be in 1..65535"),
+    (["--pace", "200"], "--pace"),
+    (["--request-rate", "1"], "--request-rate must be in (0, 1)"),
+    (["--budget", "1", "-1", "2"], "--budget"),
+    (["--budget", "1", "2"], "--budget"),
+    (["--mode", "flying"], "flying"),
+    (["--host", "0.0.0.0", "--auth", "off"], "only allowed on a loopback host"),
+    (["--allowed-host", "col.lan:99999"], "not a host[:port]"),
+    (["--tls-cert", "cert.pem"], "go together"),
+    (["--delay-compensation", "-1"], "--delay-compensation"),
+    (["--worker-args", "'"], "--worker-args"),
+])
+def test_a_bad_serve_value_exits_2_with_a_message(argv, message, capsys):
+    from app.serve import options
+
+    with pytest.raises(SystemExit) as exc:
+        options(argv)
+    assert exc.value.code == 2
+    out = capsys.readouterr()
+    assert message in " ".join((out.err + out.out).split())
