@@ -262,13 +262,10 @@ def options(argv: list[str] | None = None) -> LearnBench:
     """``col bench learn``'s command line, parsed (``--help``: the options; exit 2 on a bad one).
 
     ``--ray`` alone means a local Ray (``runner.LOCAL``), as ``--ray local``."""
-    from col_core.bench.runner import LOCAL
+    from col_core.bench.runner import ray_alone
     from col_core.learn.registry import ALGORITHMS
 
-    args = list(sys.argv[1:] if argv is None else argv)
-    for i in reversed(range(len(args))):  # --ray without its ADDRESS
-        if args[i] == "--ray" and (i + 1 == len(args) or args[i + 1].startswith("-")):
-            args.insert(i + 1, LOCAL)
+    args = ray_alone(sys.argv[1:] if argv is None else argv)  # --ray without its ADDRESS: a local Ray
     shown = {LearnBench: {"table": Opt(choices=TABLES), "budget": Opt(name=""), "reward": Opt(choices=("dense", "sparse")),
                           "methods": Opt(choices=tuple(ALGORITHMS)), "demonstrators": Opt(choices=("clean", "human")),
                           "td3": Opt(), "participants": Opt(), "episode_counts": Opt(), "calm": Opt()},

@@ -73,12 +73,14 @@ def check_ray_address(address: str) -> str:
     return address
 
 
-def add_ray_argument(parser, default: str | None = None) -> None:
-    """The ``--ray [ADDRESS]`` option of a command (``default``: without the option)."""
-    parser.add_argument("--ray", nargs="?", const=LOCAL, default=default, metavar="ADDRESS",
-                        help=f"run as Ray tasks (extra col[ray]: {RAY_EXTRA}): alone, a local Ray of --workers "
-                             f"CPUs; with ADDRESS (auto, HOST:PORT, ray://HOST:10001) that cluster; after the "
-                             f"positional arguments")
+def ray_alone(args: Sequence[str]) -> list[str]:
+    """``args`` with ``--ray`` alone (no ADDRESS after it) as ``--ray local`` (``LOCAL``): the
+    generated command lines' ``--ray [ADDRESS]``."""
+    out = list(args)
+    for i in reversed(range(len(out))):
+        if out[i] == "--ray" and (i + 1 == len(out) or out[i + 1].startswith("-")):
+            out.insert(i + 1, LOCAL)
+    return out
 
 
 def ray_init(workers: int, address: str = LOCAL) -> bool:

@@ -24,15 +24,71 @@ Ray comes from the optional extra ``col[ray]`` (imported only here, at run time)
 
 from __future__ import annotations
 
-import argparse
 import csv
 import itertools
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
+import tyro
+
+from col_core.bench.runner import LOCAL, check_ray_address
+from col_core.cli import Opt, every, parse
 from col_core.learn import space as sp
 
 METRICS = ("eval_return", "eval_success")
+SAMPLES, METRIC = 4, METRICS[0]
+"""Trials and the metric of a sweep that neither its command line nor its YAML file names."""
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """``col sweep``'s options (a YAML file's ``samples`` and ``metric`` come between these and
+    the defaults ``SAMPLES``, ``METRIC``)."""
+
+    param: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
+    """A dimension or a fixed value, e.g. algo.actor_lr=loguniform:1e-4:1e-2 (the syntax above)."""
+    config: str | None = None
+    """Parameters (and samples, metric) from a YAML file."""
+    samples: int | None = None
+    """Trials (default: the YAML file's, else 4; each grid value this many)."""
+    metric: str | None = None
+    """What ASHA and the ranking maximise (default: the YAML file's, else eval_return)."""
+    workers: int = 2
+    """Trials at once (CPUs of the local Ray)."""
+    ray: str = LOCAL
+    """Where the trials run (the extra col[ray]): local (also --ray alone), a local Ray of --workers
+    CPUs; an ADDRESS (auto, HOST:PORT, ray://HOST:10001), that cluster."""
+    grace: int = 2
+    """ASHA: evaluations before a trial can be stopped."""
+    reduction_factor: float = 2.0
+    """ASHA: keep the top 1/R at each rung."""
+    seed: int = 0
+    """The search's random state (the sampled configs)."""
+    out: str = "data/sweeps"
+    """Folder of the CSV (Tune's own files under OUT/ray)."""
+
+    def __post_init__(self) -> None:
+        check_ray_address(self.ray)
+        if (self.samples is not None and self.samples < 1) or self.grace < 1 or self.reduction_factor <= 1:
+            raise ValueError("samples >= 1, grace >= 1 and reduction factor > 1 required")
+        if self.workers < 1:
+            raise ValueError("--workers must be >= 1")
+
+
+def options(argv: list[str] | None = None) -> SweepConfig:
+    """``col sweep``'s command line, parsed (``--help``: the options; exit 2 on a bad one).
+    ``--ray`` alone means a local Ray, as ``--ray local``."""
+    import sys
+
+    from col_core.bench.runner import ray_alone
+
+    shown = {SweepConfig: every(SweepConfig, param=Opt(metavar="NAME=SPEC"), config=Opt(metavar="YAML"),
+                                metric=Opt(choices=METRICS), ray=Opt(metavar="ADDRESS"), reduction_factor=Opt(metavar="R"),
+                                out=Opt(metavar="OUT"))}
+    return parse(SweepConfig, ray_alone(sys.argv[1:] if argv is None else argv), prog="col sweep",
+                 description=__doc__.splitlines()[0] + "\n\n" + sp.__doc__.split("\n", 2)[2], shown=shown)
 
 
 def _trial(config: dict) -> None:
@@ -177,35 +233,21 @@ def main(argv: list[str] | None = None) -> int:
     import shlex
     import sys
 
-    from col_core.bench.runner import LOCAL, add_ray_argument, check_ray_address, require_ray
+    from col_core.bench.runner import require_ray
+    from col_core.cli import error
 
-    p = argparse.ArgumentParser(prog="col sweep", description=__doc__.splitlines()[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog=sp.__doc__.split("\n", 2)[2])
-    p.add_argument("--param", action="append", default=[], metavar="NAME=SPEC",
-                   help="a dimension or a fixed value, e.g. algo.actor_lr=loguniform:1e-4:1e-2 (repeatable)")
-    p.add_argument("--config", metavar="YAML", help="parameters (and samples, metric) from a YAML file")
-    p.add_argument("--samples", type=int, default=None, help="trials (default 4; each grid value this many)")
-    p.add_argument("--metric", choices=METRICS, default=None, help="what ASHA and the ranking maximise")
-    p.add_argument("--workers", type=int, default=2, help="trials at once (CPUs of the local Ray)")
-    add_ray_argument(p, default=LOCAL)  # trials on a local Ray unless an address is given
-    p.add_argument("--grace", type=int, default=2, help="ASHA: evaluations before a trial can be stopped")
-    p.add_argument("--reduction-factor", type=float, default=2.0, help="ASHA: keep the top 1/R at each rung")
-    p.add_argument("--seed", type=int, default=0, help="the search's random state (the sampled configs)")
-    p.add_argument("--out", default="data/sweeps", help="folder of the CSV (Tune's own files under OUT/ray)")
-    a = p.parse_args(argv)
+    a = options(argv)
     command = "col sweep " + shlex.join(sys.argv[2:] if argv is None else list(argv))
     try:
         require_ray()
-        check_ray_address(a.ray)
-        specs, settings = specs_from(a.config, a.param)
+        specs, settings = specs_from(a.config, list(a.param))
         params = sp.space(specs)
-        samples = a.samples or int(settings.get("samples", 4))
-        metric = a.metric or settings.get("metric", "eval_return")
-        if metric not in METRICS or samples < 1 or a.grace < 1 or a.reduction_factor <= 1:
-            raise ValueError(f"metric in {METRICS}, samples >= 1, grace >= 1 and reduction factor > 1 required")
+        samples = a.samples or int(settings.get("samples", SAMPLES))
+        metric = a.metric or settings.get("metric", METRIC)
+        if metric not in METRICS or samples < 1:
+            raise ValueError(f"metric in {METRICS} and samples >= 1 required")
     except (ImportError, ValueError, OSError) as e:
-        p.error(str(e))
+        error("col sweep", str(e))
     name = f"sweep-{time.strftime('%Y%m%d-%H%M%S')}"
     t0 = time.perf_counter()
     rows = sweep(params, samples, metric, a.workers, a.ray, a.grace, a.reduction_factor, a.seed,

@@ -340,3 +340,35 @@ def test_a_bad_serve_value_exits_2_with_a_message(argv, message, capsys):
     assert exc.value.code == 2
     out = capsys.readouterr()
     assert message in " ".join((out.err + out.out).split())
+
+
+def test_sweep_command_lines_parse_as_documented():
+    from col_core.learn import sweep
+
+    assert sweep.options([]) == sweep.SweepConfig() and sweep.SweepConfig().ray == "local"
+    # docs/scale.md
+    a = sweep.options("--param run.algo=col+qnorm --param train.env_steps=20000 --param algo.actor_lr=loguniform:1e-4:1e-2 "
+                      "--param algo.batch_size=choice:256,512 --samples 8 --workers 2 --ray ray://HEAD:10001 "
+                      "--config sweep.yaml".split())
+    assert a.param == ("run.algo=col+qnorm", "train.env_steps=20000", "algo.actor_lr=loguniform:1e-4:1e-2",
+                       "algo.batch_size=choice:256,512")
+    assert (a.samples, a.workers, a.ray, a.config, a.metric) == (8, 2, "ray://HEAD:10001", "sweep.yaml", None)
+    assert sweep.options(["--ray", "--samples", "2"]).ray == "local"  # --ray alone: a local Ray
+    a = sweep.options("--metric eval_success --grace 3 --reduction-factor 3 --seed 1 --out data/s".split())
+    assert (a.metric, a.grace, a.reduction_factor, a.seed, a.out) == ("eval_success", 3, 3.0, 1, "data/s")
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--ray", "not an address"], "--ray ADDRESS"),
+    (["--metric", "loss"], "loss"),
+    (["--reduction-factor", "1"], "reduction factor > 1"),
+    (["--samples", "0"], "samples >= 1"),
+])
+def test_a_bad_sweep_value_exits_2_with_a_message(argv, message, capsys):
+    from col_core.learn import sweep
+
+    with pytest.raises(SystemExit) as exc:
+        sweep.options(argv)
+    assert exc.value.code == 2
+    out = capsys.readouterr()
+    assert message in " ".join((out.err + out.out).split())
