@@ -39,11 +39,13 @@ import tempfile
 import threading
 import time
 from dataclasses import asdict, dataclass
+from typing import Annotated
 from pathlib import Path
 
 from app.bench.attack_fuzz import attack_openapi, attack_websocket
 from app.bench.attack_load import FLUSH_S, attack_bodies, attack_flood, attack_labels
 from app.bench.serverproc import Server
+from col_core.cli import Opt, every, flat, parse
 from col_core.envs.quadrotor.landing import CONTROL_HZ
 
 GOAL_TICKS_PER_S = 10.4
@@ -70,9 +72,11 @@ class AttackConfig:
     connections: int = 50
     """Websocket connections of the flood (one user), each at ``flood_rate`` messages a second."""
     flood_rate: float = 190.0
+    """Messages a second of each flooding connection."""
     worker: bool = True
     """Run the training worker (as ``col serve`` does): its CPU is part of the load."""
     viewer: bool = True
+    """Run the 3D view (as ``col serve`` does)."""
     seed: int = 0
     """Order and content of the websocket fuzzer's frames."""
 
@@ -275,33 +279,29 @@ def report(result: dict, command: str) -> str:
     return "\n".join(lines)
 
 
+@dataclass(frozen=True)
+class AttackBench:
+    """The security review's attacks on a real server, for a fixed budget."""
+
+    attack: Annotated[AttackConfig, flat] = AttackConfig()
+    json: str | None = None
+    """Also write the result here."""
+
+
+def options(argv: list[str] | None = None) -> AttackBench:
+    """``col bench attack``'s command line, parsed (``--help``: the options; exit 2 on a bad one)."""
+    return parse(AttackBench, argv, prog="col bench attack", description=__doc__.splitlines()[0],
+                 shown={AttackBench: every(AttackBench, json=Opt(metavar="FILE"))})
+
+
 def main(argv: list[str] | None = None) -> int:
     """``col bench attack ARGS``: exit status 1 when a 5xx, a crash or a wrong answer was met."""
-    import argparse
-
     from col_core.bench.runner import command_line
 
-    d = AttackConfig()
-    p = argparse.ArgumentParser(prog="col bench attack", description=__doc__.splitlines()[0])
-    p.add_argument("--examples", type=int, default=d.examples, help="schemathesis cases per operation and mode")
-    p.add_argument("--seconds", type=float, default=d.seconds, help="length of the bodies, labels, flood phases")
-    p.add_argument("--bodies", type=int, default=d.bodies, help="concurrent large-body clients")
-    p.add_argument("--body-mb", type=float, default=d.body_mb)
-    p.add_argument("--label-ids", type=int, default=d.label_ids)
-    p.add_argument("--label-repeats", type=int, default=d.label_repeats)
-    p.add_argument("--connections", type=int, default=d.connections, help="flooding websocket connections")
-    p.add_argument("--flood-rate", type=float, default=d.flood_rate, help="messages/s of each")
-    p.add_argument("--no-worker", action="store_true")
-    p.add_argument("--no-viewer", action="store_true")
-    p.add_argument("--seed", type=int, default=d.seed)
-    p.add_argument("--json", type=Path, default=None, help="also write the result here")
-    a = p.parse_args(argv)
-    cfg = AttackConfig(examples=a.examples, seconds=a.seconds, bodies=a.bodies, body_mb=a.body_mb,
-                       label_ids=a.label_ids, label_repeats=a.label_repeats, connections=a.connections,
-                       flood_rate=a.flood_rate, worker=not a.no_worker, viewer=not a.no_viewer, seed=a.seed)  # fmt: skip
-    result = run(cfg)
+    a = options(argv)
+    result = run(a.attack)
     print(report(result, command_line("attack", argv)), flush=True)
     if a.json is not None:
-        a.json.write_text(json.dumps(result, indent=1, default=str))
+        Path(a.json).write_text(json.dumps(result, indent=1, default=str))
     hard = [m for m in failures_of(result) if "5xx" in m or "not answered" in m or "died" in m or "stored" in m]
     return 1 if hard else 0

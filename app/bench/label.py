@@ -37,12 +37,15 @@ class LabelBenchConfig:
     seconds: float = 30.0
     """Length of each phase (baseline, then labeling)."""
     labelers: int = 20
+    """Scripted labelers at once, each with its own labeler token."""
     think_s: float = 0.5
     """Pause of each labeler between two labels (a person watches for ~10 s: this is a stress test)."""
     episodes: int = 12
     """Episodes recorded (scripted pilot) into the store before the server starts."""
     worker: bool = True
+    """Serve with the training worker (``--no-worker``: without)."""
     baseline: bool = True
+    """First a phase with the trainer flying alone (``--no-baseline``: skip it)."""
 
     def __post_init__(self) -> None:
         if self.seconds <= 0 or self.labelers < 1 or self.think_s < 0 or self.episodes < 1:
@@ -283,9 +286,16 @@ def report(r: dict, cmd: str) -> str:
     return "\n".join(lines)
 
 
-def main_cmd(args) -> int:
-    cfg = LabelBenchConfig(seconds=args.seconds, labelers=args.labelers, think_s=args.think_s,
-                           episodes=args.episodes, worker=not args.no_worker, baseline=not args.no_baseline)  # fmt: skip
+def options(argv: list[str] | None = None) -> LabelBenchConfig:
+    """``col bench label``'s command line, parsed (``--help``: the options; exit 2 on a bad one)."""
+    from col_core.cli import parse
+
+    return parse(LabelBenchConfig, argv, prog="col bench label", description=__doc__.splitlines()[0])
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``col bench label ARGS``: exit status 1 when a label was lost or stored twice."""
+    cfg = options(argv)
     r = run(cfg)
     print(report(r, "col " + shlex.join(sys.argv[1:])), flush=True)
     out = Path("data/bench")
@@ -293,17 +303,3 @@ def main_cmd(args) -> int:
     (out / time.strftime("label-%Y%m%d-%H%M%S.json")).write_text(json.dumps(r, indent=1))
     lab = r["labeling"]
     return 0 if lab["labels_sent"] == lab["labels_stored"] and not lab["duplicated"] and not lab["lost"] else 1
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``col bench label ARGS``."""
-    import argparse
-
-    p = argparse.ArgumentParser(prog="col bench label", description=__doc__.splitlines()[0])
-    p.add_argument("--seconds", type=float, default=30.0, help="length of each phase (baseline, labeling)")
-    p.add_argument("--labelers", type=int, default=20)
-    p.add_argument("--think-s", type=float, default=0.5, help="each labeler's pause between two labels")
-    p.add_argument("--episodes", type=int, default=12, help="episodes recorded before the server starts")
-    p.add_argument("--no-worker", action="store_true", help="serve without the training worker")
-    p.add_argument("--no-baseline", action="store_true", help="skip the phase with the trainer flying alone")
-    return main_cmd(p.parse_args(argv))

@@ -372,3 +372,20 @@ def test_a_bad_sweep_value_exits_2_with_a_message(argv, message, capsys):
     assert exc.value.code == 2
     out = capsys.readouterr()
     assert message in " ".join((out.err + out.out).split())
+
+
+def test_label_and_attack_bench_command_lines_parse_to_their_configs():
+    from app.bench import attack, label
+
+    label_options, attack_options = label.options, attack.options
+    assert label_options([]) == label.LabelBenchConfig()
+    c = label_options("--seconds 5 --labelers 3 --think-s 0 --episodes 2 --no-worker --no-baseline".split())
+    assert c == label.LabelBenchConfig(seconds=5, labelers=3, think_s=0, episodes=2, worker=False, baseline=False)
+    # README.md: col bench attack [--examples N] [--seconds S] [--connections N]
+    a = attack_options("--examples 3 --seconds 2 --connections 4 --no-worker --no-viewer --json r.json".split())
+    assert a.attack == attack.AttackConfig(examples=3, seconds=2, connections=4, worker=False, viewer=False)
+    assert a.json == "r.json" and attack_options([]).attack == attack.AttackConfig()
+    for parse, argv in ((label_options, ["--labelers", "0"]), (attack_options, ["--body-mb", "0"])):
+        with pytest.raises(SystemExit) as exc:
+            parse(argv)
+        assert exc.value.code == 2
