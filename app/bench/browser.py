@@ -23,18 +23,19 @@ not add to them except where said:
 
 from __future__ import annotations
 
-import argparse
 import json
 import random
 import statistics
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from app.bench.motion import MOTION_HOOK, measure_motion
 from app.bench.serverproc import Server
 from app.sim.timing import quantile
 from col_core.bench.runner import command_line
+from col_core.cli import Opt, every, parse
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
@@ -192,18 +193,37 @@ def report(stats: dict[str, dict], command: str) -> str:
                       "| what the person waits for | n | median (ms) | p90 (ms) |", "|---|---|---|---|", *rows])
 
 
+@dataclass(frozen=True)
+class BrowserBenchConfig:
+    """How many of each thing the person waits for are timed."""
+
+    loads: int = 10
+    """Fresh page loads."""
+    takeovers: int = 20
+    """Space held / released in Intervention mode."""
+    motions: int = 20
+    """W presses on a waiting demonstration, timed to the drone moving in the 3D view."""
+    demos: int = 5
+    """Demonstrations flown to the end."""
+    screenshot: str | None = None
+    """First save the page at 1280x720 there (e.g. docs/trainer-1280x720.png)."""
+
+    def __post_init__(self) -> None:
+        if min(self.loads, self.takeovers, self.motions, self.demos) < 0:
+            raise ValueError("--loads, --takeovers, --motions and --demos must be >= 0")
+
+
+def options(argv: list[str] | None = None) -> BrowserBenchConfig:
+    """``col bench browser``'s command line, parsed (``--help``: the options; exit 2 on a bad one)."""
+    return parse(BrowserBenchConfig, argv, prog="col bench browser", description=__doc__.splitlines()[0],
+                 shown={BrowserBenchConfig: every(BrowserBenchConfig, screenshot=Opt(metavar="PNG"))})
+
+
 def main(argv: list[str] | None = None) -> int:
     """``col bench browser ARGS``."""
-    p = argparse.ArgumentParser(prog="col bench browser", description=__doc__.splitlines()[0])
-    p.add_argument("--loads", type=int, default=10, help="fresh page loads")
-    p.add_argument("--takeovers", type=int, default=20, help="Space held / released in Intervention mode")
-    p.add_argument("--motions", type=int, default=20,
-                   help="W presses on a waiting demonstration, timed to the drone moving in the 3D view")
-    p.add_argument("--demos", type=int, default=5, help="demonstrations flown to the end")
-    p.add_argument("--screenshot", type=Path, default=None, metavar="PNG",
-                   help="first save the page at 1280x720 there (e.g. docs/trainer-1280x720.png)")
-    args = p.parse_args(argv)
-    stats = summary(run(args.loads, args.takeovers, args.demos, args.screenshot, args.motions))
+    c = options(argv)
+    shot = None if c.screenshot is None else Path(c.screenshot)
+    stats = summary(run(c.loads, c.takeovers, c.demos, shot, c.motions))
     print(report(stats, command_line("browser", argv)), flush=True)
     out = Path("data/bench")
     out.mkdir(parents=True, exist_ok=True)

@@ -22,15 +22,16 @@ Reported: median and p90 of each, per variant. Loopback only; the figures includ
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from app.bench.motion import MOTION_HOOK, measure_motion
 from app.bench.serverproc import Server, poll_until
+from col_core.cli import Opt, every, parse
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-quic",
@@ -183,19 +184,36 @@ def report(by_scheme: dict[str, dict[str, list[float]]], cmd: str) -> str:
     return "\n".join(lines)
 
 
+@dataclass(frozen=True)
+class BrowserTlsBenchConfig:
+    """What is timed per scheme, and over which schemes."""
+
+    loads: int = 5
+    """Fresh page loads per scheme."""
+    tries: int = 20
+    """Take-overs (Space held, released) per scheme."""
+    motions: int = 10
+    """Key presses timed to the drone moving in the 3D view per scheme (0: none)."""
+    variants: tuple[str, ...] = tuple(VARIANTS)
+    """https and http: sign-in on; http-open: sign-in off (the view under the twin name)."""
+
+    def __post_init__(self) -> None:
+        if self.loads < 1 or self.tries < 1:
+            raise ValueError("--loads and --tries must be >= 1")
+        if self.motions < 0 or not self.variants:
+            raise ValueError("--motions must be >= 0 and --variants name at least one")
+
+
+def options(argv: list[str] | None = None) -> BrowserTlsBenchConfig:
+    """``col bench browser-tls``'s command line, parsed (``--help``: the options; exit 2 on a bad one)."""
+    return parse(BrowserTlsBenchConfig, argv, prog="col bench browser-tls", description=__doc__.split("\n\n")[0],
+                 shown={BrowserTlsBenchConfig: every(BrowserTlsBenchConfig, variants=Opt(choices=tuple(VARIANTS)))})
+
+
 def main(argv: list[str] | None = None) -> int:
     from col_core.bench.runner import command_line
 
-    ap = argparse.ArgumentParser(prog="col bench browser-tls", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--loads", type=int, default=5, help="fresh page loads per scheme")
-    ap.add_argument("--tries", type=int, default=20, help="take-overs (Space held, released) per scheme")
-    ap.add_argument("--motions", type=int, default=10,
-                    help="key presses timed to the drone moving in the 3D view per scheme (0: none)")
-    ap.add_argument("--variants", nargs="+", choices=tuple(VARIANTS), default=list(VARIANTS),
-                    help="https and http: sign-in on; http-open: sign-in off (the view under the twin name)")
-    args = ap.parse_args(argv)
-    if args.loads < 1 or args.tries < 1:
-        ap.error("--loads and --tries must be >= 1")
+    args = options(argv)
     with tempfile.TemporaryDirectory(prefix="col-bench-browser-") as tmp:
         by_scheme = {}
         for v in args.variants:

@@ -9,11 +9,11 @@ temporary folder, episodes ended with their final state. Each format is then exp
 
 from __future__ import annotations
 
-import argparse
 import io
 import os
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +21,7 @@ import numpy as np
 from app.sim.env import ENV_ID, model_hash
 from app.store import StepRecord, Store
 from col_core.bench.runner import command_line, mean_se
+from col_core.cli import parse
 from col_core.envs.quadrotor.landing import CONTROL_HZ, QuadrotorLandingEnv
 from col_core.envs.quadrotor.state import mj_state
 from col_core.pilots import QuadrotorPilot
@@ -57,11 +58,27 @@ def _size(path: Path) -> int:
     return path.stat().st_size if path.is_file() else sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
 
 
+@dataclass(frozen=True)
+class ExportBenchConfig:
+    """How much flying is exported, how often."""
+
+    hours: float = 1.0
+    """Flying time recorded (default 1 h = 37,800 steps)."""
+    repeats: int = 3
+    """Exports of each format (mean +- s.e.)."""
+
+    def __post_init__(self) -> None:
+        if not self.hours > 0 or self.repeats < 1:
+            raise ValueError("--hours must be > 0 and --repeats >= 1")
+
+
+def options(argv: list[str] | None = None) -> ExportBenchConfig:
+    """``col bench export``'s command line, parsed (``--help``: the options; exit 2 on a bad one)."""
+    return parse(ExportBenchConfig, argv, prog="col bench export", description=__doc__.split("\n\n")[0])
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="col bench export", description=__doc__.split("\n\n")[0])
-    p.add_argument("--hours", type=float, default=1.0, help="flying time recorded (default 1 h = 37,800 steps)")
-    p.add_argument("--repeats", type=int, default=3, help="exports of each format (mean +- s.e.)")
-    args = p.parse_args(argv)
+    args = options(argv)
     steps = int(round(args.hours * 3600 * CONTROL_HZ))
     with tempfile.TemporaryDirectory(prefix="col-bench-export-") as tmp:
         root = Path(tmp)

@@ -24,10 +24,12 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from app.bench.serverproc import Server
 from app.control import FLOOD_LIMIT
+from col_core.cli import parse
 from col_core.envs.quadrotor.landing import CONTROL_HZ
 
 FLOOD_SECONDS = 5.0
@@ -102,7 +104,26 @@ def _db_size(data_dir: Path) -> int:
     return sum((data_dir / n).stat().st_size for n in ("col.db", "col.db-wal") if (data_dir / n).exists())
 
 
-def run(seconds: float = 60.0, hour_seconds: float = 180.0, pace: float = 20.0, out_dir: Path | None = None,
+@dataclass(frozen=True)
+class ServeBenchConfig:
+    """The phases of ``col bench serve``."""
+
+    seconds: float = 60.0
+    """The real-time phase (latency, jitter, real-time factor; then the input flood)."""
+    hour_seconds: float = 180.0
+    """The accelerated phase that flies an hour at --pace for the memory figures (0: skip)."""
+    pace: float = 20.0
+    """Speed-up of the accelerated phase."""
+
+    def __post_init__(self) -> None:
+        if self.seconds <= 0 or self.hour_seconds < 0 or not 0 < self.pace <= 100:
+            raise ValueError("seconds > 0, hour_seconds >= 0 and pace in (0, 100] required")
+
+
+_D = ServeBenchConfig()
+
+
+def run(seconds: float = _D.seconds, hour_seconds: float = _D.hour_seconds, pace: float = _D.pace, out_dir: Path | None = None,
         flood_seconds: float = FLOOD_SECONDS) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix="col-bench-serve-", dir=out_dir))
     result: dict = {"seconds": seconds, "pace": pace, "data_dir": str(tmp)}
@@ -198,21 +219,17 @@ def report(r: dict, cmd: str) -> str:
     return "\n".join(lines)
 
 
-def main_cmd(args) -> int:
-    r = run(args.seconds, args.hour_seconds, args.pace)
+def options(argv: list[str] | None = None) -> ServeBenchConfig:
+    """``col bench serve``'s command line, parsed (``--help``: the options; exit 2 on a bad one)."""
+    return parse(ServeBenchConfig, argv, prog="col bench serve", description=__doc__.splitlines()[0])
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``col bench serve ARGS``."""
+    c = options(argv)
+    r = run(c.seconds, c.hour_seconds, c.pace)
     print(report(r, "col " + shlex.join(sys.argv[1:])), flush=True)
     out = Path("data/bench")
     out.mkdir(parents=True, exist_ok=True)
     (out / time.strftime("serve-%Y%m%d-%H%M%S.json")).write_text(json.dumps(r, indent=1))
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``col bench serve ARGS``."""
-    import argparse
-
-    p = argparse.ArgumentParser(prog="col bench serve", description=__doc__.splitlines()[0])
-    p.add_argument("--seconds", type=float, default=60.0, help="real-time phase")
-    p.add_argument("--hour-seconds", type=float, default=180.0, help="accelerated phase (0: skip)")
-    p.add_argument("--pace", type=float, default=20.0, help="speed-up of the accelerated phase")
-    return main_cmd(p.parse_args(argv))

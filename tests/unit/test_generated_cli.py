@@ -389,3 +389,22 @@ def test_label_and_attack_bench_command_lines_parse_to_their_configs():
         with pytest.raises(SystemExit) as exc:
             parse(argv)
         assert exc.value.code == 2
+
+
+def test_the_other_live_bench_command_lines_parse_to_their_configs():
+    from app.bench import browser, browser_tls, export, serve
+
+    assert serve.options([]) == serve.ServeBenchConfig() and browser.options([]) == browser.BrowserBenchConfig()
+    assert browser_tls.options([]) == browser_tls.BrowserTlsBenchConfig() and export.options([]) == export.ExportBenchConfig()
+    # README.md, docs/trainer.md, docs/*.md
+    assert serve.options("--seconds 5 --hour-seconds 0 --pace 10".split()) == serve.ServeBenchConfig(5, 0, 10)
+    b = browser.options("--loads 2 --takeovers 3 --demos 1 --screenshot docs/trainer-1280x720.png".split())
+    assert (b.loads, b.takeovers, b.demos, b.screenshot) == (2, 3, 1, "docs/trainer-1280x720.png")
+    t = browser_tls.options("--loads 1 --tries 3 --motions 5 --variants https http".split())
+    assert (t.loads, t.tries, t.motions, t.variants) == (1, 3, 5, ("https", "http"))
+    assert export.options("--hours 0.5 --repeats 2".split()) == export.ExportBenchConfig(0.5, 2)
+    for parse, argv in ((serve.options, ["--pace", "0"]), (browser_tls.options, ["--variants", "ftp"]),
+                        (browser_tls.options, ["--loads", "0"]), (export.options, ["--hours", "0"])):
+        with pytest.raises(SystemExit) as exc:
+            parse(argv)
+        assert exc.value.code == 2
