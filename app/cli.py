@@ -20,27 +20,33 @@ Subcommands:
     col bench label many remote labelers at once while the trainer flies (labels stored once, latency, jitter)
     col export      a run out of the store: Minari, LeRobot v3, CSV, parquet (docs/data.md)
     col import      a Minari dataset into the store as a new run of demonstrations
+
+The command lines of serve, train, sweep, fly, eval and every bench are generated from config
+dataclasses (``col_core/cli.py``: each default in one place, its help the field's docstring);
+users, tls-selfsigned, export and import are argparse subcommands here.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import dataclass
+from typing import Annotated
+
+import tyro
 
 
 def _speed(v: float | None) -> str:
     return "  none  " if v is None else f"{v:.2f} m/s"
 
 
-def _fly(args: argparse.Namespace) -> int:
-    from col_core.evaluate import fly_quadrotor
+def _fly(argv: list[str]) -> int:
+    from col_core.cli import parse
+    from col_core.evaluate import FlyConfig, fly_quadrotor
 
+    c = parse(FlyConfig, argv, prog="col fly", description="Fly the quadrotor task and print each outcome.")
     summary = fly_quadrotor(
-        episodes=args.episodes,
-        seed=args.seed,
-        gusts=not args.no_gusts,
-        pilot=args.pilot,
-        n_actions=args.actions,
+        c,
         on_episode=lambda i, info, n: print(
             f"episode {i:3d}: {'landed' if info['success'] else 'missed'}  steps {info['step']:3d}  "
             f"offset {info['r_horizontal']:.2f} m  touchdown {_speed(info['touchdown_speed'])}  "
@@ -49,30 +55,54 @@ def _fly(args: argparse.Namespace) -> int:
         ),
     )
     print(
-        f"{args.pilot} pilot, gusts {'off' if args.no_gusts else 'on'}, {args.actions} actions: "
+        f"{c.pilot} pilot, gusts {'on' if c.gusts else 'off'}, {c.actions} actions: "
         f"{summary['successes']}/{summary['episodes']} landed ({100 * summary['success_rate']:.1f}%), "
         f"mean reward {summary['mean_reward']:.3f}"
     )
     return 0
 
 
-def _eval(args: argparse.Namespace) -> int:
+@dataclass(frozen=True)
+class EvalCommand:
+    """Evaluate a checkpoint over seeded episodes."""
+
+    checkpoint: Annotated[str, tyro.conf.Positional]
+    """A checkpoint file (e.g. a run's ``checkpoints/final.pt``)."""
+    env: str | None = None
+    """The gymnasium id to evaluate on (default: the env the checkpoint was trained on)."""
+    episodes: int = 100
+    """Seeded episodes (episode i: seed + i)."""
+    seed: int = 10_000
+    """Seed of the first episode (``TrainConfig.eval_seed``: the training runs' evaluation states)."""
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise ValueError("--episodes must be >= 1")
+
+
+def _eval(argv: list[str]) -> int:
     from pathlib import Path
 
     import gymnasium as gym
 
     import col_core  # noqa: F401
+    from col_core.cli import Opt, error, every, parse
     from col_core.evaluate import evaluate
     from col_core.learn.run import load_policy
 
+    args = parse(EvalCommand, argv, prog="col eval",
+                 shown={EvalCommand: every(EvalCommand, checkpoint=Opt(metavar="CHECKPOINT"), env=Opt(metavar="ID"))})
     path = Path(args.checkpoint)
-    if not path.is_file():
-        raise ValueError(f"no checkpoint at {path}")
-    policy, env_id = load_policy(path)  # a history checkpoint flies with its own k
-    env_id = args.env or env_id
-    if env_id is None:
-        raise ValueError("the checkpoint does not name its env: pass --env")
-    r = evaluate(gym.make(env_id), policy, args.episodes, seed=args.seed)
+    try:
+        if not path.is_file():
+            raise ValueError(f"no checkpoint at {path}")
+        policy, env_id = load_policy(path)  # a history checkpoint flies with its own k
+        env_id = args.env or env_id
+        if env_id is None:
+            raise ValueError("the checkpoint does not name its env: pass --env")
+        r = evaluate(gym.make(env_id), policy, args.episodes, seed=args.seed)
+    except ValueError as e:
+        error("col eval", str(e))
     k = getattr(getattr(policy, "history", None), "k", 0)
     print(f"{path}: {env_id}, history k={k}, {args.episodes} episodes from seed {args.seed}: return {r['mean_return']:.2f} "
           f"+- {r['se_return']:.2f} (s.e.), success {100 * r['success_rate']:.1f}%, "
@@ -189,14 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     export_parsers(sub, store_args)  # col export minari|lerobot|csv|parquet, col import minari
 
-    fly = sub.add_parser("fly", help="fly the quadrotor task with a scripted pilot and print outcomes")
-    fly.add_argument("--episodes", type=int, default=10)
-    fly.add_argument("--seed", type=int, default=0)
-    fly.add_argument("--no-gusts", action="store_true", help="calm air")
-    fly.add_argument("--pilot", choices=("scripted", "human"), default="scripted",
-                     help="the scripted expert or the simulated human")
-    fly.add_argument("--actions", type=int, choices=(2, 3, 4), default=4, help="task variant")
-    fly.set_defaults(func=_fly)
+    sub.add_parser("fly", help="fly the quadrotor task with a scripted pilot and print outcomes (--help: its options)")
 
     bench = sub.add_parser("bench", help="benchmarks")
     bench_sub = bench.add_subparsers(dest="bench", required=True)
@@ -207,12 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("train", help="train one algorithm on one env (--help: its options)")
 
-    ev = sub.add_parser("eval", help="evaluate a checkpoint")
-    ev.add_argument("checkpoint")
-    ev.add_argument("--env", default=None, help="default: the env the checkpoint was trained on")
-    ev.add_argument("--episodes", type=int, default=100)
-    ev.add_argument("--seed", type=int, default=10_000)
-    ev.set_defaults(func=_eval)
+    sub.add_parser("eval", help="evaluate a checkpoint (--help: its options)")
     return parser
 
 
@@ -230,14 +248,14 @@ def main(argv: list[str] | None = None) -> int:
         from app import serve
 
         return int(serve.main(argv[1:]) or 0)
+    if argv[:1] in (["fly"], ["eval"]):  # generated from FlyConfig and EvalCommand
+        return (_fly if argv[0] == "fly" else _eval)(argv[1:])
     if argv[:1] == ["train"]:  # generated from RunConfig and TrainConfig (col_core/cli.py)
         from app import train
 
         return int(train.main(argv[1:]) or 0)
     parser = build_parser()
     args = parser.parse_args(argv)
-    if getattr(args, "episodes", 1) < 1:
-        parser.error("--episodes must be >= 1")
     try:
         return int(args.func(args) or 0)
     except ValueError as exc:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 import gymnasium as gym
 import numpy as np
@@ -68,19 +69,41 @@ def evaluate(env: gym.Env, policy, episodes: int = 100, seed: int = 0,
     }
 
 
-def fly_quadrotor(episodes: int = 10, seed: int = 0, gusts: bool = True, pilot: str = "scripted",
-                  n_actions: int = 4, on_episode=None) -> dict:
+@dataclass(frozen=True)
+class FlyConfig:
+    """``col fly``: who flies the quadrotor task, on which variant, how many seeded episodes."""
+
+    episodes: int = 10
+    """Seeded episodes (episode i: seed + i)."""
+    seed: int = 0
+    """Seed of the first episode and of the simulated human."""
+    gusts: bool = True
+    """Gusts (``--no-gusts``: calm air)."""
+    pilot: Literal["scripted", "human"] = "scripted"
+    """The scripted expert or the simulated human."""
+    actions: Literal[2, 3, 4] = 4
+    """Task variant: 4 (the full stick), 3 or 2 actions."""
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise ValueError("--episodes must be >= 1")
+        if self.pilot not in ("scripted", "human"):
+            raise ValueError(f"unknown pilot {self.pilot!r}: choose 'scripted' or 'human'")
+        if self.actions not in (2, 3, 4):
+            raise ValueError("--actions must be 2, 3 or 4")
+
+
+def fly_quadrotor(config: FlyConfig = FlyConfig(), on_episode=None) -> dict:
     """The quadrotor task flown by the scripted pilot or the simulated human (``col fly``)."""
     from col_core.envs.quadrotor import QuadrotorLandingEnv
     from col_core.pilots import QuadrotorPilot, quadrotor_human
 
-    env = QuadrotorLandingEnv(gusts=gusts, n_actions=n_actions)
-    if pilot == "scripted":
+    episodes, seed, n_actions = config.episodes, config.seed, config.actions
+    env = QuadrotorLandingEnv(gusts=config.gusts, n_actions=n_actions)
+    if config.pilot == "scripted":
         flyer = QuadrotorPilot(n_actions=n_actions)
-    elif pilot == "human":
-        flyer = quadrotor_human(n_actions=n_actions, seed=seed)
     else:
-        raise ValueError(f"unknown pilot {pilot!r}: choose 'scripted' or 'human'")
+        flyer = quadrotor_human(n_actions=n_actions, seed=seed)
     result = evaluate(env, flyer, episodes, seed, on_episode=on_episode)
     result["mean_reward"] = result["mean_return"]  # sparse: the return is the final reward
     return result

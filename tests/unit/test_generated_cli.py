@@ -408,3 +408,20 @@ def test_the_other_live_bench_command_lines_parse_to_their_configs():
         with pytest.raises(SystemExit) as exc:
             parse(argv)
         assert exc.value.code == 2
+
+
+def test_fly_and_eval_command_lines_parse_as_documented(capsys):
+    import dataclasses as dc
+
+    from app.cli import EvalCommand
+    from col_core.cli import parse
+    from col_core.evaluate import FlyConfig
+
+    # README.md: col fly [--pilot scripted|human] [--episodes N] [--seed S] [--no-gusts] [--actions 2|3|4]
+    f = parse(FlyConfig, "--pilot human --episodes 3 --seed 2 --no-gusts --actions 2".split(), prog="col fly")
+    assert f == FlyConfig(episodes=3, seed=2, gusts=False, pilot="human", actions=2) and parse(FlyConfig, [], prog="f") == FlyConfig()
+    # README.md: col eval CHECKPOINT [--episodes 100]; its seed: the training runs' evaluation states
+    e = parse(EvalCommand, "data/runs/r/checkpoints/final.pt --episodes 100 --env col/QuadrotorLanding-v0".split(),
+              prog="col eval")
+    assert (e.checkpoint, e.episodes, e.env) == ("data/runs/r/checkpoints/final.pt", 100, "col/QuadrotorLanding-v0")
+    assert e.seed == TrainConfig().eval_seed and dc.replace(e, seed=1).seed == 1
