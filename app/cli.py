@@ -5,7 +5,8 @@ the web-app issue on, into ``app``), while ``col_core`` imports nothing of ``app
 
 Subcommands:
     col serve       the trainer web app (FastAPI on 127.0.0.1:8000, viser view, store, worker);
-                    sign-in is on whenever the host is not loopback
+                    sign-in is on whenever the host is not loopback (app/serve.py, its options
+                    generated from ServeConfig)
     col users       who may sign in: add (prints the token once), list, revoke, revoke-token
     col fly         fly the quadrotor task with the scripted pilot (or the simulated human) and
                     print each episode's outcome; the main job until the web app exists
@@ -19,14 +20,20 @@ Subcommands:
     col bench label many remote labelers at once while the trainer flies (labels stored once, latency, jitter)
     col export      a run out of the store: Minari, LeRobot v3, CSV, parquet (docs/data.md)
     col import      a Minari dataset into the store as a new run of demonstrations
+
+The command lines of serve, train, sweep, fly, eval and every bench are generated from config
+dataclasses (``col_core/cli.py``: each default in one place, its help the field's docstring);
+users, tls-selfsigned, export and import are argparse subcommands here.
 """
 
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Annotated
+
+import tyro
 
 if TYPE_CHECKING:
     from app.store.rows import UserRow
@@ -36,15 +43,13 @@ def _speed(v: float | None) -> str:
     return "  none  " if v is None else f"{v:.2f} m/s"
 
 
-def _fly(args: argparse.Namespace) -> int:
-    from col_core.evaluate import fly_quadrotor
+def _fly(argv: list[str]) -> int:
+    from col_core.cli import parse
+    from col_core.evaluate import FlyConfig, fly_quadrotor
 
+    c = parse(FlyConfig, argv, prog="col fly", description="Fly the quadrotor task and print each outcome.")
     summary = fly_quadrotor(
-        episodes=args.episodes,
-        seed=args.seed,
-        gusts=not args.no_gusts,
-        pilot=args.pilot,
-        n_actions=args.actions,
+        c,
         on_episode=lambda i, info, n: print(
             f"episode {i:3d}: {'landed' if info['success'] else 'missed'}  steps {info['step']:3d}  "
             f"offset {info['r_horizontal']:.2f} m  touchdown {_speed(info['touchdown_speed'])}  "
@@ -53,30 +58,54 @@ def _fly(args: argparse.Namespace) -> int:
         ),
     )
     print(
-        f"{args.pilot} pilot, gusts {'off' if args.no_gusts else 'on'}, {args.actions} actions: "
+        f"{c.pilot} pilot, gusts {'on' if c.gusts else 'off'}, {c.actions} actions: "
         f"{summary['successes']}/{summary['episodes']} landed ({100 * summary['success_rate']:.1f}%), "
         f"mean reward {summary['mean_reward']:.3f}"
     )
     return 0
 
 
-def _eval(args: argparse.Namespace) -> int:
+@dataclass(frozen=True)
+class EvalCommand:
+    """Evaluate a checkpoint over seeded episodes."""
+
+    checkpoint: Annotated[str, tyro.conf.Positional]
+    """A checkpoint file (e.g. a run's ``checkpoints/final.pt``)."""
+    env: str | None = None
+    """The gymnasium id to evaluate on (default: the env the checkpoint was trained on)."""
+    episodes: int = 100
+    """Seeded episodes (episode i: seed + i)."""
+    seed: int = 10_000
+    """Seed of the first episode (``TrainConfig.eval_seed``: the training runs' evaluation states)."""
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise ValueError("--episodes must be >= 1")
+
+
+def _eval(argv: list[str]) -> int:
     from pathlib import Path
 
     import gymnasium as gym
 
     import col_core  # noqa: F401
+    from col_core.cli import Opt, error, every, parse
     from col_core.evaluate import evaluate
     from col_core.learn.run import load_policy
 
+    args = parse(EvalCommand, argv, prog="col eval",
+                 shown={EvalCommand: every(EvalCommand, checkpoint=Opt(metavar="CHECKPOINT"), env=Opt(metavar="ID"))})
     path = Path(args.checkpoint)
-    if not path.is_file():
-        raise ValueError(f"no checkpoint at {path}")
-    policy, env_id = load_policy(path)  # a history checkpoint flies with its own k
-    env_id = args.env or env_id
-    if env_id is None:
-        raise ValueError("the checkpoint does not name its env: pass --env")
-    r = evaluate(gym.make(env_id), policy, args.episodes, seed=args.seed)
+    try:
+        if not path.is_file():
+            raise ValueError(f"no checkpoint at {path}")
+        policy, env_id = load_policy(path)  # a history checkpoint flies with its own k
+        env_id = args.env or env_id
+        if env_id is None:
+            raise ValueError("the checkpoint does not name its env: pass --env")
+        r = evaluate(gym.make(env_id), policy, args.episodes, seed=args.seed)
+    except ValueError as e:
+        error("col eval", str(e))
     k = getattr(getattr(policy, "history", None), "k", 0)
     print(f"{path}: {env_id}, history k={k}, {args.episodes} episodes from seed {args.seed}: return {r['mean_return']:.2f} "
           f"+- {r['se_return']:.2f} (s.e.), success {100 * r['success_rate']:.1f}%, "
@@ -108,91 +137,6 @@ BENCHES = {
     "export": ("app.bench.export", "export speed (rows/s) of an hour of flying in every format"),
     "attack": ("app.bench.attack", "schemathesis, a websocket fuzzer, large bodies, label storm, flood on a real server"),
 }
-
-
-def _rate(text: str) -> float:
-    """``--request-rate``: a number strictly between 0 and 1."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not 0.0 < value < 1.0:
-        raise argparse.ArgumentTypeError(f"must be in (0, 1), got {text}")
-    return value
-
-
-def _budget(values) -> tuple[int, int, int] | None:
-    if values is None:
-        return None
-    if min(values) < 0:
-        raise ValueError("--budget episode counts must be >= 0")
-    return tuple(values)
-
-
-def _serve(args: argparse.Namespace) -> int:
-    import logging
-    from pathlib import Path
-
-    from app.auth import resolve_mode
-    from app.security import allowed_hosts
-
-    if not 0 < args.port < 65536 or not 0 < args.viser_port < 65536:
-        raise ValueError("ports must be in 1..65535")
-    if not 0 < args.pace <= 100:
-        raise ValueError("--pace must be in (0, 100]")
-    auth = resolve_mode(args.auth, args.host)  # refuses auth off on a non-loopback host, before any import
-    allowed_hosts(args.host, args.allowed_host)  # refuses a malformed --allowed-host
-    tls = _tls_files(args.tls_cert, args.tls_key)
-
-    import torch
-    import uvicorn
-
-    from app.control import MAX_MESSAGE_BYTES
-    from app.main import Settings, create_app
-
-    torch.set_num_threads(1)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    if args.delay_compensation is not None:
-        from col_core.learn.delay import reaction_steps
-
-        try:
-            reaction_steps(args.delay_compensation, 1.0)
-        except ValueError as e:
-            raise SystemExit(f"--delay-compensation: {e}") from None
-    settings = Settings(db=args.db or "", data_dir=Path(args.data_dir), host=args.host,
-                        allowed_hosts=tuple(args.allowed_host), viser_port=args.viser_port,
-                        viewer=not args.no_viewer, worker=not args.no_worker,
-                        new_run=args.new_run, run_name=args.run_name, gusts=not args.no_gusts,
-                        history=args.history, seed=args.seed, mode=args.mode, switching=args.switching, pace=args.pace, auth=auth,
-                        request_rate=args.request_rate,
-                        budget=_budget(args.budget), worker_args=tuple(shlex.split(args.worker_args)) + (
-                            () if args.delay_compensation is None
-                            else ("--delay-compensation", repr(float(args.delay_compensation)))))
-    from sqlalchemy.engine import make_url
-
-    store = make_url(settings.db_url()).render_as_string(hide_password=True)
-    scheme = "https" if tls else "http"
-    print(f"col trainer on {scheme}://{args.host}:{args.port}/  (store: {store}, sign-in {auth})", flush=True)
-    # No access log: its lines carry query strings, and the websocket may pass ?token=. A frame over
-    # the message limit closes the connection (1009) before it is ever buffered whole.
-    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="warning", access_log=False,
-                ws_max_size=MAX_MESSAGE_BYTES, ws_ping_interval=20,
-                ssl_certfile=tls[0] if tls else None, ssl_keyfile=tls[1] if tls else None)
-    return 0
-
-
-def _tls_files(cert: str | None, key: str | None) -> tuple[str, str] | None:
-    """``--tls-cert`` and ``--tls-key``: both or neither, each an existing file."""
-    from pathlib import Path
-
-    if cert is None and key is None:
-        return None
-    if cert is None or key is None:
-        raise ValueError("--tls-cert and --tls-key go together")
-    for flag, f in (("--tls-cert", cert), ("--tls-key", key)):
-        if not Path(f).is_file():
-            raise ValueError(f"{flag}: no file {f}")
-    return cert, key
 
 
 def _tls_selfsigned(args: argparse.Namespace) -> int:
@@ -245,52 +189,10 @@ def _users_table(users: list[UserRow]) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from col_core import vocab
-    from col_core.learn.history import DEFAULT_HISTORY
-
     parser = argparse.ArgumentParser(prog="col", description="Cycle-of-Learning trainer")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    srv = sub.add_parser("serve", help="the trainer web app")
-    srv.add_argument("--host", default="127.0.0.1", help="bind address (default: loopback only)")
-    srv.add_argument("--port", type=int, default=8000)
-    srv.add_argument("--allowed-host", action="append", default=[], metavar="NAME[:PORT]",
-                     help="another name the Host header may carry (a reverse proxy's, a LAN name); "
-                          "repeatable. The bound names always are (loopback: 127.0.0.1, localhost, [::1])")
-    srv.add_argument("--viser-port", type=int, default=8080, help="the 3D view's own port, on 127.0.0.1 only (moves up if taken); "
-                          "browsers reach it through this server at /view/")
-    srv.add_argument("--db", default=None, help="SQLAlchemy URL (default: SQLite file data/col.db)")
-    srv.add_argument("--data-dir", default="data", help="where the store, checkpoints and logs go")
-    srv.add_argument("--new-run", action="store_true", help="start a new run instead of resuming the latest")
-    srv.add_argument("--run-name", default=None)
-    srv.add_argument("--mode", choices=vocab.values(vocab.Modality), default=vocab.Modality.DEMONSTRATION.value)
-    srv.add_argument("--switching", choices=vocab.values(vocab.Switching), default=vocab.Switching.MANUAL.value,
-                     help="who moves the run through demonstration -> intervention -> evaluation -> RL "
-                          "(advantage: the worker trains a critic beside BC from the start)")
-    srv.add_argument("--budget", type=int, nargs=3, metavar=("DEMOS", "INTERVENTIONS", "EVALUATIONS"), default=None,
-                     help="episodes per stage for --switching budget (default 4 4 10); RL follows")
-    srv.add_argument("--request-rate", type=_rate, default=0.05, metavar="RATE",
-                     help="requested-intervention mode: target share of agent steps on which the agent asks "
-                          "for help, in (0, 1) (the page changes it live)")
-    srv.add_argument("--no-gusts", action="store_true", help="calm air")
-    srv.add_argument("--history", type=int, default=DEFAULT_HISTORY, metavar="K",
-                     help=f"observation history of a new run's policies: the last K observations and "
-                          f"actions besides the current one (default {DEFAULT_HISTORY}; 0: memoryless)")
-    srv.add_argument("--delay-compensation", type=float, default=None, metavar="S",
-                     help="the worker's BC imitates the trainer's action S seconds after each observation "
-                          "(their reaction delay plus the video's; default 0.3; 0: the seed's pairs)")
-    srv.add_argument("--seed", type=int, default=0)
-    srv.add_argument("--no-worker", action="store_true", help="do not start the training worker")
-    srv.add_argument("--no-viewer", action="store_true", help="do not start the 3D view")
-    srv.add_argument("--auth", choices=("on", "off", "auto"), default="auto",
-                     help="sign-in with tokens (default auto: on unless --host is loopback; off is refused "
-                          "on a non-loopback host)")  # fmt: skip
-    srv.add_argument("--tls-cert", default=None, metavar="FILE",
-                     help="serve https and wss with this PEM certificate (with --tls-key; `col tls-selfsigned`)")
-    srv.add_argument("--tls-key", default=None, metavar="FILE", help="the certificate's PEM private key")
-    srv.add_argument("--pace", type=float, default=1.0, help=argparse.SUPPRESS)  # benchmarks: x real time
-    srv.add_argument("--worker-args", default="", help=argparse.SUPPRESS)  # tests: e.g. "--ac-pretrain-steps 50"
-    srv.set_defaults(func=_serve)
+    sub.add_parser("serve", help="the trainer web app (--help: its options)")
 
     tls = sub.add_parser("tls-selfsigned", help="write a self-signed cert.pem and key.pem for col serve --tls-*")
     tls.add_argument("dir", help="directory to write them into (created; an existing pair is not overwritten)")
@@ -322,14 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     export_parsers(sub, store_args)  # col export minari|lerobot|csv|parquet, col import minari
 
-    fly = sub.add_parser("fly", help="fly the quadrotor task with a scripted pilot and print outcomes")
-    fly.add_argument("--episodes", type=int, default=10)
-    fly.add_argument("--seed", type=int, default=0)
-    fly.add_argument("--no-gusts", action="store_true", help="calm air")
-    fly.add_argument("--pilot", choices=("scripted", "human"), default="scripted",
-                     help="the scripted expert or the simulated human")
-    fly.add_argument("--actions", type=int, choices=(2, 3, 4), default=4, help="task variant")
-    fly.set_defaults(func=_fly)
+    sub.add_parser("fly", help="fly the quadrotor task with a scripted pilot and print outcomes (--help: its options)")
 
     bench = sub.add_parser("bench", help="benchmarks")
     bench_sub = bench.add_subparsers(dest="bench", required=True)
@@ -340,12 +235,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("train", help="train one algorithm on one env (--help: its options)")
 
-    ev = sub.add_parser("eval", help="evaluate a checkpoint")
-    ev.add_argument("checkpoint")
-    ev.add_argument("--env", default=None, help="default: the env the checkpoint was trained on")
-    ev.add_argument("--episodes", type=int, default=100)
-    ev.add_argument("--seed", type=int, default=10_000)
-    ev.set_defaults(func=_eval)
+    sub.add_parser("eval", help="evaluate a checkpoint (--help: its options)")
     return parser
 
 
@@ -359,14 +249,18 @@ def main(argv: list[str] | None = None) -> int:
         from col_core.learn import sweep
 
         return int(sweep.main(argv[1:]) or 0)
+    if argv[:1] == ["serve"]:  # generated from ServeConfig (app/serve.py)
+        from app import serve
+
+        return int(serve.main(argv[1:]) or 0)
+    if argv[:1] in (["fly"], ["eval"]):  # generated from FlyConfig and EvalCommand
+        return (_fly if argv[0] == "fly" else _eval)(argv[1:])
     if argv[:1] == ["train"]:  # generated from RunConfig and TrainConfig (col_core/cli.py)
         from app import train
 
         return int(train.main(argv[1:]) or 0)
     parser = build_parser()
     args = parser.parse_args(argv)
-    if getattr(args, "episodes", 1) < 1:
-        parser.error("--episodes must be >= 1")
     try:
         return int(args.func(args) or 0)
     except ValueError as exc:
