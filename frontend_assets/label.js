@@ -575,6 +575,9 @@ function setTab(ab) {
 async function start() {
   $("tab-label").addEventListener("click", (ev) => { ev.currentTarget.blur(); setTab(false); });
   $("tab-ab").addEventListener("click", (ev) => { ev.currentTarget.blur(); setTab(true); });
+  // The tabs come disabled in the HTML: a click before this module ran (three.js is large, a busy
+  // machine parses it for seconds) would be lost without a word.
+  $("tab-label").disabled = $("tab-ab").disabled = false;
   if (new URL(location.href).searchParams.get("mode") === "ab") setTab(true);
   initScene();
   setupTimeline();

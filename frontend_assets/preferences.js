@@ -15,7 +15,8 @@ const RETRIES = 3;
 const DRONE_SCALE = 2.5;
 const CAMERA_DIR = [-11, -7, 9];  // the replay's: behind the van, above
 const REPLAY_CACHE = 8;
-const PAUSE_STEPS = 6;            // a loop holds the last frame this many steps before it restarts
+const PAUSE_STEPS = 6;
+const ASK_AGAIN_MS = 3000;      // a new request for a pair after none or a failed one            // a loop holds the last frame this many steps before it restarts
 
 /** Test and debugging hook (docs/api.md). */
 const P = (window.colPrefs = { active: false, pair: null, loaded: false, posted: 0, frames: 0, step: 0,
@@ -150,11 +151,15 @@ async function nextPair() {
   P.loaded = false;
   setButtons();
   clearInterval(timer);
+  // Ask again in a few seconds: as episodes end (no pair yet), or after a failed request (a busy
+  // or restarting server must not leave the panel dead until the page is reloaded).
+  const again = () => setTimeout(() => { if (mine === token && P.active) nextPair(); }, ASK_AGAIN_MS);
   let pair;
   try {
     pair = await api("GET", "/api/preferences/next");
   } catch (e) {
-    showError(e.message);
+    showError(`${e.message} (asking again)`);
+    if (mine === token) again();
     return;
   }
   if (mine !== token) return;
@@ -162,17 +167,19 @@ async function nextPair() {
   if (!pair.a) {
     $("pref-status").textContent = "No pair to compare yet: pairs come from the run's ended episodes.";
     for (const v of Object.values(views)) { v.msg.hidden = false; v.msg.textContent = "–"; }
-    setTimeout(() => { if (mine === token && P.active) nextPair(); }, 3000);  // ask again as episodes end
+    again();
     return;
   }
   let ra, rb;
   try {
     [ra, rb] = await Promise.all([replayOf(pair.a.episode_id), replayOf(pair.b.episode_id)]);
   } catch (e) {
-    showError(e.message);
+    showError(`${e.message} (asking again)`);
+    if (mine === token) again();
     return;
   }
   if (mine !== token) return;
+  if (P.error) showError("");
   views.a.load(ra, pair.a.t_start, pair.a.t_end);
   views.b.load(rb, pair.b.t_start, pair.b.t_end);
   caption("cap-a", pair.a, ra);

@@ -3,7 +3,10 @@ panel, two clips of recorded episodes load side by side in their 3D views, they 
 with the button and the next with the keyboard ("S": same); the store holds both answers with
 the labeler's user id and the clips the page showed."""
 
+import json
+
 import pytest
+from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
 from app.bench.serverproc import Server
 from app.store import Store
@@ -21,6 +24,17 @@ def setup(tmp_path):
     srv.stop()
 
 
+def _wait(page, expr: str, timeout_ms: int) -> None:
+    """``page.wait_for_function`` that says, on a timeout, what the panel was showing."""
+    try:
+        page.wait_for_function(expr, timeout=timeout_ms)
+    except PlaywrightTimeout as e:
+        state = page.evaluate("JSON.stringify({...(window.colPrefs || {}), "
+                              "status: document.getElementById('pref-status').textContent, "
+                              "error: document.getElementById('pref-error').textContent})")
+        raise AssertionError(f"{expr!r} not true within {timeout_ms} ms: {json.loads(state)}") from e
+
+
 def test_a_labeler_answers_a_or_b_and_it_is_stored(setup, browser):
     server, user_id, token, episodes = setup
     page = browser.new_page(viewport={"width": 1280, "height": 720}, bypass_csp=True)
@@ -28,18 +42,18 @@ def test_a_labeler_answers_a_or_b_and_it_is_stored(setup, browser):
     page.on("pageerror", lambda e: errors.append(str(e)))
     sign_in(page, server.url + "/label", token)
     page.wait_for_selector("#tab-ab", state="visible", timeout=20_000)
-    page.click("#tab-ab")
-    page.wait_for_function("window.colPrefs && window.colPrefs.loaded", timeout=90_000)
+    page.click("#tab-ab")  # waits for the tab to be enabled: label.js has wired it
+    _wait(page, "window.colPrefs && window.colPrefs.loaded", 90_000)
     assert page.locator("#view-a canvas").is_visible() and page.locator("#view-b canvas").is_visible()
     assert page.locator("#label-layout").is_hidden()
     first = page.evaluate("window.colPrefs.pair")
     assert {first["a"]["episode_id"], first["b"]["episode_id"]} <= set(episodes)
     assert f"steps {first['a']['t_start']}" in page.locator("#cap-a").inner_text()
     page.click("#btn-pref-b")
-    page.wait_for_function("window.colPrefs.posted === 1 && window.colPrefs.loaded", timeout=60_000)
+    _wait(page, "window.colPrefs.posted === 1 && window.colPrefs.loaded", 60_000)
     second = page.evaluate("window.colPrefs.pair")
     page.keyboard.press("s")  # same
-    page.wait_for_function("window.colPrefs.posted === 2", timeout=60_000)
+    _wait(page, "window.colPrefs.posted === 2", 60_000)
     assert "stored" in page.locator("#pref-status").inner_text()
     assert page.evaluate("window.colPrefs.frames") > 0 and not errors, errors
 
