@@ -28,6 +28,9 @@ def test_a_key_press_on_a_waiting_demonstration_moves_the_drone_in_the_view_and_
 
     # untouched, a waiting demonstration does not move the drone: the armed hook sees no pose
     srv.wait(lambda s: s["waiting_for_person"], timeout=20)
+    # The episode's start pose can reach the view just after the sim says it waits (seen in CI:
+    # the reset's pose inside the untouched second); let it arrive before listening.
+    time.sleep(2.0)
     frame.evaluate("window.__colMotion.armed = true")
     time.sleep(1.0)
     assert frame.evaluate("window.__colMotion.pose") is None
